@@ -1,0 +1,1 @@
+"""Controllers: pure, discrete-time, batched. See :mod:`nmes.controllers.base`."""

@@ -1,0 +1,17 @@
+"""Errors that carry a one-line message for the user."""
+
+
+class NmesError(Exception):
+    """Base class for errors reported to the user as one line (CLI exit status 2)."""
+
+
+class ConfigError(NmesError, ValueError):
+    """A configuration value is missing, unknown, of the wrong type or out of range.
+
+    The message names the field and what is allowed, e.g.
+    ``sim.dt_s: must be a positive multiple of sim.integration_step_s (got 0.0015)``.
+    """
+
+    def __init__(self, field: str, message: str):
+        self.field = field
+        super().__init__(f"{field}: {message}" if field else message)

@@ -1,0 +1,1 @@
+"""Plants: parameters plus a pure, batched derivative. See :mod:`nmes.plants.base`."""
