@@ -1,0 +1,148 @@
+"""Predictor-based controllers for input-delayed Euler-Lagrange systems, ch. 5.
+
+Both controllers compensate a known constant input delay tau with a finite integral of
+their own past commands. That history lives in the controller state (a ring of the last
+``delay_samples`` commands); the delay the controller *assumes* (``delay_s``) is its own
+parameter, independent of the physical delay line owned by the simulator, so a
+delay-mismatch study (Table 5-3) is a change of one argument.
+
+The commands are held between samples (zero-order hold), so on (t_{k-1}, t_k] the
+applied command is u_{k-1} and, with d = round(tau / dt), the delayed one u_{k-1-d}.
+A delay that is not a multiple of the sample period is rounded to the nearest sample,
+as on the hardware.
+
+Gains broadcast against the ``(B, n)`` error arrays (float, ``(n,)`` per channel, or
+``(B, 1)`` for a batch of gain settings). The proofs take k_a and k_b scalar; a
+per-channel gain is a diagonal gain matrix.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from nmes.controllers.base import Measurement
+from nmes.errors import ConfigError
+
+
+def delay_samples(delay_s: float, dt: float) -> int:
+    """Number of samples d = round(tau / dt) in the assumed delay."""
+    if delay_s < 0:
+        raise ConfigError("controller.delay_s", f"must be >= 0 (got {delay_s})")
+    return int(round(delay_s / dt))
+
+
+class PIDCompState(NamedTuple):
+    e2_0: np.ndarray  # (B, n) e2 at the first sample, rad/s
+    integral: np.ndarray  # (B, n) int_0^t [alpha2 e2 + M^-1 (u_tau - u)] dtheta
+    history: np.ndarray  # (B, d+1, n) commands u_{k-1}, ..., u_{k-1-d}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PIDCompensated:
+    """PID with delay compensation for a known inertia matrix, (5-5), (5-6), (5-8).
+
+    e2 = e1' + alpha1 e1                                                     (5-5)
+    u  = k_a (e2 + int_0^t alpha2 e2 + M^-1(q) (u(theta - tau) - u(theta)) dtheta)
+         - k_a e2(0)                                                         (5-8)
+
+    The auxiliary signal r of (5-6) is not computed (it needs q''); its integral is,
+    since r = e2' + alpha2 e2 + M^-1 (u_tau - u). ``inverse_inertia(q) -> (B, n, n)``
+    is the known M^-1(q). Discretisation: the integral is advanced over
+    (t_{k-1}, t_k] with e2 at t_k, M^-1(q(t_k)) and the held commands u_{k-1},
+    u_{k-1-d}. With ``delay_s = 0`` this is exactly the traditional PID of
+    :func:`nmes.controllers.baseline.pid_like_compensated` (up to its constant).
+    """
+
+    k_a: float | np.ndarray  # N m s/rad (command per e2), k_a = k_a1 + k_a2 + 1 (5-9)
+    alpha1: float | np.ndarray  # 1/s, (5-5)
+    alpha2: float | np.ndarray  # 1/s, (5-6)
+    delay_s: float  # s, the delay the predictor assumes (not the plant's)
+    inverse_inertia: Callable[[np.ndarray], np.ndarray]  # q (B, n) -> M^-1(q) (B, n, n)
+    dt: float = 1e-3  # s
+    n_out: int = 2
+    unit: str = "N m"
+    needs_acceleration: bool = False
+
+    @property
+    def delay_samples(self) -> int:
+        return delay_samples(self.delay_s, self.dt)
+
+    def _e2(self, y: Measurement, ref: np.ndarray):
+        e1 = ref[0] - y.q
+        return (ref[1] - y.dq) + np.asarray(self.alpha1) * e1
+
+    def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> PIDCompState:
+        n = self.n_out
+        e2_0 = np.broadcast_to(self._e2(y0, ref0), (batch, n)).copy()
+        return PIDCompState(
+            e2_0=e2_0,
+            integral=np.zeros((batch, n)),
+            history=np.zeros((batch, self.delay_samples + 1, n)),
+        )
+
+    def step(self, state: PIDCompState, t: float, dt: float, y: Measurement, ref: np.ndarray):
+        e2 = self._e2(y, ref)
+        minv = self.inverse_inertia(y.q)
+        du = state.history[:, -1, :] - state.history[:, 0, :]  # u_{k-1-d} - u_{k-1}
+        comp = np.einsum("bij,bj->bi", minv, du)
+        integral = state.integral + dt * (np.asarray(self.alpha2) * e2 + comp)
+        k_a = np.asarray(self.k_a)
+        u = k_a * (e2 + integral) - k_a * state.e2_0
+        history = np.concatenate([u[:, None, :], state.history[:, :-1, :]], axis=1)
+        return u, PIDCompState(e2_0=state.e2_0, integral=integral, history=history)
+
+
+class PDCompState(NamedTuple):
+    history: np.ndarray  # (B, d, n) commands u_{k-1}, ..., u_{k-d}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PDCompensated:
+    """PD with delay compensation for an unknown inertia matrix, (5-37), (5-42).
+
+    e2 = e1' + alpha e1 - B int_{t-tau}^t u(theta) dtheta                    (5-37)
+    u  = k_b e2                                                              (5-42)
+
+    B is a constant symmetric positive definite approximation of M^-1 (Remark 1 asks
+    ||B - M^-1(q)||_inf < 1 / (2 m2)); a float is B times the identity (the scalar B of
+    the knee, ch. 5.5.2). With ZOH commands the finite integral at t_k is exactly
+    dt * (u_{k-1} + ... + u_{k-d}). With ``delay_s = 0`` or B = 0 this is the
+    traditional PD u = k_b (e1' + alpha e1).
+    """
+
+    k_b: float | np.ndarray  # command per rad/s, k_b = k_b1 + k_b2 + k_b3 (5-43)
+    alpha: float | np.ndarray  # 1/s
+    B: float | np.ndarray  # (n, n) or scalar, rad/s^2 per command unit (approximates M^-1)
+    delay_s: float  # s, the delay the predictor assumes
+    dt: float = 1e-3
+    n_out: int = 2
+    unit: str = "N m"
+    needs_acceleration: bool = False
+
+    @property
+    def delay_samples(self) -> int:
+        return delay_samples(self.delay_s, self.dt)
+
+    def _B(self) -> np.ndarray:
+        B = np.asarray(self.B, dtype=float)
+        return B * np.eye(self.n_out) if B.ndim == 0 else B
+
+    def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> PDCompState:
+        return PDCompState(history=np.zeros((batch, self.delay_samples, self.n_out)))
+
+    def predictor_term(self, state: PDCompState) -> np.ndarray:
+        """B int_{t-tau}^t u, the delay-compensating part of e2 (Fig. 5-2), (B, n)."""
+        ez = self.dt * state.history.sum(axis=1)
+        return ez @ self._B().T
+
+    def step(self, state: PDCompState, t: float, dt: float, y: Measurement, ref: np.ndarray):
+        e1 = ref[0] - y.q
+        e2 = (ref[1] - y.dq) + np.asarray(self.alpha) * e1 - self.predictor_term(state)
+        u = np.broadcast_to(np.asarray(self.k_b) * e2, e1.shape).astype(float)
+        history = np.concatenate([u[:, None, :], state.history[:, :-1, :]], axis=1)
+        history = history[:, : self.delay_samples, :]
+        return u, PDCompState(history=history)
