@@ -157,11 +157,10 @@ class StateDelayedPlant:
     def initial_state(self, batch: int) -> np.ndarray:
         return np.tile(self._x0(), (batch, 1))
 
-    def history(self, t: float) -> np.ndarray:
-        """The state before t = 0, shape (1, n*m) (broadcasts over the batch)."""
-        if self.history_fn is None:
-            return self._x0()[None, :]
-        return np.atleast_2d(np.asarray(self.history_fn(t), dtype=float))
+    def history(self, t: float, batch: int = 1) -> np.ndarray:
+        """The given state before t = 0, shape (B, n*m)."""
+        h = self._x0() if self.history_fn is None else np.asarray(self.history_fn(t), float)
+        return np.broadcast_to(h, (batch, h.shape[-1])).copy()
 
     def derivative(self, t, x, u, w, x_delayed):
         """(6-1): a chain of integrators driven by the delayed nonlinearities."""

@@ -1,0 +1,277 @@
+"""Built-in scenario components of chapters 2 and 3: the knee, RISE, references, sensors.
+
+Each kind is a pydantic model (units in the field names or descriptions, angles in
+degrees at this boundary, radians inside) and a factory ``(cfg, ctx) -> object``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import numpy as np
+from pydantic import Field, create_model, model_validator
+
+from nmes.controllers.constant import Constant
+from nmes.controllers.rise import Rise
+from nmes.experiments.registry import Strict, register_component
+from nmes.plants.knee import KneeParams, KneePlant
+from nmes.plants.muscle import MuscleParams
+from nmes.signals.disturbances import NoDisturbance, spasticity
+from nmes.signals.references import SmoothSteps, SumOfSines, periods_to_omegas
+from nmes.signals.sensors import EncoderSensor, IdealSensor
+
+DEG = np.pi / 180.0
+
+# --------------------------------------------------------------------------- knee plant
+
+# Bounds per parameter; everything not listed must be a finite number > 0.
+_BOUNDS = {
+    "load_mass": {"ge": 0},
+    "load_change_kg": {"ge": 0},
+    "k1": {"ge": 0},
+    "B1": {"ge": 0},
+    "B3": {"ge": 0},
+    "stop_flexion": {"le": 0, "ge": -1.6},
+    "stop_extension": {"gt": 0, "le": 1.75},
+    "stop_stiffness": {"ge": 0},
+    "stop_damping": {"ge": 0},
+    "eta2_min": {"ge": 0, "lt": 1},
+    "c3": {},
+    "pennation_0": {"ge": 0, "lt": 1.2},
+    "V_min": {"ge": 0},
+    "phi_min": {"gt": 0, "le": 1},
+}
+
+
+def _param_fields(cls):
+    out = {}
+    for f in dataclasses.fields(cls):
+        if f.name == "load_change_time_s":
+            out[f.name] = (float | None, Field(default=None, ge=0, description="s; none = never"))
+            continue
+        out[f.name] = (float, Field(default=f.default, **_BOUNDS.get(f.name, {"gt": 0})))
+    return out
+
+
+_KneeBase = create_model(
+    "_KneeBase",
+    __base__=Strict,
+    **_param_fields(KneeParams),
+    **{k: v for k, v in _param_fields(MuscleParams).items()},
+)
+
+
+class KneeConfig(_KneeBase):
+    """The ch. 2 knee on a leg-extension machine; ch. 4 muscle states as options."""
+
+    kind: Literal["knee"] = "knee"
+    calcium: bool = False
+    fatigue: bool = False
+
+    @model_validator(mode="after")
+    def _check(self):
+        if self.V_max <= self.V_min:
+            raise ValueError(f"V_max ({self.V_max}) must exceed V_min ({self.V_min})")
+        if self.fatigue and not self.calcium:
+            raise ValueError("fatigue = true needs calcium = true (phi is driven by x)")
+        if self.stop_flexion >= self.stop_extension:
+            raise ValueError("stop_flexion must be below stop_extension")
+        return self
+
+
+def knee_from_config(cfg: KneeConfig, overrides: dict | None = None) -> KneePlant:
+    """A :class:`KneePlant` from its config; ``overrides`` may hold (B,) arrays (cohorts)."""
+    vals = cfg.model_dump()
+    vals.update(overrides or {})
+    if vals["load_change_time_s"] is None:
+        vals["load_change_time_s"] = float("inf")
+    kn = {f.name: vals[f.name] for f in dataclasses.fields(KneeParams)}
+    mu = {f.name: vals[f.name] for f in dataclasses.fields(MuscleParams)}
+    return KneePlant(
+        params=KneeParams(**kn),
+        muscle=MuscleParams(**mu),
+        calcium=vals["calcium"],
+        fatigue=vals["fatigue"],
+    )
+
+
+register_component("plant", "knee", KneeConfig, lambda cfg, ctx: knee_from_config(cfg))
+
+# --------------------------------------------------------------------------- controllers
+
+
+class RiseConfig(Strict):
+    """RISE (3-17), (3-18). Gains in SI units of volts: ks V s/rad, beta V/s."""
+
+    kind: Literal["rise"] = "rise"
+    ks: float = Field(gt=0)
+    beta: float = Field(ge=0)
+    alpha1: float = Field(gt=0, description="1/s")
+    alpha2: float = Field(gt=0, description="1/s")
+
+
+class ConstantConfig(Strict):
+    kind: Literal["constant"] = "constant"
+    value: float = 0.0
+
+
+def _n_out(ctx) -> int:
+    return ctx.plant.n_u
+
+
+register_component(
+    "controller",
+    "rise",
+    RiseConfig,
+    lambda cfg, ctx: Rise(
+        ks=cfg.ks, beta=cfg.beta, alpha1=cfg.alpha1, alpha2=cfg.alpha2, dt=ctx.dt,
+        n_out=_n_out(ctx), unit=ctx.plant.input_unit,
+    ),
+)
+register_component(
+    "controller",
+    "constant",
+    ConstantConfig,
+    lambda cfg, ctx: Constant(value=cfg.value, dt=ctx.dt, n_out=_n_out(ctx),
+                              unit=ctx.plant.input_unit),
+)
+
+# --------------------------------------------------------------------------- references
+
+
+def _start_angle(start, ctx) -> float:
+    if start == "rest":
+        rest = getattr(ctx.plant, "rest_angle", None)
+        if rest is None:
+            return 0.0
+        return float(np.mean(rest(ctx.batch)))
+    return float(start) * DEG
+
+
+class SinesConfig(Strict):
+    """q_d = start + w(t)(offset + sum A_i sin(2 pi t / T_i + phase_i) - start).
+
+    w(t) = 1 - exp(-(t / ramp_s)^3) starts smoothly from rest (ramp_s = 0: no window).
+    """
+
+    kind: Literal["sines"] = "sines"
+    offset_deg: float = Field(ge=-90, le=180)
+    amplitudes_deg: list[float] = Field(min_length=1)
+    periods_s: list[float] = Field(min_length=1)
+    phases_deg: list[float] | None = None
+    ramp_s: float = Field(default=2.0, ge=0)
+    start: float | Literal["rest"] = "rest"
+    joints: int = Field(default=1, ge=1, le=16)
+
+    @model_validator(mode="after")
+    def _check(self):
+        if len(self.amplitudes_deg) != len(self.periods_s):
+            raise ValueError("amplitudes_deg and periods_s must have the same length")
+        if any(p <= 0 for p in self.periods_s):
+            raise ValueError("periods_s must all be > 0")
+        if self.phases_deg is not None and len(self.phases_deg) != len(self.periods_s):
+            raise ValueError("phases_deg must have one entry per period")
+        return self
+
+
+def _sines(cfg: SinesConfig, ctx):
+    return SumOfSines(
+        offset=cfg.offset_deg * DEG,
+        amplitudes=tuple(a * DEG for a in cfg.amplitudes_deg),
+        omegas=periods_to_omegas(cfg.periods_s),
+        phases=tuple(p * DEG for p in cfg.phases_deg or ()),
+        start=_start_angle(cfg.start, ctx),
+        window_c=0.0 if cfg.ramp_s == 0 else 1.0 / cfg.ramp_s**3,
+        n=cfg.joints,
+    )
+
+
+class StepsConfig(Strict):
+    """Smoothed steps (degree-9 smoothstep, C^4) of the given heights at the given times."""
+
+    kind: Literal["steps"] = "steps"
+    start: float | Literal["rest"] = "rest"
+    steps_deg: list[float] = Field(min_length=1)
+    times_s: list[float] = Field(min_length=1)
+    rise_s: float = Field(default=1.0, gt=0)
+    joints: int = Field(default=1, ge=1, le=16)
+
+    @model_validator(mode="after")
+    def _check(self):
+        if len(self.steps_deg) != len(self.times_s):
+            raise ValueError("steps_deg and times_s must have the same length")
+        return self
+
+
+def _steps(cfg: StepsConfig, ctx):
+    return SmoothSteps(
+        start=_start_angle(cfg.start, ctx),
+        steps=tuple(s * DEG for s in cfg.steps_deg),
+        times=tuple(cfg.times_s),
+        rise_s=cfg.rise_s,
+        n=cfg.joints,
+    )
+
+
+register_component("reference", "sines", SinesConfig, _sines)
+register_component("reference", "steps", StepsConfig, _steps)
+
+# --------------------------------------------------------------------------- sensors
+
+
+class IdealSensorConfig(Strict):
+    kind: Literal["ideal"] = "ideal"
+
+
+class EncoderConfig(Strict):
+    kind: Literal["encoder"] = "encoder"
+    counts_per_rev: int = Field(default=8192, ge=16, le=2**24)
+    velocity_cutoff_hz: float = Field(default=50.0, gt=0)
+    acceleration_cutoff_hz: float = Field(default=20.0, gt=0)
+    noise_deg: float = Field(default=0.0, ge=0, le=10)
+    acceleration: bool = False
+
+
+register_component("sensor", "ideal", IdealSensorConfig, lambda cfg, ctx: IdealSensor())
+register_component(
+    "sensor",
+    "encoder",
+    EncoderConfig,
+    lambda cfg, ctx: EncoderSensor(
+        counts_per_rev=cfg.counts_per_rev,
+        velocity_cutoff_hz=cfg.velocity_cutoff_hz,
+        acceleration_cutoff_hz=cfg.acceleration_cutoff_hz,
+        noise_rad=cfg.noise_deg * DEG,
+        acceleration=cfg.acceleration,
+    ),
+)
+
+# --------------------------------------------------------------------------- disturbances
+
+
+class NoDisturbanceConfig(Strict):
+    kind: Literal["none"] = "none"
+
+
+class SpasticityConfig(Strict):
+    """Sum of random sinusoids per subject (tau_d of (2-1)), drawn from the trial seed."""
+
+    kind: Literal["spasticity"] = "spasticity"
+    rms_nm: float = Field(ge=0, le=100)
+    band_hz: list[float] = Field(default=[0.2, 2.0], min_length=2, max_length=2)
+    components: int = Field(default=4, ge=1, le=64)
+
+
+register_component(
+    "disturbance", "none", NoDisturbanceConfig, lambda cfg, ctx: NoDisturbance(n_q=ctx.plant.n_q)
+)
+register_component(
+    "disturbance",
+    "spasticity",
+    SpasticityConfig,
+    lambda cfg, ctx: spasticity(
+        ctx.rngs, rms_nm=cfg.rms_nm, band_hz=tuple(cfg.band_hz), components=cfg.components,
+        n_q=ctx.plant.n_q,
+    ),
+)

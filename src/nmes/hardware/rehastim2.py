@@ -1,0 +1,353 @@
+"""RehaStim2 driver speaking ScienceMode2 directly over pyserial (no pysciencemode).
+
+The project owns, here, everything safety.md lists as hazards of the published driver
+(pysciencemode 1.1.5):
+
+1. No background keep-alive thread. ``keep_alive`` is called only by the supervisor's
+   heartbeat, i.e. by the control loop; a hung loop sends nothing and the device's
+   1200 ms watchdog ends stimulation.
+2. No threads at all, hence none that keep a crashed process alive; nothing uses
+   ``atexit``. Stop is sent by the caller's ``finally`` and signal handlers (cli.py).
+3. Every read is non-blocking or bounded: replies are due within 100 ms ([SM2]); an
+   acknowledgement not received within ``ack_timeout_s`` (150 ms) is a fault.
+4. Values are validated before any packet is built: exact integers, finite by
+   construction, in range; NaN never reaches packet building.
+5. Validation happens before anything is stored: a refused value changes no state.
+6. Currents must already be on the device's 2 mA grid (the supervisor quantises with
+   rounding and a clamp); nothing is truncated with ``int()``.
+7. The driver is tested against a protocol-level emulator (emulator.py), no device needed.
+
+Error handling (R6, R10): any error reply, stimulation error, unexpected Init (device
+reset), missing acknowledgement or serial exception raises :class:`DeviceError`; the
+supervisor latches it. "Busy" (-8) is the only reply that is retried, at most
+``busy_retries`` times.
+"""
+
+from __future__ import annotations
+
+import collections
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from . import sciencemode as sm
+from .config import HardwareConfig
+from .interfaces import DeviceError, DeviceStatus
+
+ACK_TIMEOUT_S = sm.DEVICE_MAX_REPLY_S + 0.05  # R6: 100 ms plus margin
+KEEP_ALIVE_AFTER_S = 0.5  # send Watchdog if nothing else was sent for this long
+
+
+@dataclass(slots=True)
+class _Outstanding:
+    command: sm.Command
+    ack: sm.Command
+    frame_data: bytes
+    deadline: float
+    retries: int
+
+
+_RESULT_KIND = {
+    sm.Result.TRANSFER_ERROR: "transfer-error",
+    sm.Result.PARAMETER_ERROR: "parameter-error",
+    sm.Result.WRONG_MODE: "wrong-mode",
+    sm.Result.BUSY: "busy",
+}
+_STIM_ERROR_KIND = {
+    sm.StimulationErrorCode.EMERGENCY_SWITCH: "emergency-switch",
+    sm.StimulationErrorCode.ELECTRODE_ERROR: "electrode",
+    sm.StimulationErrorCode.STIMULATION_MODULE_ERROR: "stimulation-module",
+}
+
+
+def open_serial(port: str):
+    """Open the port with the RehaStim2's settings ([PSM]: 460800 baud, 8E1)."""
+    import serial  # optional dependency: nmes[hardware]
+
+    return serial.serial_for_url(
+        port,
+        baudrate=sm.BAUD_RATE,
+        bytesize=serial.EIGHTBITS,
+        parity=serial.PARITY_EVEN,
+        stopbits=serial.STOPBITS_ONE,
+        timeout=0,  # non-blocking reads (hazard 3)
+        write_timeout=0.05,
+    )
+
+
+class Rehastim2:
+    """A RehaStim2 on a serial port (or anything pyserial's ``serial_for_url`` opens).
+
+    Args:
+        port: e.g. ``/dev/ttyUSB0``, ``COM3`` or the emulator's pseudo-terminal.
+        cfg: the validated configuration (channels, pulse width, rate, limits).
+        connect_timeout_s: bounded wait for the device's Init packet.
+    """
+
+    def __init__(
+        self,
+        port: str,
+        cfg: HardwareConfig,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        connect_timeout_s: float = 3.0,
+        ack_timeout_s: float = ACK_TIMEOUT_S,
+        busy_retries: int = 2,
+        log: Callable[..., None] | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.channels = tuple(cfg.stimulation.channels)
+        self.n_channels = len(self.channels)
+        self.pulse_width_us = int(cfg.stimulation.pulse_width_us)
+        self.limit_ma = cfg.current_limit_ma
+        self._clock = clock
+        self._ack_timeout = ack_timeout_s
+        self._busy_retries = busy_retries
+        self._log = log
+        self._lock = threading.RLock()
+        self._reader = sm.FrameReader()
+        self._outstanding: collections.deque[_Outstanding] = collections.deque()
+        self._number = 0
+        self._last_tx = -1e9
+        self._closed = False
+        self._armed = False
+        self.stimulating = False
+        self.last_error = ""
+        self.sent_currents: tuple[int, ...] = (0,) * self.n_channels
+        try:
+            self._port = open_serial(port)
+        except Exception as e:  # noqa: BLE001 - pyserial raises several types
+            raise DeviceError("link", f"cannot open {port}: {e}") from None
+        try:
+            self._handshake(connect_timeout_s)
+        except BaseException:
+            self.close()
+            raise
+
+    # -- low level -------------------------------------------------------------------
+
+    def _next_number(self) -> int:
+        # Skip numbers that would need an escape in the header (see sciencemode.py).
+        n = self._number
+        while True:
+            n = (n + 1) % 256
+            if n not in sm.ESCAPED_BYTES:
+                self._number = n
+                return n
+
+    def _write(self, frame: bytes) -> None:
+        if self._closed:
+            raise DeviceError("link", "the link is closed (stopped or lost)")
+        try:
+            self._port.write(frame)
+        except Exception as e:  # noqa: BLE001 - SerialException, OSError, timeouts
+            self.last_error = f"serial write failed: {e}"
+            raise DeviceError("link", f"serial link lost: {e}") from None
+        self._last_tx = self._clock()
+
+    def _read_packets(self) -> list[sm.Packet]:
+        if self._closed:
+            return []
+        try:
+            n = self._port.in_waiting
+            chunk = self._port.read(n if n else 1)
+        except Exception as e:  # noqa: BLE001
+            self.last_error = f"serial read failed: {e}"
+            raise DeviceError("link", f"serial link lost: {e}") from None
+        return self._reader.feed(chunk) if chunk else []
+
+    def _send_command(self, command: sm.Command, data: bytes = b"", retries: int = 0) -> None:
+        frame = sm.encode_packet(self._next_number(), command, data)
+        self._write(frame)
+        ack = sm.ACK_OF[command]
+        self._outstanding.append(
+            _Outstanding(command, ack, data, self._clock() + self._ack_timeout, retries)
+        )
+
+    def _wait_for(self, ack: sm.Command, timeout_s: float) -> sm.Packet:
+        """Bounded wait for one acknowledgement (R6); other packets are processed."""
+        deadline = self._clock() + timeout_s
+        while True:
+            for p in self._read_packets():
+                got = self._handle(p)
+                if got is not None and got.command == ack:
+                    return got
+            if self._clock() > deadline:
+                raise DeviceError("no-ack", f"no {ack.name} within {timeout_s * 1e3:.0f} ms")
+            time.sleep(0.0005)
+
+    def _handle(self, p: sm.Packet) -> sm.Packet | None:
+        """Process one incoming packet; return it if it completed an outstanding command."""
+        if p.command == sm.Command.STIMULATION_ERROR:
+            code = _signed(p)
+            kind = _STIM_ERROR_KIND.get(code, "stimulation-error")
+            self.stimulating = False
+            self.last_error = f"device reported {kind} (code {code})"
+            raise DeviceError(kind, f"stimulation error from the device: {kind} (code {code})")
+        if p.command == sm.Command.INIT:
+            if self._armed:
+                # The device restarted its protocol (power cycle or its watchdog fired).
+                self.stimulating = False
+                raise DeviceError("device-reset", "the device re-initialised (watchdog?)")
+            self._write(sm.init_ack(p.number, sm.Result.OK))
+            return None
+        if p.command == sm.Command.UNKNOWN_COMMAND:
+            raise DeviceError("protocol", "the device did not understand a command")
+        for k, o in enumerate(self._outstanding):
+            if o.ack == p.command:
+                del self._outstanding[k]
+                res = _signed(p)
+                if res == sm.Result.OK:
+                    return p
+                if res == sm.Result.BUSY and o.retries < self._busy_retries:
+                    self._send_command(o.command, o.frame_data, o.retries + 1)
+                    return None
+                kind = _RESULT_KIND.get(res, f"result-{res}")
+                self.last_error = f"{o.command.name} answered {kind}"
+                raise DeviceError(kind, f"{o.command.name} refused by the device: {kind}")
+        return None  # an ack nobody waits for (e.g. after a timeout): ignore
+
+    def _handshake(self, timeout_s: float) -> None:
+        deadline = self._clock() + timeout_s
+        while True:
+            for p in self._read_packets():
+                if p.command == sm.Command.INIT:
+                    self._write(sm.init_ack(p.number, sm.Result.OK))
+                    self._send_command(sm.Command.GET_STIMULATION_MODE)
+                    self._wait_for(sm.Command.GET_STIMULATION_MODE_ACK, self._ack_timeout)
+                    return
+            if self._clock() > deadline:
+                raise DeviceError("no-ack", f"no Init from the device within {timeout_s:.1f} s")
+            time.sleep(0.001)
+
+    # -- Stimulator interface ---------------------------------------------------------
+
+    def arm(self) -> None:
+        """InitChannelListMode with the configured channels and interval (no current)."""
+        with self._lock:
+            data = sm.init_channel_list_mode(
+                0, channels=self.channels, interval_ms=self.cfg.interval_ms
+            )
+            # rebuild with our numbering: init_channel_list_mode validated the fields
+            payload = sm.decode_frame(data).data
+            self._send_command(sm.Command.INIT_CHANNEL_LIST_MODE, payload)
+            self._wait_for(sm.Command.INIT_CHANNEL_LIST_MODE_ACK, self._ack_timeout)
+            self._armed = True
+
+    def set_intensity(self, currents_ma: tuple[int, ...]) -> None:
+        """Send the currents for the next pulses (StartChannelListMode), non-blocking.
+
+        Refuses (ValueError, nothing stored, nothing sent) unless there is one exact
+        integer per channel, even, in [0, limit] (hazards 4-6).
+        """
+        with self._lock:
+            vals = _validate_currents(currents_ma, self.n_channels, self.limit_ma)
+            if not self._armed:
+                raise DeviceError("wrong-mode", "set_intensity before arm")
+            settings = [sm.ChannelSetting(c, self.pulse_width_us) for c in vals]
+            frame = sm.start_channel_list_mode(0, settings)
+            self._send_command(sm.Command.START_CHANNEL_LIST_MODE, sm.decode_frame(frame).data)
+            self.sent_currents = vals
+            self.stimulating = True
+
+    def keep_alive(self) -> None:
+        """Send a Watchdog packet if nothing was sent for 0.5 s (only the loop calls this)."""
+        with self._lock:
+            if self._closed:
+                return
+            if self._clock() - self._last_tx > KEEP_ALIVE_AFTER_S:
+                self._write(sm.simple(self._next_number(), sm.Command.WATCHDOG))
+
+    def poll(self) -> DeviceStatus:
+        """Process replies without blocking; raise DeviceError on any error or timeout."""
+        with self._lock:
+            if self._closed:
+                raise DeviceError("link", self.last_error or "the link is closed")
+            for p in self._read_packets():
+                self._handle(p)
+            now = self._clock()
+            if self._outstanding and now > self._outstanding[0].deadline:
+                o = self._outstanding[0]
+                self.last_error = f"no acknowledgement of {o.command.name}"
+                raise DeviceError(
+                    "no-ack", f"no acknowledgement of {o.command.name} within "
+                    f"{self._ack_timeout * 1e3:.0f} ms"
+                )
+            return DeviceStatus(
+                connected=True,
+                stimulating=self.stimulating,
+                error=self.last_error,
+                pending_acks=len(self._outstanding),
+            )
+
+    def stop(self) -> bool:
+        """StopChannelListMode and a bounded wait for its acknowledgement.
+
+        Returns True if the device confirmed; False otherwise (the caller then closes the
+        link so the device watchdog ends stimulation, R5). Never raises.
+        """
+        with self._lock:
+            if self._closed:
+                return False
+            try:
+                self._outstanding.clear()  # nothing else matters any more
+                self._send_command(sm.Command.STOP_CHANNEL_LIST_MODE)
+                deadline = self._clock() + self._ack_timeout
+                while self._clock() <= deadline:
+                    for p in self._read_packets():
+                        if p.command == sm.Command.STOP_CHANNEL_LIST_MODE_ACK:
+                            ok = _signed(p) == sm.Result.OK
+                            if ok:
+                                self.stimulating = False
+                                self._armed = False
+                                self._outstanding.clear()
+                            return ok
+                    time.sleep(0.0005)
+                return False
+            except (DeviceError, sm.ProtocolError):
+                return False
+
+    def close(self) -> None:
+        """Stop all traffic and release the port. Idempotent."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            try:
+                self._port.close()
+            except Exception:  # noqa: BLE001
+                pass
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    @property
+    def rx_errors(self) -> int:
+        return self._reader.errors
+
+
+def _signed(p: sm.Packet) -> int:
+    return sm.to_signed(p.data[0]) if p.data else -128
+
+
+def _validate_currents(currents, n: int, limit_ma: int) -> tuple[int, ...]:
+    try:
+        vals = tuple(currents)
+    except TypeError:
+        raise ValueError(f"currents must be a sequence of {n} ints (got {currents!r})") from None
+    if len(vals) != n:
+        raise ValueError(f"need {n} currents, one per channel (got {len(vals)})")
+    out = []
+    for v in vals:
+        # Exact integers only: a float (NaN, 3.7) is refused, never truncated.
+        if isinstance(v, bool) or not hasattr(v, "__index__"):
+            raise ValueError(f"current must be an integer number of mA (got {v!r})")
+        iv = v.__index__()
+        if not 0 <= iv <= limit_ma:
+            raise ValueError(f"current {iv} mA outside [0, {limit_ma}] mA")
+        if iv % sm.CURRENT_STEP_MA:
+            raise ValueError(f"current {iv} mA is not a multiple of {sm.CURRENT_STEP_MA} mA")
+        out.append(int(iv))
+    return tuple(out)

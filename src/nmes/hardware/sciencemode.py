@@ -1,0 +1,473 @@
+"""ScienceMode2 (Hasomed RehaStim2) byte protocol: pure encode/decode functions.
+
+Nothing here touches a port or a clock; the driver (``rehastim2.py``) and the emulator
+(``emulator.py``) both build and parse packets with these functions, so the emulator
+checks exactly the bytes a real device would receive.
+
+Sources for the constants (cited next to each one):
+
+[SM2]  Hasomed, "ScienceMode2 - Description and Protocol" (2012-12-12), section 2.2
+       (packet structure) and 4.3 (stimulation commands), as quoted in the docstrings
+       and comments of the published driver below.
+[PSM]  pysciencemode (s2mLab/pyScienceMode), files ``enums.py`` (command numbers),
+       ``utils.py`` (packet construction: CRC-8 via crccheck's ``Crc8``, byte stuffing),
+       ``acks.py`` (result and stimulation-error codes), ``devices/rehastim2.py``
+       (channel-list data layout, serial settings) and ``devices/rehastim_generic.py``
+       (start/stop/stuffing bytes, 69-byte maximum packet length).
+[RSP]  O. Yanez-Suarez's independent RehaStim2 packet class (2021/2022), which agrees with
+       [PSM] on the frame layout: ``F0 81 stuff(crc) 81 stuff(len) payload 0F``.
+
+Frame on the wire::
+
+    START | STUFF | stuff(crc8) | STUFF | stuff(length) | escaped(payload) | STOP
+
+where ``payload = [packet number, command, data...]``, ``crc8`` and ``length`` are taken
+over the escaped payload as transmitted ([PSM] ``packet_construction``), and
+``stuff(b) = b XOR 0x55``. A payload byte in ``ESCAPED_BYTES`` is sent as
+``STUFF, b XOR 0x55``. The decoder accepts an escape before any byte.
+
+Where the sources leave something open we chose the reading that fails safe:
+escaping a superset of the framing bytes is harmless to a device that unescapes every
+byte following ``STUFF``; the driver's packet counter skips the escaped values so header
+bytes never need an escape (the published driver XORs them in place without the
+escape prefix, a bug we do not copy).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+# --- framing ([SM2] 2.2 via [PSM] rehastim_generic.py, confirmed by [RSP]) ---------
+START_BYTE = 0xF0
+STOP_BYTE = 0x0F
+STUFFING_BYTE = 0x81
+STUFFING_KEY = 0x55
+MAX_PACKET_BYTES = 69  # longest frame the device accepts [PSM]
+# Bytes escaped inside the payload: the three framing bytes of [SM2] plus the two extra
+# values the published driver also escapes ([PSM] STUFFED_BYTES = [240, 15, 129, 85, 10]).
+ESCAPED_BYTES = frozenset({0xF0, 0x0F, 0x81, 0x55, 0x0A})
+
+# --- serial settings ([PSM] devices/rehastim2.py _setup_device) ------------------------
+BAUD_RATE = 460800  # 8 data bits, even parity, 1 stop bit
+PROTOCOL_VERSION = 0x01  # data byte of the device's Init packet [PSM], [RSP]
+
+# --- timing ([SM2] as quoted in safety.md) ---------------------------------------------
+DEVICE_WATCHDOG_S = 1.2  # device stops stimulating after 1200 ms without a valid packet
+DEVICE_MAX_REPLY_S = 0.100  # replies within 100 ms (average under 20 ms)
+
+# --- ranges ([SM2] 4.3 via [PSM] utils.py / rehastim2.py docstrings) ------------------
+MAIN_TIME_MIN_MS = 8.0  # "in the current software version the minimum ... is 8 ms"
+MAIN_TIME_MAX_MS = 1025.0  # [0, 2048] * 0.5 ms + 1 ms
+GROUP_TIME_MIN_MS = 2.0  # inter-pulse interval [2, 129] ms, coded (t - 1.5) * 2
+GROUP_TIME_MAX_MS = 129.0
+N_FACTOR_MAX = 7  # low-frequency factor [0, 7]
+PULSE_WIDTH_MAX_US = 500  # [0, 500] us; below 20 us the device silently uses 20 us
+PULSE_WIDTH_MIN_US = 20
+CURRENT_MAX_MA = 130  # RehaStim2 manual (safety.md); the byte carries 0..255
+CURRENT_STEP_MA = 2  # the device works in 2 mA steps (safety.md, hazard 6)
+N_CHANNELS = 8
+
+
+class Command(enum.IntEnum):
+    """Command numbers ([PSM] enums.py ``Rehastim2Commands``; [RSP] ``TYPES``)."""
+
+    INIT = 1  # device -> PC, data [version]
+    INIT_ACK = 2  # PC -> device, data [result]
+    UNKNOWN_COMMAND = 3  # device -> PC
+    WATCHDOG = 4  # PC -> device, no data, no reply
+    GET_STIMULATION_MODE = 10
+    GET_STIMULATION_MODE_ACK = 11  # data [result, mode]
+    INIT_CHANNEL_LIST_MODE = 30
+    INIT_CHANNEL_LIST_MODE_ACK = 31  # data [result]
+    START_CHANNEL_LIST_MODE = 32  # also the update command: resend with new values
+    START_CHANNEL_LIST_MODE_ACK = 33  # data [result]
+    STOP_CHANNEL_LIST_MODE = 34
+    STOP_CHANNEL_LIST_MODE_ACK = 35  # data [result]
+    SINGLE_PULSE = 36
+    SINGLE_PULSE_ACK = 37
+    STIMULATION_ERROR = 38  # device -> PC, data [error code]
+
+
+class Result(enum.IntEnum):
+    """Signed result byte of an acknowledgement ([PSM] acks.py ``stimulation_error``)."""
+
+    OK = 0
+    TRANSFER_ERROR = -1
+    PARAMETER_ERROR = -2
+    WRONG_MODE = -3
+    INIT_ERROR = -5  # InitAck "result error" [RSP] INITACK_RESULT_ERR
+    BUSY = -8
+
+
+class StimulationErrorCode(enum.IntEnum):
+    """Data of a StimulationError packet ([PSM] acks.py ``rehastim_error``)."""
+
+    EMERGENCY_SWITCH = -1  # "Emergency switch activated/not connected"
+    ELECTRODE_ERROR = -2
+    STIMULATION_MODULE_ERROR = -3
+
+
+class StimulationMode(enum.IntEnum):
+    """Mode byte of GetStimulationModeAck ([PSM] acks.py ``get_mode_ack``)."""
+
+    START = 0
+    INITIALIZED = 1
+    STARTED = 2
+
+
+class PulseMode(enum.IntEnum):
+    """Per-channel pulse mode of StartChannelListMode ([PSM] enums.py ``Modes``)."""
+
+    SINGLE = 0
+    DOUBLET = 1
+    TRIPLET = 2
+
+
+ACK_OF = {
+    Command.GET_STIMULATION_MODE: Command.GET_STIMULATION_MODE_ACK,
+    Command.INIT_CHANNEL_LIST_MODE: Command.INIT_CHANNEL_LIST_MODE_ACK,
+    Command.START_CHANNEL_LIST_MODE: Command.START_CHANNEL_LIST_MODE_ACK,
+    Command.STOP_CHANNEL_LIST_MODE: Command.STOP_CHANNEL_LIST_MODE_ACK,
+    Command.SINGLE_PULSE: Command.SINGLE_PULSE_ACK,
+}
+
+
+class ProtocolError(ValueError):
+    """A frame or a field that does not follow the protocol (one-line message)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Packet:
+    """A decoded packet: number (0..255), command byte and unescaped data."""
+
+    number: int
+    command: int
+    data: bytes = b""
+
+    @property
+    def result(self) -> int:
+        """The signed first data byte (result of an ack, code of a StimulationError)."""
+        if not self.data:
+            raise ProtocolError(f"packet {self.command} carries no result byte")
+        return to_signed(self.data[0])
+
+
+@dataclass(frozen=True, slots=True)
+class ChannelSetting:
+    """One channel of a StartChannelListMode (update) packet, in device units."""
+
+    current_ma: int
+    pulse_width_us: int
+    mode: int = PulseMode.SINGLE
+
+
+# --- checksum ----------------------------------------------------------------------
+
+
+def _crc8_table() -> tuple[int, ...]:
+    table = []
+    for b in range(256):
+        c = b
+        for _ in range(8):
+            c = ((c << 1) ^ 0x07) & 0xFF if c & 0x80 else (c << 1) & 0xFF
+        table.append(c)
+    return tuple(table)
+
+
+_CRC8 = _crc8_table()
+
+
+def crc8(data: bytes) -> int:
+    """CRC-8, polynomial 0x07, init 0, no reflection, no final XOR.
+
+    These are the parameters of crccheck's ``Crc8`` used by [PSM] and [RSP]; the check
+    value for ``b"123456789"`` is 0xF4.
+    """
+    c = 0
+    for b in data:
+        c = _CRC8[c ^ b]
+    return c
+
+
+def to_signed(b: int) -> int:
+    return b - 256 if b > 127 else b
+
+
+def to_byte(v: int) -> int:
+    """Two's-complement byte of a signed result/error code in [-128, 127]."""
+    if not -128 <= v <= 127:
+        raise ProtocolError(f"signed byte out of range: {v}")
+    return v & 0xFF
+
+
+# --- framing -----------------------------------------------------------------------
+
+
+def escape(payload: bytes) -> bytes:
+    out = bytearray()
+    for b in payload:
+        if b in ESCAPED_BYTES:
+            out += bytes((STUFFING_BYTE, b ^ STUFFING_KEY))
+        else:
+            out.append(b)
+    return bytes(out)
+
+
+def unescape(body: bytes) -> bytes:
+    out = bytearray()
+    it = iter(body)
+    for b in it:
+        if b == STUFFING_BYTE:
+            nxt = next(it, None)
+            if nxt is None:
+                raise ProtocolError("frame ends inside an escape sequence")
+            out.append(nxt ^ STUFFING_KEY)
+        else:
+            out.append(b)
+    return bytes(out)
+
+
+def encode_packet(number: int, command: int, data: bytes = b"") -> bytes:
+    """One complete frame. Raises ProtocolError for out-of-range fields or length."""
+    if not (isinstance(number, int) and 0 <= number <= 255):
+        raise ProtocolError(f"packet number must be an int in [0, 255] (got {number!r})")
+    if not (isinstance(command, int) and 0 <= command <= 255):
+        raise ProtocolError(f"command must be an int in [0, 255] (got {command!r})")
+    body = escape(bytes((number, command)) + bytes(data))
+    frame = (
+        bytes((START_BYTE, STUFFING_BYTE, crc8(body) ^ STUFFING_KEY, STUFFING_BYTE))
+        + bytes((len(body) ^ STUFFING_KEY,))
+        + body
+        + bytes((STOP_BYTE,))
+    )
+    if len(frame) > MAX_PACKET_BYTES:
+        raise ProtocolError(f"frame of {len(frame)} bytes exceeds {MAX_PACKET_BYTES}")
+    return frame
+
+
+def decode_frame(frame: bytes) -> Packet:
+    """Parse one frame (START..STOP inclusive). Raises ProtocolError, nothing else."""
+    if len(frame) < 8:
+        raise ProtocolError(f"frame too short ({len(frame)} bytes)")
+    if len(frame) > MAX_PACKET_BYTES:
+        raise ProtocolError(f"frame too long ({len(frame)} bytes)")
+    if frame[0] != START_BYTE or frame[-1] != STOP_BYTE:
+        raise ProtocolError("frame does not start with 0xF0 and end with 0x0F")
+    if frame[1] != STUFFING_BYTE or frame[3] != STUFFING_BYTE:
+        raise ProtocolError("checksum/length fields are not stuffed")
+    body = bytes(frame[5:-1])
+    if (frame[4] ^ STUFFING_KEY) != len(body):
+        raise ProtocolError(f"length field {frame[4] ^ STUFFING_KEY} != payload {len(body)}")
+    if (frame[2] ^ STUFFING_KEY) != crc8(body):
+        raise ProtocolError("checksum mismatch")
+    if START_BYTE in body or STOP_BYTE in body:
+        raise ProtocolError("unescaped framing byte inside the payload")
+    payload = unescape(body)
+    if len(payload) < 2:
+        raise ProtocolError("payload lacks packet number and command")
+    return Packet(payload[0], payload[1], payload[2:])
+
+
+class FrameReader:
+    """Incremental splitter of a byte stream into packets; never raises.
+
+    ``feed`` returns decoded packets; rejected frames and stray bytes are counted in
+    ``errors`` (and described in ``last_error``) and otherwise ignored: a corrupt frame
+    changes no state of the reader's user (safety.md fault matrix: "corrupt bytes, bad
+    checksum: parser rejects without crashing or changing state"). A START byte inside a
+    frame restarts the frame there, so the reader resynchronises after garbage.
+    """
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self._in_frame = False
+        self.errors = 0
+        self.last_error = ""
+
+    def _reject(self, why: str) -> None:
+        self.errors += 1
+        self.last_error = why
+
+    def feed(self, chunk: bytes) -> list[Packet]:
+        out: list[Packet] = []
+        for b in chunk:
+            if b == START_BYTE:
+                if self._in_frame and self._buf:
+                    self._reject("frame interrupted by a new start byte")
+                self._buf = bytearray((b,))
+                self._in_frame = True
+            elif not self._in_frame:
+                self._reject("byte outside a frame")
+            else:
+                self._buf.append(b)
+                if b == STOP_BYTE:
+                    self._in_frame = False
+                    try:
+                        out.append(decode_frame(bytes(self._buf)))
+                    except ProtocolError as e:
+                        self._reject(str(e))
+                    self._buf.clear()
+                elif len(self._buf) >= MAX_PACKET_BYTES:
+                    self._in_frame = False
+                    self._buf.clear()
+                    self._reject("frame longer than the protocol maximum")
+        return out
+
+
+# --- command builders ([SM2] 4.3 layouts as implemented in [PSM] rehastim2.py) ---------
+
+
+def main_time_code(interval_ms: float) -> int:
+    """Coded main stimulation interval: (t - 1 ms) / 0.5 ms, t in [8, 1025] ms."""
+    if not (MAIN_TIME_MIN_MS <= interval_ms <= MAIN_TIME_MAX_MS):
+        raise ProtocolError(
+            f"stimulation interval must be in [{MAIN_TIME_MIN_MS}, {MAIN_TIME_MAX_MS}] ms "
+            f"(got {interval_ms})"
+        )
+    return int(round((interval_ms - 1.0) * 2.0))
+
+
+def main_time_ms(code: int) -> float:
+    return code * 0.5 + 1.0
+
+
+def group_time_code(interval_ms: float) -> int:
+    """Coded inter-pulse interval of doublets/triplets: (t - 1.5 ms) * 2, t in [2, 129]."""
+    if not (GROUP_TIME_MIN_MS <= interval_ms <= GROUP_TIME_MAX_MS):
+        raise ProtocolError(
+            f"group time must be in [{GROUP_TIME_MIN_MS}, {GROUP_TIME_MAX_MS}] ms "
+            f"(got {interval_ms})"
+        )
+    return int(round((interval_ms - 1.5) * 2.0))
+
+
+def channel_mask(channels: tuple[int, ...] | list[int]) -> int:
+    """Bit (k - 1) set for each channel k in 1..8 ([PSM] ``calc_electrode_number``)."""
+    mask = 0
+    for c in channels:
+        if not (isinstance(c, int) and 1 <= c <= N_CHANNELS):
+            raise ProtocolError(f"channel must be an int in [1, {N_CHANNELS}] (got {c!r})")
+        mask |= 1 << (c - 1)
+    return mask
+
+
+def mask_channels(mask: int) -> tuple[int, ...]:
+    return tuple(k + 1 for k in range(N_CHANNELS) if mask & (1 << k))
+
+
+def init_channel_list_mode(
+    number: int,
+    *,
+    channels: tuple[int, ...],
+    interval_ms: float,
+    low_frequency_channels: tuple[int, ...] = (),
+    n_factor: int = 0,
+    group_time_ms: float = 2.0,
+) -> bytes:
+    """InitChannelListMode: [n_factor, channel mask, low-frequency mask, group time code,
+    main time MSB, main time LSB, mode 0] ([PSM] ``_packet_init_stimulation``)."""
+    if not channels:
+        raise ProtocolError("at least one channel is needed")
+    if not (isinstance(n_factor, int) and 0 <= n_factor <= N_FACTOR_MAX):
+        raise ProtocolError(f"n_factor must be an int in [0, {N_FACTOR_MAX}]")
+    mt = main_time_code(interval_ms)
+    data = bytes(
+        (
+            n_factor,
+            channel_mask(channels),
+            channel_mask(low_frequency_channels),
+            group_time_code(group_time_ms),
+            mt >> 8,
+            mt & 0xFF,
+            0,
+        )
+    )
+    return encode_packet(number, Command.INIT_CHANNEL_LIST_MODE, data)
+
+
+@dataclass(frozen=True, slots=True)
+class ChannelListInit:
+    n_factor: int
+    channels: tuple[int, ...]
+    low_frequency_channels: tuple[int, ...]
+    group_time_ms: float
+    interval_ms: float
+
+
+def parse_init_channel_list_mode(p: Packet) -> ChannelListInit:
+    if p.command != Command.INIT_CHANNEL_LIST_MODE or len(p.data) != 7:
+        raise ProtocolError("not an InitChannelListMode packet of 7 data bytes")
+    n, stim, lf, gt, msb, lsb, _mode = p.data
+    code = (msb << 8) | lsb
+    if n > N_FACTOR_MAX or stim == 0 or code > 2048:
+        raise ProtocolError("InitChannelListMode field out of range")
+    interval = main_time_ms(code)
+    if interval < MAIN_TIME_MIN_MS:
+        raise ProtocolError(f"stimulation interval {interval} ms below {MAIN_TIME_MIN_MS}")
+    return ChannelListInit(n, mask_channels(stim), mask_channels(lf), gt / 2.0 + 1.5, interval)
+
+
+def start_channel_list_mode(number: int, settings: list[ChannelSetting]) -> bytes:
+    """StartChannelListMode / update: per channel [mode, PW MSB, PW LSB, current].
+
+    Fields are checked here against the protocol's ranges only (integers, pulse width
+    0..500 us, current 0..130 mA); the driver checks the safety limits before this.
+    """
+    data = bytearray()
+    for s in settings:
+        if not (isinstance(s.current_ma, int) and 0 <= s.current_ma <= CURRENT_MAX_MA):
+            raise ProtocolError(
+                f"current must be an int in [0, {CURRENT_MAX_MA}] mA (got {s.current_ma!r})"
+            )
+        pw = s.pulse_width_us
+        if not (isinstance(pw, int) and 0 <= pw <= PULSE_WIDTH_MAX_US):
+            raise ProtocolError(
+                f"pulse width must be an int in [0, {PULSE_WIDTH_MAX_US}] us (got {pw!r})"
+            )
+        if s.mode not in (0, 1, 2):
+            raise ProtocolError(f"pulse mode must be 0, 1 or 2 (got {s.mode!r})")
+        data += bytes((int(s.mode), pw >> 8, pw & 0xFF, s.current_ma))
+    return encode_packet(number, Command.START_CHANNEL_LIST_MODE, bytes(data))
+
+
+def parse_start_channel_list_mode(p: Packet) -> list[ChannelSetting]:
+    """Raw per-channel settings as received (values not range-checked: the emulator
+    records what arrived and rejects out-of-range values itself)."""
+    if p.command != Command.START_CHANNEL_LIST_MODE or len(p.data) % 4 or not p.data:
+        raise ProtocolError("StartChannelListMode data must be 4 bytes per channel")
+    out = []
+    for k in range(0, len(p.data), 4):
+        mode, msb, lsb, cur = p.data[k : k + 4]
+        out.append(ChannelSetting(current_ma=cur, pulse_width_us=(msb << 8) | lsb, mode=mode))
+    return out
+
+
+def simple(number: int, command: Command) -> bytes:
+    """Commands without data: Watchdog, GetStimulationMode, StopChannelListMode."""
+    return encode_packet(number, command)
+
+
+def ack(number: int, command: Command, result: int, *extra: int) -> bytes:
+    """An acknowledgement (device side) with a signed result and optional bytes."""
+    return encode_packet(number, command, bytes((to_byte(result), *extra)))
+
+
+def init(number: int) -> bytes:
+    return encode_packet(number, Command.INIT, bytes((PROTOCOL_VERSION,)))
+
+
+def init_ack(number: int, result: int = Result.OK) -> bytes:
+    return encode_packet(number, Command.INIT_ACK, bytes((to_byte(result),)))
+
+
+def stimulation_error(number: int, code: int) -> bytes:
+    return encode_packet(number, Command.STIMULATION_ERROR, bytes((to_byte(code),)))
+
+
+def describe(p: Packet) -> str:
+    try:
+        name = Command(p.command).name
+    except ValueError:
+        name = f"command {p.command}"
+    return f"#{p.number} {name} {p.data.hex()}"

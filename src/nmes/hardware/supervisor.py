@@ -1,0 +1,442 @@
+"""The safety supervisor: the only path from a controller's command to a stimulator.
+
+A small state machine (safety.md, "Requirements" R1-R12)::
+
+    IDLE --arm--> ARMED --start--> RUNNING --stop--> STOPPED --arm--> ARMED
+      any of ARMED / RUNNING --fault--> FAULT (latched) --rearm--> ARMED
+      any state --stop--> STOPPED (FAULT stays FAULT: a fault is never cleared by stop)
+
+What it enforces:
+
+- R1 every current sent is finite, an int on the 2 mA grid, in [0, min(130 mA, subject
+  maximum, configured cap)]; pulse width and rate were checked at load (config.py).
+- R3 a non-finite controller output or sensor sample is a fault / a reject; nothing
+  non-finite reaches ``Stimulator.set_intensity``.
+- R4 slew limit per stimulation update and a ramp from 0 after every (re-)arm.
+- R5 heartbeat watchdog: ``heartbeat`` must be called by the control loop; a daemon
+  thread latches a fault after ``heartbeat_timeout_s`` without one and sends Stop. If
+  the device does not confirm Stop within the driver's bounded wait, the link is closed
+  so that no traffic feeds the device watchdog (which then ends stimulation).
+- R8 sensor validation (finite, range of motion, jumps, velocity, stale, stuck).
+- R9 aborts: angle limits, tracking error too large for too long, output saturated for
+  too long (fatigue/overstimulation), session length, cumulative charge. There is no
+  torque sensor on the encoder-only leg-extension set-up of the dissertation (ch. 3.3.2.1);
+  a torque limit needs one and is not implemented here.
+- R10 faults latch; only an explicit ``rearm`` leaves FAULT, and it starts from 0 mA.
+- R11 ``stop`` on every exit path is the caller's ``finally``; in IDLE/ARMED/STOPPED/
+  FAULT no command is ever sent; ``emergency_stop`` sends Stop at once (zero current
+  from the next period on).
+- R12 every state change and fault goes to the trial log (if one is given).
+
+This module imports nothing from nmes.experiments, nmes.sim or nmes.report: it must be
+reviewable on its own.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from .config import HardwareConfig
+from .interfaces import AngleSample, DeviceError, Stimulator
+
+DEG = math.pi / 180.0
+
+
+class State(enum.Enum):
+    IDLE = "idle"
+    ARMED = "armed"
+    RUNNING = "running"
+    FAULT = "fault"
+    STOPPED = "stopped"
+
+
+@dataclass(frozen=True, slots=True)
+class Fault:
+    kind: str  # e.g. "heartbeat", "sensor-stale", "controller-nonfinite", "device-electrode"
+    t: float  # monotonic time it was detected
+    message: str
+
+
+class SupervisorError(RuntimeError):
+    """An operation not allowed in the current state (e.g. arm while in FAULT)."""
+
+
+class Supervisor:
+    """Safety supervisor between one controller and one stimulator (R1-R12).
+
+    Args:
+        stimulator: the device (driver or test double).
+        cfg: validated configuration (limits, calibration, stimulation settings).
+        clock: monotonic clock (seconds); injectable for tests.
+        log: optional callable ``log(kind, t, **fields)`` for state changes and faults.
+        watchdog_thread: run the heartbeat watchdog in a daemon thread (R5). Tests of the
+            state machine pass False and call ``check_heartbeat`` themselves.
+    """
+
+    def __init__(
+        self,
+        stimulator: Stimulator,
+        cfg: HardwareConfig,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        log: Callable[..., None] | None = None,
+        watchdog_thread: bool = True,
+    ) -> None:
+        self._stim = stimulator
+        self.cfg = cfg
+        self._cal = cfg.calibration_map()
+        self._clock = clock
+        self._log = log
+        self._lock = threading.RLock()
+        self.state = State.IDLE
+        self.fault: Fault | None = None
+        self.faults: list[Fault] = []
+        self.limit_ma = cfg.current_limit_ma
+        self._slew = float(cfg.limits.slew_ma_per_pulse)
+        self._n = len(cfg.stimulation.channels)
+        self._pw_s = cfg.stimulation.pulse_width_us * 1e-6
+        self._rate = cfg.pulse_rate_hz
+        self._reset_run_state()
+        self._wd_stop = threading.Event()
+        self._wd: threading.Thread | None = None
+        self._use_wd = watchdog_thread
+        self.stop_confirmed: bool | None = None
+
+    # -- state bookkeeping ---------------------------------------------------------
+
+    def _reset_run_state(self) -> None:
+        self.last_ma = 0  # what was last sent (R4: ramp from here)
+        self._t_last_hb: float | None = None
+        self._t_start: float | None = None
+        self._t_last_cmd: float | None = None
+        self.charge_mc = 0.0
+        self._rejects = 0
+        self._last_valid: AngleSample | None = None
+        self._t_last_fresh: float | None = None
+        self._stuck_since: float | None = None
+        self._err_since: float | None = None
+        self._sat_since: float | None = None
+
+    def _set_state(self, new: State, t: float, why: str = "") -> None:
+        old = self.state
+        self.state = new
+        if self._log is not None and old is not new:
+            self._log("state", t, old=old.value, new=new.value, why=why)
+
+    # -- transitions ---------------------------------------------------------------
+
+    def arm(self, t: float | None = None) -> None:
+        """IDLE/STOPPED -> ARMED: configure the device; current stays 0 (R11)."""
+        with self._lock:
+            t = self._clock() if t is None else t
+            if self.state is State.FAULT:
+                raise SupervisorError("a latched fault needs an explicit rearm() (R10)")
+            if self.state not in (State.IDLE, State.STOPPED):
+                raise SupervisorError(f"cannot arm from {self.state.value}")
+            self._arm(t, "arm")
+
+    def rearm(self, t: float | None = None) -> None:
+        """FAULT -> ARMED, explicitly; clears the latch, ramps again from 0 (R10)."""
+        with self._lock:
+            t = self._clock() if t is None else t
+            if self.state is not State.FAULT:
+                raise SupervisorError(f"rearm only leaves FAULT (state is {self.state.value})")
+            self.fault = None
+            self._arm(t, "rearm")
+
+    def _arm(self, t: float, why: str) -> None:
+        self._reset_run_state()
+        try:
+            self._stim.arm()
+        except (DeviceError, OSError, ValueError) as e:
+            self._latch(t, "device-arm", f"arming failed: {e}")
+            return
+        self._t_last_hb = t
+        self._set_state(State.ARMED, t, why)
+        self._start_watchdog()
+
+    def start(self, t: float | None = None) -> None:
+        """ARMED -> RUNNING. The first update sends 0 mA; the slew limit ramps up (R4)."""
+        with self._lock:
+            t = self._clock() if t is None else t
+            if self.state is not State.ARMED:
+                raise SupervisorError(f"cannot start from {self.state.value}")
+            self._t_start = t
+            self._t_last_cmd = t
+            self._t_last_hb = t
+            self._set_state(State.RUNNING, t, "start")
+            self._send(t, 0)
+
+    def stop(self, t: float | None = None, why: str = "stop") -> bool:
+        """Stop stimulation on any exit path (R11). Returns True if the device confirmed.
+
+        Safe to call in every state and more than once. A latched fault stays latched.
+        """
+        with self._lock:
+            t = self._clock() if t is None else t
+            self._stop_watchdog()
+            confirmed = self._stop_device()
+            if self.state is not State.FAULT:
+                self._set_state(State.STOPPED, t, why)
+            return confirmed
+
+    def emergency_stop(self, t: float | None = None) -> None:
+        """Software emergency stop: fault and Stop now; zero from the next period (R11).
+
+        This does not replace the device's hardware emergency switch.
+        """
+        self.fail("estop", "software emergency stop", t)
+
+    def fail(self, kind: str, message: str, t: float | None = None) -> None:
+        """Latch a fault and stop stimulating (R5, R10). Idempotent."""
+        with self._lock:
+            t = self._clock() if t is None else t
+            self._latch(t, kind, message)
+
+    def _latch(self, t: float, kind: str, message: str) -> None:
+        f = Fault(kind, t, message)
+        self.faults.append(f)
+        if self.state is State.FAULT:
+            return  # first fault wins; later ones are recorded only
+        self.fault = f
+        self._set_state(State.FAULT, t, kind)
+        if self._log is not None:
+            self._log("fault", t, fault=kind, message=message)
+        self._stop_device()
+
+    def _stop_device(self) -> bool:
+        self.last_ma = 0
+        try:
+            confirmed = bool(self._stim.stop())
+        except Exception:  # noqa: BLE001 - any failure to stop means: go silent
+            confirmed = False
+        if not confirmed:
+            # R5: if Stop cannot be confirmed, stop all traffic so the device watchdog
+            # (1200 ms) ends stimulation.
+            try:
+                self._stim.close()
+            except Exception:  # noqa: BLE001
+                pass
+        self.stop_confirmed = confirmed
+        return confirmed
+
+    # -- heartbeat (R5) ------------------------------------------------------------
+
+    def heartbeat(self, t: float | None = None) -> None:
+        """Called once per control tick by the loop; the only feeder of keep-alive."""
+        with self._lock:
+            t = self._clock() if t is None else t
+            if self.state in (State.ARMED, State.RUNNING):
+                self.check_heartbeat(t)
+                if self.state is State.FAULT:
+                    return
+                self._t_last_hb = t
+                try:
+                    self._stim.keep_alive()
+                except (DeviceError, OSError) as e:
+                    self._latch(t, "device-link", f"keep-alive failed: {e}")
+
+    def check_heartbeat(self, t: float | None = None) -> None:
+        with self._lock:
+            t = self._clock() if t is None else t
+            if self.state not in (State.ARMED, State.RUNNING) or self._t_last_hb is None:
+                return
+            gap = t - self._t_last_hb
+            if gap > self.cfg.limits.heartbeat_timeout_s:
+                self._latch(t, "heartbeat", f"control loop silent for {gap * 1e3:.0f} ms")
+
+    def _start_watchdog(self) -> None:
+        if not self._use_wd or (self._wd is not None and self._wd.is_alive()):
+            return
+        self._wd_stop.clear()
+        # Daemon thread: it never keeps the process alive (pysciencemode hazard 2), and it
+        # never feeds the device's keep-alive (hazard 1); it can only stop.
+        self._wd = threading.Thread(target=self._watchdog_loop, name="nmes-heartbeat", daemon=True)
+        self._wd.start()
+
+    def _stop_watchdog(self) -> None:
+        self._wd_stop.set()
+        if self._wd is not None and self._wd is not threading.current_thread():
+            self._wd.join(timeout=0.1)
+        self._wd = None
+
+    def _watchdog_loop(self) -> None:
+        period = min(0.005, self.cfg.limits.heartbeat_timeout_s / 5.0)
+        while not self._wd_stop.wait(period):
+            self.check_heartbeat()
+            if self.state not in (State.ARMED, State.RUNNING):
+                return
+
+    # -- device status -------------------------------------------------------------
+
+    def poll_device(self, t: float | None = None) -> None:
+        """Read device replies; any device or link error latches a fault (R10)."""
+        with self._lock:
+            t = self._clock() if t is None else t
+            if self.state in (State.IDLE, State.FAULT):
+                return
+            try:
+                self._stim.poll()
+            except DeviceError as e:
+                self._latch(t, f"device-{e.kind}", str(e))
+            except OSError as e:
+                self._latch(t, "device-link", f"serial link lost: {e}")
+
+    # -- sensor validation (R8, R9 angle limit) -----------------------------------------
+
+    def check_sample(self, s: AngleSample, t: float | None = None) -> AngleSample | None:
+        """Return the sample if valid, else None (the loop then holds the last valid one).
+
+        Rejects: non-finite, outside the sensor's range of motion, a jump larger than
+        ``max_jump_deg`` from the last valid sample, velocity above the plausible maximum.
+        Faults: ``max_rejects`` consecutive rejects, no fresh sample for ``stale_s``,
+        an unchanged angle for ``stuck_s`` while stimulating above threshold, and a valid
+        angle outside the trial's angle limits (R9, within the same tick).
+        """
+        with self._lock:
+            t = self._clock() if t is None else t
+            lim = self.cfg.limits
+            active = self.state in (State.ARMED, State.RUNNING)
+            why = _reject_reason(s, self._last_valid, lim)
+            fresh = why == "" and (t - s.t) <= lim.stale_s
+            if fresh:
+                self._t_last_fresh = t
+            elif why == "" and (t - s.t) > lim.stale_s:
+                why = "stale"
+            if why:
+                self._rejects += 1
+                if self._log is not None:
+                    self._log("reject", t, why=why)
+                if active and self._rejects >= lim.max_rejects and why != "stale":
+                    self._latch(t, "sensor-rejects", f"{self._rejects} samples rejected ({why})")
+                if active and self._t_last_fresh is not None:
+                    if t - self._t_last_fresh > lim.stale_s:
+                        age = (t - self._t_last_fresh) * 1e3
+                        self._latch(t, "sensor-stale", f"no fresh valid sample for {age:.0f} ms")
+                elif active:
+                    self._t_last_fresh = t  # first tick: start the stale clock now
+                return None
+            self._rejects = 0
+            # stuck: exactly the same reading while current above threshold flows
+            prev = self._last_valid
+            if (
+                prev is not None
+                and s.q == prev.q
+                and self.state is State.RUNNING
+                and self.last_ma >= self._cal.threshold_ma
+            ):
+                if self._stuck_since is None:
+                    self._stuck_since = t
+                elif t - self._stuck_since > lim.stuck_s:
+                    self._latch(t, "sensor-stuck", f"angle unchanged for {lim.stuck_s} s")
+            elif prev is None or s.q != prev.q:
+                self._stuck_since = None
+            self._last_valid = s
+            if active and not (lim.angle_min_deg * DEG <= s.q <= lim.angle_max_deg * DEG):
+                self._latch(
+                    t,
+                    "angle-limit",
+                    f"knee angle {s.q / DEG:.1f} deg outside "
+                    f"[{lim.angle_min_deg}, {lim.angle_max_deg}] deg",
+                )
+            return s
+
+    # -- commands (R1, R3, R4, R9) --------------------------------------------------------
+
+    def command(self, t: float, volts: float, q_des: float = 0.0, q: float = 0.0) -> int:
+        """Map the controller's volts to the current actually sent (mA); 0 unless RUNNING.
+
+        Called once per stimulation period (the loop decimates to the pulse rate).
+        """
+        with self._lock:
+            if self.state is not State.RUNNING:
+                return 0
+            lim = self.cfg.limits
+            try:
+                v = float(volts)
+            except (TypeError, ValueError):
+                v = math.nan
+            if not math.isfinite(v):
+                self._latch(t, "controller-nonfinite", f"controller returned {volts!r}")
+                return 0
+            # R9: session length and cumulative charge (from what was actually sent)
+            dt = max(0.0, t - (self._t_last_cmd if self._t_last_cmd is not None else t))
+            self.charge_mc += self.last_ma * self._pw_s * self._rate * dt * self._n
+            self._t_last_cmd = t
+            if self._t_start is not None and t - self._t_start > lim.session_max_s:
+                self._latch(t, "session-length", f"session longer than {lim.session_max_s} s")
+                return 0
+            if self.charge_mc > lim.charge_max_mc:
+                self._latch(
+                    t, "charge-limit", f"cumulative charge {self.charge_mc:.1f} mC above limit"
+                )
+                return 0
+            # R9: tracking error too large for too long (also catches a wrong sensor sign
+            # or scale)
+            err = abs(q_des - q)
+            if math.isfinite(err) and err > lim.tracking_error_max_deg * DEG:
+                self._err_since = t if self._err_since is None else self._err_since
+                if t - self._err_since > lim.tracking_error_time_s:
+                    self._latch(
+                        t,
+                        "tracking-error",
+                        f"tracking error above {lim.tracking_error_max_deg} deg for "
+                        f"{lim.tracking_error_time_s} s",
+                    )
+                    return 0
+            else:
+                self._err_since = None
+            # R1: clamp and quantise; R4: slew from the last value sent
+            target = self._cal.to_ma(v, self.limit_ma)
+            step = self._slew
+            ma = int(min(max(target, self.last_ma - step), self.last_ma + step))
+            ma -= ma % 2  # the slew step need not be even; the device grid is
+            ma = max(0, min(ma, self.limit_ma))
+            # R9: saturated for too long (the signature of fatigue/overstimulation)
+            if target >= self.limit_ma:
+                self._sat_since = t if self._sat_since is None else self._sat_since
+                if t - self._sat_since > lim.saturation_time_s:
+                    self._latch(
+                        t, "saturation", f"output at the cap for {lim.saturation_time_s} s"
+                    )
+                    return 0
+            else:
+                self._sat_since = None
+            return self._send(t, ma)
+
+    def _send(self, t: float, ma: int) -> int:
+        # Last line of defence (R1, R3): never hand anything else to a driver.
+        if not (isinstance(ma, int) and 0 <= ma <= self.limit_ma and ma % 2 == 0):
+            self._latch(t, "internal", f"refused to send {ma!r} mA")
+            return 0
+        try:
+            self._stim.set_intensity((ma,) * self._n)
+        except DeviceError as e:
+            self._latch(t, f"device-{e.kind}", str(e))
+            return 0
+        except (OSError, ValueError) as e:
+            self._latch(t, "device-link", f"sending the update failed: {e}")
+            return 0
+        self.last_ma = ma
+        return ma
+
+
+def _reject_reason(s: AngleSample, last: AngleSample | None, lim) -> str:
+    if not (math.isfinite(s.q) and math.isfinite(s.dq) and math.isfinite(s.t)):
+        return "non-finite"
+    if not (lim.sensor_min_deg * DEG <= s.q <= lim.sensor_max_deg * DEG):
+        return "out of range"
+    if abs(s.dq) > lim.max_velocity_deg_s * DEG:
+        return "implausible velocity"
+    if last is not None:
+        if abs(s.q - last.q) > lim.max_jump_deg * DEG:
+            return "jump"
+        dt = s.t - last.t
+        if dt > 0 and abs(s.q - last.q) / dt > lim.max_velocity_deg_s * DEG:
+            return "implausible velocity"
+    return ""

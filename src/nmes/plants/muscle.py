@@ -1,0 +1,126 @@
+"""Quadriceps muscle: force-length, force-velocity, recruitment, calcium and fatigue.
+
+Equations (4-2)...(4-7) of the dissertation. Chapter 2 lumps the same relations into
+the unknown function eta(q, q') of F = eta V (2-7); here eta is built from them
+(:func:`static_force`), and chapter 4 adds the activation state x and the fatigue
+state phi (:func:`activation_rate`, :func:`fatigue_rate`).
+
+Angles: ``q`` is the shank angle from the vertical (rad, extension positive, Fig. 2-2);
+the muscle-geometry relations below were published in the knee flexion angle
+``qk = pi/2 - q`` (0 at full extension), and are converted here.
+
+All functions are pure and broadcast over a leading batch axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+HALF_PI = 0.5 * np.pi
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MuscleParams:
+    """Quadriceps (vasti) parameters. Status in brackets (see docs/parameters.md)."""
+
+    F_max: float | np.ndarray = 5200.0  # N, max isometric force F_m of (4-2) [code]
+    l_opt: float | np.ndarray = 0.086  # m, optimal fibre length [code]
+    l_0: float | np.ndarray = 0.04  # m, fibre length at full extension, l = l_0 + l_k qk [code]
+    l_k: float | np.ndarray = 0.034  # m/rad, fibre length slope in flexion angle [code]
+    b: float | np.ndarray = 0.45  # 1, force-length width b of (4-3) [code]
+    c1: float | np.ndarray = 0.54  # force-velocity (4-4) coefficients [code]
+    c2: float | np.ndarray = 5.69
+    c3: float | np.ndarray = 0.51
+    c4: float | np.ndarray = 0.745
+    v_max: float | np.ndarray = 0.48  # m/s, max contraction velocity normalising v [code]
+    eta2_min: float | np.ndarray = 0.05  # 1, lower bound eps_eta of (4-4)'s assumption [guess]
+    arm_0: float | np.ndarray = 0.025  # m, moment arm at full extension [code]
+    arm_1: float | np.ndarray = 0.07  # m/rad, zeta = arm_0 + arm_1 qk exp(-2 qk^2) [code]
+    pennation_0: float | np.ndarray = 0.2  # rad, pennation at optimal length a0 [guess]
+    V_min: float | np.ndarray = 15.0  # V, recruitment threshold of (4-6) [seed range 10-20 V]
+    # V, recruitment saturation of (4-6). Calibrated [guess] so that the default subject
+    # holds its range with RMS 25-40 V and maxima near 50 V, as in Tables 3-4 and 3-5.
+    V_max: float | np.ndarray = 200.0
+    # Calcium dynamics (4-5): natural frequency w. [code T_ca = 0.04 s + derived]
+    w: float | np.ndarray = 25.0  # rad/s
+    # Fatigue (4-7) [code: library defaults for the Riener form, not fitted values]
+    phi_min: float | np.ndarray = 0.2  # 1
+    T_f: float | np.ndarray = 30.0  # s
+    T_r: float | np.ndarray = 50.0  # s
+
+
+def flexion_angle(q):
+    """Knee flexion angle qk = pi/2 - q (rad) from the shank angle of Fig. 2-2."""
+    return HALF_PI - q
+
+
+def fibre_length(p: MuscleParams, q):
+    """Fibre length l(q) = l_0 + l_k qk (m), a linear fit in the flexion angle."""
+    return p.l_0 + p.l_k * flexion_angle(q)
+
+
+def force_length(p: MuscleParams, q):
+    """Force-length relation eta1(q) = exp(-((l/l_opt - 1)/b)^2), (4-3)."""
+    lbar = fibre_length(p, q) / p.l_opt
+    return np.exp(-(((lbar - 1.0) / p.b) ** 2))
+
+
+def force_velocity(p: MuscleParams, q, dq):
+    """Force-velocity relation eta2 = c1 atan(c2 v + c3) + c4, (4-4), bounded below.
+
+    v is the fibre *lengthening* velocity normalised by v_max: extension (q' > 0)
+    shortens the quadriceps, so v = -l_k q' / v_max. With the published coefficients
+    eta2(0) = 1.0, eta2 -> 0 at v = -1 (maximal shortening) and grows for lengthening,
+    which is the physically sound reading of (4-4) (the text calls v non-negative).
+    The assumption after (4-4) bounds eta2 below by eps_eta (``eta2_min``).
+    """
+    v = -p.l_k * dq / p.v_max
+    return np.maximum(p.c1 * np.arctan(p.c2 * v + p.c3) + p.c4, p.eta2_min)
+
+
+def moment_arm(p: MuscleParams, q):
+    """Positive moment arm zeta(q) of the quadriceps at the knee (m), used in (2-5)."""
+    qk = flexion_angle(q)
+    return p.arm_0 + p.arm_1 * qk * np.exp(-2.0 * qk * qk)
+
+
+def cos_pennation(p: MuscleParams, q):
+    """cos a(q) of (2-6)/(4-1), constant-thickness model sin a = l_opt sin a0 / l."""
+    s = p.l_opt * np.sin(p.pennation_0) / fibre_length(p, q)
+    return np.sqrt(1.0 - np.minimum(s * s, 0.99))
+
+
+def recruitment(p: MuscleParams, V):
+    """Piecewise-linear recruitment curve sat[V] of (4-6), in [0, 1]."""
+    return np.clip((V - p.V_min) / (p.V_max - p.V_min), 0.0, 1.0)
+
+
+def torque_per_unit_activation(p: MuscleParams, q, dq):
+    """Knee torque at full activation: zeta(q) F_m eta1 eta2 cos a (N m).
+
+    With activation a in [0, 1] the knee torque is tau = this * a, i.e. (2-5), (2-6)
+    and (4-2) combined; Omega of (2-8) is this times d sat/dV.
+    """
+    return (
+        moment_arm(p, q)
+        * p.F_max
+        * force_length(p, q)
+        * force_velocity(p, q, dq)
+        * cos_pennation(p, q)
+    )
+
+
+def activation_rate(p: MuscleParams, x, V):
+    """Calcium dynamics (4-5): 2 x' = -w x + w sat[V], so x stays in [0, 1]."""
+    return 0.5 * p.w * (recruitment(p, V) - x)
+
+
+def fatigue_rate(p: MuscleParams, phi, x):
+    """Fatigue dynamics (4-7): phi' = (phi_min - phi) x / T_f + (1 - phi)(1 - x) / T_r.
+
+    For x in [0, 1] the right-hand side points inward at phi = phi_min and phi = 1, so
+    phi stays in [phi_min, 1].
+    """
+    return (p.phi_min - phi) * x / p.T_f + (1.0 - phi) * (1.0 - x) / p.T_r
