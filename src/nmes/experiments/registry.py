@@ -381,7 +381,8 @@ def build(scenario: Scenario, *, batch: int = 1, seed: int = 0, plant=None) -> B
             return _COMPONENTS[section][cfg.kind][1](cfg, ctx)
         except ValueError as exc:
             msg = str(exc)
-            raise ConfigError("", msg if ":" in msg.split(" ")[0] else f"{section}: {msg}") from None
+            named = ":" in msg.split(" ")[0]
+            raise ConfigError("", msg if named else f"{section}: {msg}") from None
 
     plant = make("plant", ctx) if plant is None else plant
     ctx = BuildContext(**{**_asdict(ctx), "plant": plant})

@@ -196,9 +196,11 @@ def simulate(
         ua, wk = u_applied, dist(t)
         x_next = advance(t, x, ua, wk, h, nsub) if advance is not None else None
         if x_next is None:
+            def f(s, xs, ua=ua, wk=wk):
+                return plant.derivative(s, xs, ua, wk, _xdel(s, xs))
+
             for j in range(nsub):
-                x = rk4_step(lambda s, xs: plant.derivative(s, xs, ua, wk, _xdel(s, xs)),
-                             t + j * h, x, h)
+                x = rk4_step(f, t + j * h, x, h)
                 if hist is not None:
                     hist.append(x)
         else:
