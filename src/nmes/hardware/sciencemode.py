@@ -35,6 +35,7 @@ escape prefix, a bug we do not copy).
 
 from __future__ import annotations
 
+import collections
 import enum
 from dataclasses import dataclass
 
@@ -261,8 +262,6 @@ def decode_frame(frame: bytes) -> Packet:
         raise ProtocolError(f"length field {frame[4] ^ STUFFING_KEY} != payload {len(body)}")
     if (frame[2] ^ STUFFING_KEY) != crc8(body):
         raise ProtocolError("checksum mismatch")
-    if START_BYTE in body or STOP_BYTE in body:
-        raise ProtocolError("unescaped framing byte inside the payload")
     payload = unescape(body)
     if len(payload) < 2:
         raise ProtocolError("payload lacks packet number and command")
@@ -282,6 +281,7 @@ class FrameReader:
     def __init__(self) -> None:
         self._buf = bytearray()
         self._in_frame = False
+        self._escaped = False
         self.errors = 0
         self.last_error = ""
 
@@ -291,28 +291,58 @@ class FrameReader:
 
     def feed(self, chunk: bytes) -> list[Packet]:
         out: list[Packet] = []
-        for b in chunk:
-            if b == START_BYTE:
-                if self._in_frame and self._buf:
-                    self._reject("frame interrupted by a new start byte")
+        todo = collections.deque(chunk)
+        while todo:
+            b = todo.popleft()
+            n = len(self._buf)
+            if not self._in_frame:
+                if b == START_BYTE:
+                    self._buf = bytearray((b,))
+                    self._in_frame = True
+                    self._escaped = False
+                else:
+                    self._reject("byte outside a frame")
+                continue
+            if n in (2, 4):
+                # Stuffed checksum and length are data whatever their value (they may
+                # well equal 0x0F or 0xF0).
+                self._buf.append(b)
+            elif n in (1, 3):
+                self._buf.append(b)
+                if b != STUFFING_BYTE:
+                    self._resync(todo, "checksum/length fields are not stuffed")
+            elif b == START_BYTE:
+                # Never legal inside a payload (escapes XOR it): a new frame starts here.
+                self._reject("frame interrupted by a new start byte")
                 self._buf = bytearray((b,))
-                self._in_frame = True
-            elif not self._in_frame:
-                self._reject("byte outside a frame")
+                self._escaped = False
+            elif self._escaped:
+                self._escaped = False
+                self._buf.append(b)
             else:
                 self._buf.append(b)
-                if b == STOP_BYTE:
-                    self._in_frame = False
+                if b == STUFFING_BYTE:
+                    self._escaped = True
+                elif b == STOP_BYTE:
                     try:
                         out.append(decode_frame(bytes(self._buf)))
+                        self._in_frame = False
+                        self._buf.clear()
                     except ProtocolError as e:
-                        self._reject(str(e))
-                    self._buf.clear()
-                elif len(self._buf) >= MAX_PACKET_BYTES:
-                    self._in_frame = False
-                    self._buf.clear()
-                    self._reject("frame longer than the protocol maximum")
+                        self._resync(todo, str(e))
+            if self._in_frame and len(self._buf) >= MAX_PACKET_BYTES:
+                self._resync(todo, "frame longer than the protocol maximum")
         return out
+
+    def _resync(self, todo: collections.deque, why: str) -> None:
+        # Reject this frame and rescan what followed its start byte: a truncated frame
+        # followed by a good one must not cost the good one.
+        self._reject(why)
+        rest = self._buf[1:]
+        self._buf = bytearray()
+        self._in_frame = False
+        self._escaped = False
+        todo.extendleft(reversed(rest))
 
 
 # --- command builders ([SM2] 4.3 layouts as implemented in [PSM] rehastim2.py) ---------
