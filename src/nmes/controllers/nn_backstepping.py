@@ -140,9 +140,6 @@ class NNBackstepping:
         rate_U = nn.projection(state.U, self.gamma2 * yv[:, :, None] * sWr[:, None, :], self.U_B)
         x_d = (S_hat + self.ks * r) / ph
         e_x = xh - x_d
-        # V enters x^' only through sat[V]; x^' is needed in y' and is evaluated with
-        # the command being formed, i.e. x^' = w^/2 (sat[V] - x^). Since (4-41) makes
-        # sat[V] = x^ + (2/w^)(x_d' + ...), the fixed point is solved below.
         dph = fatigue_rate(ph, xh, self.phi_min, self.T_f_hat, self.T_r_hat)
         return dict(
             e=e,
@@ -186,14 +183,16 @@ class NNBackstepping:
         xh, ph = state.x_hat, state.phi_hat
         hw = 0.5 * self.w_hat
         # (4-41) in the linear region of sat: sat[V] = x^ + (x_d' + phi^ r - k e_x) / (w^/2),
-        # hence x^' = x_d' + phi^ r - k e_x, i.e. (4-42) e_x' = phi^ r - k e_x. The x^'
-        # inside x_d' (through y) is solved by fixed-point iteration (the coupling is
-        # through U^ only and small; three passes converge to machine precision in
-        # practice).
-        dxh = np.zeros_like(xh)
-        for _ in range(3):
-            dxd = self._xd_dot(state, s, y, ref, dxh)
-            dxh = dxd + ph * s["r"] - self.k * s["e_x"]
+        # hence x^' = x_d' + phi^ r - k e_x, i.e. (4-42) e_x' = phi^ r - k e_x. x_d' itself
+        # depends on x^' (the last NN input), affinely: x_d' = a + (g / phi^) x^' with
+        # g = W^T sigma' U^T[row of x^]. The pair is solved exactly:
+        # x^' = (a + phi^ r - k e_x) / (1 - g / phi^).
+        a = self._xd_dot(state, s, y, ref, np.zeros_like(xh))
+        g = np.einsum("bij,bik,bk->bj", state.W, s["dsig"], state.U[:, N_IN, :])
+        den = 1.0 - g / ph
+        den = np.where(np.abs(den) < 1e-3, np.where(den < 0, -1e-3, 1e-3), den)
+        dxh = (a + ph * s["r"] - self.k * s["e_x"]) / den
+        dxd = a + (g / ph) * dxh
         V = (self.V_max - self.V_min) * (dxd + hw * xh + ph * s["r"] - self.k * s["e_x"]) / hw
         V = V + self.V_min
         sat = recruitment(V, self.V_min, self.V_max)

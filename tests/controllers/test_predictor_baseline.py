@@ -1,0 +1,112 @@
+"""Predictor PID (5-8), PD + compensator (5-37), (5-42) and the baselines: hand-worked steps."""
+
+import numpy as np
+import pytest
+
+from nmes.controllers.base import Measurement, check_controller
+from nmes.controllers.baseline import PD, PID, pd_like_compensated, pid_like_compensated
+from nmes.controllers.predictor import PDCompensated, PIDCompensated
+
+
+def _y(q, dq):
+    q = np.array([[q]], float)
+    return Measurement(q, np.array([[dq]], float), np.full_like(q, np.nan))
+
+
+def _ref(qd, dqd):
+    r = np.zeros((5, 1))
+    r[0, 0], r[1, 0] = qd, dqd
+    return r
+
+
+def test_pd_compensated_hand_sequence():
+    # 1 channel, dt = 0.1, assumed delay 0.2 s -> d = 2 samples; B = 0.5, k_b = 2, alpha = 3.
+    c = PDCompensated(k_b=2.0, alpha=3.0, B=0.5, delay_s=0.2, dt=0.1, n_out=1)
+    assert c.delay_samples == 2
+    s = c.init(1, 0.0, _y(0, 0), _ref(0, 0))
+    seq = [
+        (0.0, 0.0, 0.1, 0.0),
+        (0.01, 0.2, 0.1, 0.0),
+        (0.03, 0.1, 0.12, 0.1),
+        (0.05, 0.0, 0.1, 0.0),
+    ]
+    past = [0.0, 0.0]  # u_{k-1}, u_{k-2}
+    for q, dq, qd, dqd in seq:
+        e1, de1 = qd - q, dqd - dq
+        integral = 0.1 * (past[0] + past[1])
+        u_hand = 2.0 * (de1 + 3.0 * e1 - 0.5 * integral)
+        u, s = c.step(s, 0.0, 0.1, _y(q, dq), _ref(qd, dqd))
+        assert u[0, 0] == pytest.approx(u_hand, abs=1e-12)
+        past = [u_hand, past[0]]
+
+
+def test_pid_compensated_hand_sequence():
+    # known "inertia" M = 2 (M^-1 = 0.5), d = 1 sample, k_a = 4, alpha1 = 1, alpha2 = 2.
+    c = PIDCompensated(
+        k_a=4.0,
+        alpha1=1.0,
+        alpha2=2.0,
+        delay_s=0.1,
+        dt=0.1,
+        n_out=1,
+        inverse_inertia=lambda q: np.full((q.shape[0], 1, 1), 0.5),
+    )
+    y0, r0 = _y(0.0, 0.0), _ref(0.1, 0.0)
+    s = c.init(1, 0.0, y0, r0)
+    e2_0 = 0.0 + 1.0 * 0.1
+    seq = [(0.0, 0.0, 0.1, 0.0), (0.02, 0.1, 0.11, 0.05), (0.05, 0.2, 0.12, 0.0)]
+    integral, u_prev, u_prev2 = 0.0, 0.0, 0.0  # u_{k-1}, u_{k-1-d}
+    for q, dq, qd, dqd in seq:
+        e2 = (dqd - dq) + 1.0 * (qd - q)
+        integral += 0.1 * (2.0 * e2 + 0.5 * (u_prev2 - u_prev))
+        u_hand = 4.0 * (e2 + integral) - 4.0 * e2_0
+        u, s = c.step(s, 0.0, 0.1, _y(q, dq), _ref(qd, dqd))
+        assert u[0, 0] == pytest.approx(u_hand, abs=1e-12)
+        u_prev2, u_prev = u_prev, u_hand
+
+
+def test_zero_assumed_delay_reduces_pd_comp_to_the_baseline():
+    rng = np.random.default_rng(0)
+    pdc = PDCompensated(k_b=[3.0, 1.0], alpha=[2.0, 4.0], B=np.eye(2), delay_s=0.0, n_out=2)
+    pd = pd_like_compensated(np.array([3.0, 1.0]), np.array([2.0, 4.0]), n_out=2)
+    y0 = Measurement(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)))
+    r0 = np.zeros((5, 2))
+    states = [c.init(1, 0.0, y0, r0) for c in (pdc, pd)]
+    for _ in range(10):
+        y = Measurement(rng.normal(size=(1, 2)), rng.normal(size=(1, 2)), np.zeros((1, 2)))
+        ref = rng.normal(size=(5, 2))
+        outs = []
+        for i, c in enumerate((pdc, pd)):
+            u, states[i] = c.step(states[i], 0.0, 1e-3, y, ref)
+            outs.append(u)
+        assert np.allclose(outs[0], outs[1])
+
+
+def test_pid_like_compensated_gains():
+    pid = pid_like_compensated(5.0, 2.0, 1.5, n_out=2)
+    assert (pid.kp, pid.ki, pid.kd) == (5.0 * 3.5, 5.0 * 3.0, 5.0)
+
+
+def test_pid_baseline_hand_sequence():
+    c = PID(kp=2.0, ki=0.5, kd=0.1, dt=0.1)
+    s = c.init(1, 0.0, _y(0, 0), _ref(0, 0))
+    integ = 0.0
+    for q, dq, qd, dqd in [(0.0, 0.0, 0.2, 0.1), (0.05, 0.1, 0.25, 0.1)]:
+        e, de = qd - q, dqd - dq
+        integ += 0.1 * e
+        u, s = c.step(s, 0.0, 0.1, _y(q, dq), _ref(qd, dqd))
+        assert u[0, 0] == pytest.approx(2.0 * e + 0.5 * integ + 0.1 * de)
+    pd = PD(kp=2.0, kd=0.1, dt=0.1)
+    u, _ = pd.step(pd.init(1, 0.0, _y(0, 0), _ref(0, 0)), 0.0, 0.1, _y(0.1, 0.0), _ref(0.3, 0.2))
+    assert u[0, 0] == pytest.approx(2.0 * 0.2 + 0.1 * 0.2)
+
+
+def test_conformance():
+    inv = lambda q: np.tile(np.eye(2), (q.shape[0], 1, 1))  # noqa: E731
+    for c in (
+        PDCompensated(k_b=2.0, alpha=3.0, B=np.eye(2), delay_s=0.005, n_out=2),
+        PIDCompensated(k_a=2.0, alpha1=1.0, alpha2=1.0, delay_s=0.005, inverse_inertia=inv),
+        PD(kp=1.0, kd=1.0, n_out=2),
+        PID(kp=1.0, ki=1.0, kd=1.0, n_out=2),
+    ):
+        assert check_controller(c)
