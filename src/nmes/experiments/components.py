@@ -145,7 +145,7 @@ def _start_angle(start, ctx) -> float:
         rest = getattr(ctx.plant, "rest_angle", None)
         if rest is None:
             return 0.0
-        return float(np.mean(rest(ctx.batch)))
+        return float(rest(1)[0])
     return float(start) * DEG
 
 

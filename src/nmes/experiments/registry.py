@@ -384,10 +384,13 @@ def build(scenario: Scenario, *, batch: int = 1, seed: int = 0, plant=None) -> B
             named = ":" in msg.split(" ")[0]
             raise ConfigError("", msg if named else f"{section}: {msg}") from None
 
-    plant = make("plant", ctx) if plant is None else plant
-    ctx = BuildContext(**{**_asdict(ctx), "plant": plant})
-    reference = make("reference", ctx)
-    ctx = BuildContext(**{**_asdict(ctx), "reference": reference})
+    # The reference is designed a priori for the scenario's nominal subject: a cohort's
+    # plant (with per-subject parameters) shares it, so each subject's run is the same
+    # whether it runs alone or in a batch.
+    nominal = make("plant", ctx)
+    plant = nominal if plant is None else plant
+    reference = make("reference", BuildContext(**{**_asdict(ctx), "plant": nominal}))
+    ctx = BuildContext(**{**_asdict(ctx), "plant": plant, "reference": reference})
     controller = make("controller", ctx)
     sensor = make("sensor", ctx)
     disturbance = make("disturbance", ctx)

@@ -1,0 +1,57 @@
+import numpy as np
+import pytest
+
+from nmes.signals.references import SmoothSteps, SumOfSines, periods_to_omegas
+
+DEG = np.pi / 180
+
+
+def _check_derivatives(ref, ts):
+    """Each analytic derivative matches a central difference of the one below it."""
+    h = 1e-5
+    for t in ts:
+        lo, mid, hi = ref.sample(t - h), ref.sample(t), ref.sample(t + h)
+        for k in range(4):
+            fd = (hi[k] - lo[k]) / (2 * h)
+            scale = max(1.0, abs(mid[k + 1][0]))
+            assert fd[0] == pytest.approx(mid[k + 1][0], abs=2e-4 * scale), (t, k)
+
+
+def test_dual_period_derivatives_and_smooth_start():
+    ref = SumOfSines(offset=30 * DEG, amplitudes=(12.5 * DEG, 12.5 * DEG),
+                     omegas=periods_to_omegas((4, 6)), start=4 * DEG, window_c=1 / 8)
+    _check_derivatives(ref, [0.3, 1.1, 2.7, 5.0, 13.3])
+    s0 = ref.sample(0.0)
+    assert s0[0, 0] == pytest.approx(4 * DEG)
+    assert s0[1, 0] == pytest.approx(0.0) and s0[2, 0] == pytest.approx(0.0)
+    # After the window has opened, the reference is the plain sum of sines.
+    t = 20.0
+    plain = 30 + 12.5 * np.sin(2 * np.pi * t / 4) + 12.5 * np.sin(2 * np.pi * t / 6)
+    assert ref.sample(t)[0, 0] / DEG == pytest.approx(plain, abs=1e-6)
+
+
+def test_robot_reference_formula():
+    ref = SumOfSines(offset=0.0, amplitudes=(20 * DEG,), omegas=(1.5,), window_c=0.01, n=2)
+    for t in (0.5, 3.0, 9.0):
+        expected = 20 * np.sin(1.5 * t) * (1 - np.exp(-0.01 * t**3)) * DEG
+        s = ref.sample(t)
+        assert s.shape == (5, 2)
+        assert s[0] == pytest.approx([expected, expected])
+    _check_derivatives(ref, [0.7, 2.2, 6.0])
+
+
+def test_smooth_steps_are_c4_and_reach_their_levels():
+    ref = SmoothSteps(start=5 * DEG, steps=(30 * DEG, -15 * DEG), times=(1.0, 6.0), rise_s=1.5)
+    _check_derivatives(ref, [1.2, 1.75, 2.4, 6.3, 7.1])
+    assert ref.sample(0.5)[0, 0] == pytest.approx(5 * DEG)
+    assert ref.sample(4.0)[0, 0] == pytest.approx(35 * DEG)
+    assert ref.sample(9.0)[0, 0] == pytest.approx(20 * DEG)
+    assert np.all(ref.sample(4.0)[1:] == 0)
+
+
+def test_sample_many_matches_sample():
+    ref = SumOfSines(offset=0.3, amplitudes=(0.1, 0.2), omegas=(1.0, 2.0), window_c=0.5)
+    ts = np.linspace(0, 5, 11)
+    many = ref.sample_many(ts)
+    for i, t in enumerate(ts):
+        np.testing.assert_allclose(many[i], ref.sample(t))
