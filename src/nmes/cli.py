@@ -21,8 +21,12 @@ from nmes.errors import NmesError
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_ABORTED = 0, 2, 3
 
-# Modules that add command groups; a missing optional module is skipped.
-PLUGINS = ("nmes.hardware.cli", "nmes.experiments.reproduce_cli", "nmes.cohort.cli")
+# Modules that add command groups: module -> (commands, optional extra they need).
+PLUGINS = {
+    "nmes.hardware.cli": (("hw",), "hardware"),
+    "nmes.experiments.reproduce_cli": (("reproduce",), None),
+    "nmes.cohort.cli": (("cohort", "tune"), "dask"),
+}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -128,15 +132,27 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_cmd_run)
 
-    for mod in PLUGINS:
+    for mod, (commands, extra) in PLUGINS.items():
         try:
             m = importlib.import_module(mod)
         except ModuleNotFoundError as exc:
             if exc.name and mod.startswith(exc.name):
-                continue
-            raise
+                continue  # that part of the package is not present
+            for name in commands:  # present, but a dependency is missing: say which
+                s = sub.add_parser(name, help=f"(needs: pip install 'nmes[{extra}]')")
+                s.add_argument("rest", nargs=argparse.REMAINDER)
+                s.set_defaults(func=_missing(name, extra, exc.name))
+            continue
         m.register(sub)
     return p
+
+
+def _missing(command: str, extra: str | None, module: str | None):
+    def func(args):
+        hint = f"pip install 'nmes[{extra}]'" if extra else "reinstall nmes"
+        raise NmesError(f"{command}: needs the Python package {module!r}; install it with {hint}")
+
+    return func
 
 
 def _nonneg_int(text: str) -> int:
