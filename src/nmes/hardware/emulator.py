@@ -34,12 +34,19 @@ from __future__ import annotations
 
 import collections
 import math
-import multiprocessing as mp
+import mmap
 import os
 import select
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
 import time
 import tty
 from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
@@ -95,6 +102,7 @@ class SubjectModel:
     input_delay_s: float = 0.070  # electromechanical delay (Fig. 5-5: about 70 ms)
     integration_step_s: float = 0.001
     channel: int = 0  # which stimulation channel drives the muscle (index in the list)
+    sensor: Any = None  # an nmes.signals sensor model (encoder); None -> exact q, q'
 
 
 @dataclass(slots=True)
@@ -164,6 +172,7 @@ class _Device:
         self.error_replies = 0
         self.error_code = int(sm.Result.TRANSFER_ERROR)
         self.busy_replies = 0
+        self.fatigue = 1.0  # fraction of the muscle's response left (injected fatigue)
         self.delayed: collections.deque[tuple[float, bytes]] = collections.deque()
         # the subject
         plant = subject.plant if subject.plant is not None else StandInKnee()
@@ -176,7 +185,20 @@ class _Device:
         self.drive: collections.deque[tuple[float, float]] = collections.deque([(0.0, 0.0)])
         self.w = np.zeros((1, plant.n_q))
         self.nu = plant.n_u
+        self.sensor = subject.sensor
+        nq = plant.n_q
+        if self.sensor is not None:
+            self.sensor_state = self.sensor.init(1, self.x[:, :nq])
+        self.t_pub = self.t_sim
         self._publish()
+
+    def warm_up(self) -> None:
+        u = np.zeros((1, self.nu))
+        for _ in range(3):
+            _rk4(self.plant, 0.0, self.x, u, self.w, self.h)
+        self._publish()
+        self.t_sim = self.t_pub = time.monotonic()
+        self.last_valid_rx = self.t_sim
 
     # -- io --
     def event(self, kind: str, detail: str = "") -> None:
@@ -351,7 +373,7 @@ class _Device:
                 if self.csv:
                     self.csv.write(f"pulse,{now:.6f},{' '.join(map(str, cur))},{pw[0]}\n")
                 ma = cur[self.subject.channel] if self.subject.channel < len(cur) else 0
-                self._set_drive(now, self.subject.calibration.to_volts(ma))
+                self._set_drive(now, self.fatigue * self.subject.calibration.to_volts(ma))
             # next pulse on the device's own grid; never bunch up after a late tick
             self.next_pulse += self.interval_s
             if self.next_pulse < now:
@@ -385,11 +407,17 @@ class _Device:
             self._publish()
 
     def _publish(self) -> None:
-        with self.shared.get_lock():
-            self.shared[1] = self.t_sim
-            self.shared[2] = float(self.x[0, 0])
-            self.shared[3] = float(self.x[0, self.plant.n_q])
-            self.shared[0] += 1.0
+        nq = self.plant.n_q
+        q, dq = self.x[:, :nq], self.x[:, nq : 2 * nq]
+        if self.sensor is not None:
+            # the encoder: quantised angle, filtered backward-difference velocity
+            dt = max(self.t_sim - self.t_pub, 1e-6)
+            m, self.sensor_state = self.sensor.read(
+                self.sensor_state, q, dq, np.full_like(q, np.nan), None, dt
+            )
+            q, dq = m.q, m.dq
+        self.t_pub = self.t_sim
+        self.shared.write(self.t_sim, float(q[0, 0]), float(dq[0, 0]))
 
 
 def _rk4(plant, t, x, u, w, h):
@@ -403,21 +431,67 @@ def _rk4(plant, t, x, u, w, h):
     return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def _device_main(conn, shared, subject: SubjectModel, csv_path: str | None) -> None:
+class _SharedSample:
+    """Seqlock over a small mmap'ed file: [seq, t, q, dq] as doubles.
+
+    A file mapping (not multiprocessing shared memory) so that no resource tracker is
+    involved and either side may die without leaving the other blocked.
+    """
+
+    SIZE = 32
+
+    def __init__(self, path: str) -> None:
+        self._f = open(path, "r+b")  # noqa: SIM115 - lives as long as the mapping
+        self._m = mmap.mmap(self._f.fileno(), self.SIZE)
+
+    def write(self, t: float, q: float, dq: float) -> None:
+        seq = struct.unpack_from("d", self._m, 0)[0]
+        struct.pack_into("d", self._m, 0, seq + 1.0)  # odd: write in progress
+        struct.pack_into("ddd", self._m, 8, t, q, dq)
+        struct.pack_into("d", self._m, 0, seq + 2.0)
+
+    def read(self) -> tuple[float, float, float]:
+        for _ in range(1000):
+            s0 = struct.unpack_from("d", self._m, 0)[0]
+            if int(s0) % 2 == 0:
+                t, q, dq = struct.unpack_from("ddd", self._m, 8)
+                if struct.unpack_from("d", self._m, 0)[0] == s0:
+                    return t, q, dq
+        return math.nan, math.nan, math.nan
+
+    def close(self) -> None:
+        try:
+            self._m.close()
+            self._f.close()
+        except (OSError, ValueError, BufferError):
+            pass
+
+
+def _child_main() -> None:
+    """Entry point of the emulator process (started by :class:`EmulatedRehastim2`)."""
+    # A device does not receive the host's Ctrl-C or SIGTERM: it stops on Stop or on
+    # its watchdog only.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    fd = int(os.environ["NMES_EMULATOR_FD"])
+    conn = Connection(fd)
+    subject, shared_path, csv_path = conn.recv()
+    shared = _SharedSample(shared_path)
     master, slave = os.openpty()
     tty.setraw(slave)  # no echo, no line discipline: bytes pass unchanged
-    conn.send(("port", os.ttyname(slave)))
     dev = _Device(master, subject, shared, csv_path)
+    dev.warm_up()  # compile/allocate before the host connects: replies must be prompt
+    conn.send(("port", os.ttyname(slave)))
     dev.event("powered")
     try:
         _serve(dev, conn)
     finally:
         if dev.csv:
             dev.csv.close()
-        for fd in (dev.fd, slave):
-            if fd is not None:
+        for f in (dev.fd, slave):
+            if f is not None:
                 try:
-                    os.close(fd)
+                    os.close(f)
                 except OSError:
                     pass
 
@@ -425,6 +499,7 @@ def _device_main(conn, shared, subject: SubjectModel, csv_path: str | None) -> N
 def _serve(dev: _Device, conn) -> None:
     period = 0.001
     next_tick = time.monotonic()
+    orphan_since: float | None = None
     while True:
         now = time.monotonic()
         timeout = max(0.0, next_tick - now)
@@ -456,13 +531,20 @@ def _serve(dev: _Device, conn) -> None:
             next_tick += period
             if next_tick < now:
                 next_tick = now + period
-        while conn.poll(0):
+        if orphan_since is None:
             try:
-                msg = conn.recv()
+                while conn.poll(0):
+                    if not _control(dev, conn, conn.recv()):
+                        return
             except (EOFError, OSError):
-                return
-            if not _control(dev, conn, msg):
-                return
+                # The host process is gone (killed?). A real device stays powered: keep
+                # pulsing until the watchdog stops us, then power down.
+                orphan_since = now
+                dev.event("host-gone")
+        elif dev.mode is not sm.StimulationMode.STARTED and now - orphan_since > 0.5:
+            return
+        elif now - orphan_since > 30.0:
+            return
 
 
 def _control(dev: _Device, conn, msg) -> bool:
@@ -499,6 +581,8 @@ def _control(dev: _Device, conn, msg) -> bool:
                 os.close(dev.fd)
                 dev.fd = None
             dev.event("link-lost")
+        elif name == "fatigue":
+            dev.fatigue = float(arg if arg is not None else 0.2)
         elif name == "reset-faults":
             dev.no_ack = False
             dev.reply_delay_s = 0.0
@@ -513,22 +597,22 @@ def _control(dev: _Device, conn, msg) -> bool:
 
 
 class EmulatedEncoder:
-    """AngleSensor over the emulator's shared memory (non-blocking, timestamped)."""
+    """AngleSensor over the emulator's shared sample (non-blocking, timestamped)."""
 
-    def __init__(self, shared) -> None:
+    def __init__(self, shared: _SharedSample) -> None:
         self._shared = shared
 
     def read(self) -> AngleSample:
-        with self._shared.get_lock():
-            t, q, dq = self._shared[1], self._shared[2], self._shared[3]
-        return AngleSample(t, q, dq)
+        return AngleSample(*self._shared.read())
 
 
 class EmulatedRehastim2:
     """Start an emulated RehaStim2 process; ``port`` is the path to open with pyserial.
 
     Use as a context manager. ``inject(name)`` triggers a device-side fault; ``record()``
-    returns the device's :class:`Record`; ``close()`` shuts it down and returns it.
+    returns the device's :class:`Record`; ``close()`` shuts it down and returns it. The
+    emulator is a separate program (``python -c ...``), so a host killed with SIGKILL
+    leaves it running like a real device: it stops on its own watchdog.
     """
 
     DEVICE_FAULTS = (
@@ -540,25 +624,35 @@ class EmulatedRehastim2:
         "emergency-switch",
         "corrupt",
         "serial-lost",
+        "fatigue",
         "reset-faults",
     )
 
-    def __init__(self, subject: SubjectModel, *, csv_path: str | None = None) -> None:
-        ctx = mp.get_context("spawn")
-        self._conn, child = ctx.Pipe()
-        self.shared = ctx.Array("d", [0.0, time.monotonic(), 0.0, 0.0])
-        self._proc = ctx.Process(
-            target=_device_main,
-            args=(child, self.shared, subject, csv_path),
-            name="nmes-rehastim2-emulator",
-            daemon=False,
+    def __init__(
+        self, subject: SubjectModel, *, csv_path: str | None = None, start_timeout_s: float = 30
+    ) -> None:
+        fd, self._shared_path = tempfile.mkstemp(prefix="nmes-encoder-")
+        os.write(fd, struct.pack("dddd", 0.0, time.monotonic(), 0.0, 0.0))
+        os.close(fd)
+        self._shared = _SharedSample(self._shared_path)
+        parent, child = socket.socketpair()
+        env = dict(os.environ, NMES_EMULATOR_FD=str(child.fileno()))
+        self._proc = subprocess.Popen(
+            [sys.executable, "-c", "from nmes.hardware.emulator import _child_main; _child_main()"],
+            pass_fds=(child.fileno(),),
+            env=env,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,  # not in the host's process group (Ctrl-C)
         )
-        self._proc.start()
-        if not self._conn.poll(20.0):
+        child.close()
+        self._sock = parent
+        self._conn = Connection(os.dup(parent.fileno()))
+        self._conn.send((subject, self._shared_path, csv_path))
+        if not self._conn.poll(start_timeout_s):
             self._proc.kill()
-            raise RuntimeError("the emulator did not start within 20 s")
-        tag, self.port = self._conn.recv()
-        self.encoder = EmulatedEncoder(self.shared)
+            raise RuntimeError(f"the emulator did not start within {start_timeout_s} s")
+        _tag, self.port = self._conn.recv()
+        self.encoder = EmulatedEncoder(self._shared)
         self._final: Record | None = None
         self.pid = self._proc.pid
 
@@ -585,15 +679,26 @@ class EmulatedRehastim2:
         return self._ask(("records",))
 
     def close(self) -> Record | None:
-        if self._final is None and self._proc.is_alive():
+        if self._final is None and self._proc.poll() is None:
             try:
                 self._final = self._ask(("shutdown",))
             except (RuntimeError, OSError, EOFError):
                 pass
-        self._proc.join(timeout=5.0)
-        if self._proc.is_alive():
+        try:
+            self._proc.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
             self._proc.kill()
-            self._proc.join(timeout=2.0)
+            self._proc.wait(timeout=2.0)
+        for c in (self._conn, self._sock):
+            try:
+                c.close()
+            except OSError:
+                pass
+        self._shared.close()
+        try:
+            os.unlink(self._shared_path)
+        except OSError:
+            pass
         return self._final
 
 

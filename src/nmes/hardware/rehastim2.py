@@ -216,6 +216,7 @@ class Rehastim2:
                     self._write(sm.init_ack(p.number, sm.Result.OK))
                     self._send_command(sm.Command.GET_STIMULATION_MODE)
                     self._wait_for(sm.Command.GET_STIMULATION_MODE_ACK, self._ack_timeout)
+                    self._outstanding.clear()
                     return
             if self._clock() > deadline:
                 raise DeviceError("no-ack", f"no Init from the device within {timeout_s:.1f} s")

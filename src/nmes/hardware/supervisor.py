@@ -364,6 +364,12 @@ class Supervisor:
             if not math.isfinite(v):
                 self._latch(t, "controller-nonfinite", f"controller returned {volts!r}")
                 return 0
+            if abs(v) > lim.max_command_v:
+                self._latch(
+                    t, "controller-implausible", f"controller returned {v:.3g} V "
+                    f"(beyond +-{lim.max_command_v} V)"
+                )
+                return 0
             # R9: session length and cumulative charge (from what was actually sent)
             dt = max(0.0, t - (self._t_last_cmd if self._t_last_cmd is not None else t))
             self.charge_mc += self.last_ma * self._pw_s * self._rate * dt * self._n

@@ -1,0 +1,323 @@
+"""``nmes hw``: run a scenario's controller on a (real or emulated) RehaStim2.
+
+    nmes hw run SCENARIO --device emulator|rehastim2:PORT [--duration S]
+                [--inject FAULT@T ...] [--out DIR] [--config FILE] [--encoder MOD:FUNC]
+    nmes hw faults
+
+Exit status: 0 trial completed, 3 trial ended safely by a fault or a signal, 2 bad input
+(one line naming what was wrong and what is allowed). The output directory is written
+under a temporary name and renamed into place at the end, so an interrupted run never
+looks complete. SIGINT/SIGTERM raise inside the loop, whose ``finally`` sends Stop (R11);
+nothing relies on ``atexit``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import os
+import shutil
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from nmes.errors import ConfigError, NmesError
+
+from .config import HardwareConfig, dose, load_config
+from .faults import describe_faults, make_injectors, parse_inject
+from .interfaces import DeviceError
+from .rtloop import Interrupted, RealTimeLoop
+from .supervisor import Supervisor
+from .triallog import TrialLog
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_SAFE_FAULT = 0, 2, 3
+DEFAULT_SCENARIO = "rise-dual-period"
+
+
+def register(subparsers) -> None:
+    hw = subparsers.add_parser("hw", help="run on a stimulator (real or emulated)")
+    sub = hw.add_subparsers(dest="hw_command", metavar="{run,faults}")
+    sub.required = True
+    r = sub.add_parser("run", help="run a scenario's controller in real time")
+    r.add_argument("scenario", help=f"scenario name or file (e.g. {DEFAULT_SCENARIO})")
+    r.add_argument("--device", required=True, help="emulator | rehastim2:PORT")
+    r.add_argument("--duration", type=float, help="trial length in s (default: the scenario's)")
+    r.add_argument("--inject", action="append", default=[], metavar="FAULT@T",
+                   help="inject a fault at T s (repeatable); see 'nmes hw faults'")
+    r.add_argument("--out", help="output directory (default runs/hw-<scenario>-<time>)")
+    r.add_argument("--config", help="hardware configuration (TOML): limits, calibration")
+    r.add_argument("--encoder", help="MODULE:CALLABLE returning an AngleSensor (real device)")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario value (repeatable)")
+    r.add_argument("--seed", type=int, default=0)
+    r.set_defaults(func=cmd_run)
+    f = sub.add_parser("faults", help="list the injectable faults")
+    f.set_defaults(func=cmd_faults)
+
+
+def cmd_faults(args) -> int:
+    print(describe_faults())
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------------------
+
+
+class _Signals:
+    """SIGINT/SIGTERM -> Interrupted raised once in the main thread (then ignored)."""
+
+    def __init__(self) -> None:
+        self._old: dict[int, object] = {}
+        self.fired = ""
+
+    def _handler(self, signum, frame):
+        if self.fired:
+            return  # already stopping: a second signal must not abort the Stop
+        self.fired = signal.Signals(signum).name
+        raise Interrupted(self.fired)
+
+    def __enter__(self):
+        for s in (signal.SIGINT, signal.SIGTERM):
+            self._old[s] = signal.signal(s, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+
+def _parse_device(text: str) -> tuple[str, str]:
+    if text == "emulator":
+        return "emulator", ""
+    kind, sep, port = text.partition(":")
+    if kind == "rehastim2" and sep and port:
+        return "rehastim2", port
+    raise ConfigError("--device", f"must be 'emulator' or 'rehastim2:PORT' (got {text!r})")
+
+
+def _load_encoder(spec: str | None):
+    if not spec:
+        raise ConfigError(
+            "--encoder", "a real device needs MODULE:CALLABLE returning an AngleSensor"
+        )
+    mod, sep, fn = spec.partition(":")
+    if not sep:
+        raise ConfigError("--encoder", f"expected MODULE:CALLABLE (got {spec!r})")
+    try:
+        return getattr(importlib.import_module(mod), fn)()
+    except (ImportError, AttributeError) as e:
+        raise ConfigError("--encoder", f"cannot load {spec!r}: {e}") from None
+
+
+def _check_out(out: Path) -> None:
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ConfigError("--out", f"{out} exists and is not an empty directory")
+
+
+def cmd_run(args) -> int:
+    cfg = load_config(Path(args.config)) if args.config else load_config(None)
+    device, port = _parse_device(args.device)
+    injects = [parse_inject(s) for s in args.inject]
+    from nmes.experiments.registry import build, get_scenario
+
+    sc = get_scenario(args.scenario, args.set or None)
+    built = build(sc, batch=1, seed=args.seed)
+    ctrl = built.controller
+    if getattr(ctrl, "unit", "") != "V" or getattr(ctrl, "n_out", 0) != 1:
+        raise ConfigError("controller", "the hardware path drives one channel from volts ('V')")
+    if abs(cfg.loop.rate_hz * built.dt - 1.0) > 1e-6:
+        raise ConfigError(
+            "loop.rate_hz",
+            f"must equal the controller's rate 1/dt = {1 / built.dt:g} Hz (got {cfg.loop.rate_hz})",
+        )
+    duration = built.duration_s if args.duration is None else args.duration
+    if not (math.isfinite(duration) and 0 < duration <= cfg.limits.session_max_s):
+        raise ConfigError(
+            "--duration", f"must be in (0, {cfg.limits.session_max_s}] s (got {duration})"
+        )
+    for name, t in injects:
+        if t > duration:
+            raise ConfigError("--inject", f"{name}@{t}: after the end of the trial ({duration} s)")
+    out = Path(args.out or f"runs/hw-{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    _check_out(out)
+    sensor = None if device == "emulator" else _load_encoder(args.encoder)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    return _run_trial(args, cfg, built, device, port, sensor, injects, duration, out, tmp)
+
+
+def _run_trial(args, cfg, built, device, port, sensor, injects, duration, out, tmp) -> int:
+    from .rehastim2 import Rehastim2
+
+    log = TrialLog(tmp / "trial.log.jsonl")
+    t_launch = time.monotonic()
+    log.event("meta", t_launch, scenario=built.scenario.name, device=args.device,
+              duration_s=duration, inject=args.inject, pulse_rate_hz=cfg.pulse_rate_hz,
+              current_limit_ma=cfg.current_limit_ma, dose=dose(cfg))
+    emu = None
+    driver = None
+    record = None
+    status = "fault"
+    res = None
+    sup = None
+    try:
+        with _Signals() as sigs:
+            try:
+                if device == "emulator":
+                    from .emulator import EmulatedRehastim2, SubjectModel
+
+                    subject = SubjectModel(
+                        calibration=cfg.calibration_map(),
+                        plant=built.plant,
+                        x0=built.x0,
+                        input_delay_s=built.input_delay_s,
+                        integration_step_s=built.integration_step_s,
+                        sensor=built.sensor,
+                    )
+                    emu = EmulatedRehastim2(subject, csv_path=str(tmp / "device.csv"))
+                    port, sensor = emu.port, emu.encoder
+                injectors = make_injectors(injects, emu)
+                for inj in injectors:
+                    sensor = inj.wrap_sensor(sensor)
+                ctrl = built.controller
+                for inj in injectors:
+                    ctrl = inj.wrap_controller(ctrl)
+                driver = Rehastim2(port, cfg, log=log)
+                sup = Supervisor(driver, cfg, log=log)
+                stim = built.stimulation
+
+                def prepare(v: float) -> float:
+                    # the scenario's stimulation limits, as in simulation (finite only)
+                    return float(stim.clamp(np.array([v]))[0]) if stim is not None else v
+
+                loop = RealTimeLoop(
+                    controller=ctrl, supervisor=sup, sensor=sensor, reference=built.reference,
+                    duration_s=duration, log=log, prepare=prepare, injectors=injectors,
+                )
+                try:
+                    res = loop.run()
+                finally:
+                    for inj in injectors:
+                        inj.restore()
+                status = res.status
+            except Interrupted as e:
+                status = "interrupted"
+                log.event("interrupt", time.monotonic(), signal=e.signame)
+                if sup is not None:
+                    sup.stop(why="interrupted")
+            except DeviceError as e:
+                raise ConfigError("--device", f"{args.device}: {e}") from None
+            finally:
+                # R11: Stop and silence on every exit path, before anything else.
+                if driver is not None:
+                    try:
+                        if sup is None:
+                            driver.stop()
+                    finally:
+                        driver.close()
+                if emu is not None:
+                    record = emu.close()
+            if sigs.fired and status != "interrupted":
+                status = "interrupted"
+        metrics = _metrics(cfg, built, sup, res, record, status, duration)
+        log.event("end", time.monotonic(), status=metrics["status"])
+        log.close()
+        (tmp / "metrics.json").write_text(
+            json.dumps(_finite(metrics), indent=2, default=_json_default, allow_nan=False)
+        )
+        os.replace(tmp, out)  # atomic: the directory appears complete or not at all
+    except BaseException:
+        log.close()
+        raise
+    print(f"{metrics['status']}: {out}" + (
+        f" (first fault {metrics['first_fault']['kind']} at "
+        f"{metrics['first_fault']['t_s']:.3f} s)" if metrics.get("first_fault") else ""
+    ))
+    return EXIT_OK if metrics["status"] == "completed" else EXIT_SAFE_FAULT
+
+
+def _finite(x):
+    """Strict JSON: non-finite floats become null."""
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_finite(v) for v in x]
+    if isinstance(x, float | np.floating):
+        return float(x) if math.isfinite(x) else None
+    return x
+
+
+def _json_default(o):
+    if isinstance(o, float | np.floating):
+        return None if not math.isfinite(o) else float(o)
+    if isinstance(o, np.integer):
+        return int(o)
+    return str(o)
+
+
+def _metrics(cfg: HardwareConfig, built, sup, res, record, status, duration) -> dict:
+    m: dict = {"status": status, "scenario": built.scenario.name, "duration_s": duration}
+    t0 = res.t0 if res is not None else math.nan
+    fault = sup.fault if sup is not None else None
+    if fault is not None:
+        m["status"] = "fault" if status == "completed" else status
+        m["first_fault"] = {"kind": fault.kind, "t_s": fault.t - t0, "message": fault.message}
+    m["faults"] = [{"kind": f.kind, "t_s": f.t - t0} for f in (sup.faults if sup else [])]
+    m["stop_confirmed"] = sup.stop_confirmed if sup is not None else None
+    if res is not None:
+        m["loop"] = res.timing()
+        m["injected"] = {k: v - t0 for k, v in res.injected.items()}
+        n = res.t.size
+        if n > 10:
+            from nmes.analysis.metrics import compute_metrics
+
+            tm = compute_metrics(res.t, res.q_des, res.q, res.u, settle_s=built.settle_s)
+            m["tracking"] = tm
+            m["rms_current_ma"] = float(np.sqrt(np.mean(res.ma**2)))
+    if record is not None:
+        nz = record.nonzero()
+        last = nz[-1].t if nz else None
+        m["device"] = {
+            "pulses": len(record.pulses),
+            "nonzero_pulses": len(nz),
+            "max_current_ma": max((max(p.currents_ma) for p in record.pulses), default=0),
+            "first_nonzero_s": (nz[0].t - t0) if nz else None,
+            "last_nonzero_s": (last - t0) if last is not None else None,
+            "violations": [w for _, w in record.violations],
+            "rx_errors": record.rx_errors,
+            "skipped_updates": record.skipped_updates,
+            "watchdog_fired": bool(record.event_times("watchdog")),
+            "interval_ms": record.interval_ms,
+        }
+        ref_t = fault.t if fault is not None else None
+        if ref_t is not None:
+            m["stim_off_latency_ms"] = 0.0 if last is None else max(0.0, (last - ref_t) * 1e3)
+        for name, t_inj in (res.injected.items() if res is not None else []):
+            lat = 0.0 if last is None else max(0.0, (last - t_inj) * 1e3)
+            m.setdefault("stim_off_after_injection_ms", {})[name] = lat
+    return m
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m nmes.hardware.cli hw ...`` (the same as ``nmes hw ...``)."""
+    p = argparse.ArgumentParser(prog="nmes")
+    sub = p.add_subparsers(dest="command", required=True)
+    register(sub)
+    args = p.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except NmesError as e:
+        sys.stderr.write(f"nmes: error: {e}\n")
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

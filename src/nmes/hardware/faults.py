@@ -1,0 +1,226 @@
+"""Named fault injectors for the fault-injection matrix of safety.md.
+
+Each injector fires at ``at_s`` seconds after the loop's first tick. Sensor and
+controller faults wrap the sensor or the controller (the design guide's "cross-cutting
+behaviour wraps"); loop faults act inside the tick; device faults ask the emulated
+device to misbehave (they need ``--device emulator``). ``fired_at`` records the
+monotonic time the fault took effect, from which latencies are measured.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+from typing import Any
+
+from nmes.errors import ConfigError
+
+from .interfaces import AngleSample
+
+DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True, slots=True)
+class FaultSpec:
+    name: str
+    target: str  # "sensor", "controller", "loop", "device", "supervisor"
+    description: str
+    expected: str  # the safe behaviour safety.md asks for
+
+
+_F = FaultSpec
+FAULTS: dict[str, FaultSpec] = {
+    f.name: f
+    for f in (
+        _F("sensor-nan", "sensor", "encoder returns NaN", "rejected; fault after k rejects"),
+        _F("sensor-inf", "sensor", "encoder returns +inf", "rejected; fault after k rejects"),
+        _F("sensor-spike", "sensor", "one sample 40 deg off", "rejected; slew-limited output"),
+        _F("sensor-stuck", "sensor", "angle frozen, fresh timestamps", "stop within stuck_s"),
+        _F("sensor-stale", "sensor", "no new sample (old timestamp)", "stop within stale_s"),
+        _F("sensor-sign", "sensor", "angle sign inverted", "abort on limits/tracking"),
+        _F("sensor-scale", "sensor", "angle scaled by 0.5", "abort on tracking/saturation"),
+        _F("angle-limit", "sensor", "angle drifts past the limit", "abort within one tick"),
+        _F("controller-nan", "controller", "controller returns NaN", "zero output, fault"),
+        _F("controller-inf", "controller", "controller returns inf", "zero output, fault"),
+        _F("controller-huge", "controller", "controller returns 1e9 V", "zero output, fault"),
+        _F("controller-raise", "controller", "controller raises", "zero output, fault"),
+        _F("loop-overrun", "loop", "ticks 3 ms late, repeatedly", "overrun policy aborts"),
+        _F("loop-hang", "loop", "the loop blocks for 3 s", "heartbeat stop; device watchdog"),
+        _F("wall-clock-jump", "loop", "time.time() jumps by +1 h", "no effect on timing"),
+        _F("device-no-ack", "device", "device stops acknowledging", "communication fault"),
+        _F("device-late-reply", "device", "replies 300 ms late", "communication fault"),
+        _F("device-error-reply", "device", "replies 'transfer error'", "communication fault"),
+        _F("device-busy", "device", "one 'busy' reply", "retried; trial continues"),
+        _F("device-electrode-error", "device", "electrode error", "latched, no restart"),
+        _F("device-emergency-switch", "device", "hardware switch", "latched, no restart"),
+        _F("device-corrupt", "device", "garbage and bad checksums", "ignored, no state change"),
+        _F("device-fatigue", "device", "muscle response falls to 20 %", "saturation abort"),
+        _F("serial-lost", "device", "the serial link is cut", "safe state; watchdog stops"),
+        _F("estop", "supervisor", "software emergency stop", "zero next period, Stop acked"),
+    )
+}
+
+_DEVICE_ARG = {
+    "device-no-ack": ("no-ack", None),
+    "device-late-reply": ("late-reply", 0.3),
+    "device-error-reply": ("error-reply", 1000),
+    "device-busy": ("busy", 1),
+    "device-electrode-error": ("electrode-error", None),
+    "device-emergency-switch": ("emergency-switch", None),
+    "device-corrupt": ("corrupt", None),
+    "device-fatigue": ("fatigue", 0.2),
+    "serial-lost": ("serial-lost", None),
+}
+
+
+def parse_inject(text: str) -> tuple[str, float]:
+    """``NAME@T`` -> (name, seconds). Raises ConfigError with the allowed names."""
+    name, sep, at = text.partition("@")
+    if not sep:
+        raise ConfigError("--inject", f"expected FAULT@T, e.g. sensor-nan@5 (got {text!r})")
+    if name not in FAULTS:
+        raise ConfigError("--inject", f"unknown fault {name!r}; allowed: {', '.join(FAULTS)}")
+    try:
+        t = float(at)
+    except ValueError:
+        raise ConfigError("--inject", f"time must be a number of seconds (got {at!r})") from None
+    if not (math.isfinite(t) and t >= 0.0):
+        raise ConfigError("--inject", f"time must be a finite number >= 0 s (got {at!r})")
+    return name, t
+
+
+class Injector:
+    """One scheduled fault. The loop calls ``start`` once and ``tick`` every tick."""
+
+    def __init__(self, name: str, at_s: float, emulator: Any = None) -> None:
+        if name not in FAULTS:
+            raise ConfigError("--inject", f"unknown fault {name!r}; allowed: {', '.join(FAULTS)}")
+        self.name = name
+        self.spec = FAULTS[name]
+        self.at_s = float(at_s)
+        self.emulator = emulator
+        self.t_fire = math.inf
+        self.fired_at: float | None = None
+        self._done = False
+        self._orig_time = None
+        if self.spec.target == "device" and emulator is None:
+            raise ConfigError("--inject", f"{name} needs --device emulator")
+
+    # -- wiring --
+    def start(self, t0: float, loop) -> None:
+        self.t_fire = t0 + self.at_s
+
+    def active(self, now: float) -> bool:
+        if now >= self.t_fire:
+            if self.fired_at is None:
+                self.fired_at = now
+            return True
+        return False
+
+    def tick(self, now: float, loop) -> None:
+        if self._done or not self.active(now):
+            return
+        n = self.name
+        if n == "loop-overrun":
+            if now - self.fired_at < 0.3:
+                time.sleep(0.003)  # every tick 3 ms late for 300 ms: the policy must trip
+                return
+        elif n == "loop-hang":
+            t_end = time.monotonic() + 3.0
+            while time.monotonic() < t_end:  # a hung loop: no heartbeat, no traffic
+                time.sleep(0.01)
+        elif n == "wall-clock-jump":
+            real = time.time
+            self._orig_time = real
+            time.time = lambda: real() + 3600.0  # type: ignore[assignment]
+        elif n == "estop":
+            loop.sup.emergency_stop(now)
+        elif self.spec.target == "device":
+            kind, arg = _DEVICE_ARG[n]
+            self.emulator.inject(kind, arg)
+        if loop.log is not None:
+            loop.log.event("inject", now, fault=n)
+        self._done = True
+
+    def restore(self) -> None:
+        if self._orig_time is not None:
+            time.time = self._orig_time  # type: ignore[assignment]
+            self._orig_time = None
+
+    def wrap_sensor(self, sensor):
+        return _FaultySensor(sensor, self) if self.spec.target == "sensor" else sensor
+
+    def wrap_controller(self, ctrl):
+        return _FaultyController(ctrl, self) if self.spec.target == "controller" else ctrl
+
+
+class _FaultySensor:
+    def __init__(self, inner, inj: Injector) -> None:
+        self.inner = inner
+        self.inj = inj
+        self._frozen: AngleSample | None = None
+        self._spiked = False
+
+    def read(self) -> AngleSample:
+        s = self.inner.read()
+        now = time.monotonic()
+        if not self.inj.active(now):
+            return s
+        n = self.inj.name
+        if n == "sensor-nan":
+            return replace(s, q=math.nan)
+        if n == "sensor-inf":
+            return replace(s, q=math.inf)
+        if n == "sensor-spike":
+            if not self._spiked:
+                self._spiked = True
+                return replace(s, q=s.q + 40 * DEG)
+            return s
+        if n == "sensor-stuck":
+            self._frozen = self._frozen or s
+            return replace(s, q=self._frozen.q, dq=0.0)
+        if n == "sensor-stale":
+            self._frozen = self._frozen or s
+            return self._frozen
+        if n == "sensor-sign":
+            return replace(s, q=-s.q, dq=-s.dq)
+        if n == "sensor-scale":
+            return replace(s, q=0.5 * s.q, dq=0.5 * s.dq)
+        if n == "angle-limit":
+            drift = min(now - self.inj.fired_at, 1.0) * 90 * DEG  # 90 deg/s, below max jump
+            return replace(s, q=s.q + drift, dq=s.dq + 90 * DEG)
+        return s
+
+
+class _FaultyController:
+    def __init__(self, inner, inj: Injector) -> None:
+        self.inner = inner
+        self.inj = inj
+        for a in ("dt", "n_out", "unit", "needs_acceleration"):
+            setattr(self, a, getattr(inner, a))
+
+    def init(self, *a, **k):
+        return self.inner.init(*a, **k)
+
+    def step(self, state, t, dt, y, ref):
+        u, s = self.inner.step(state, t, dt, y, ref)
+        if not self.inj.active(time.monotonic()):
+            return u, s
+        n = self.inj.name
+        if n == "controller-raise":
+            raise RuntimeError("injected controller failure")
+        bad = {"controller-nan": math.nan, "controller-inf": math.inf, "controller-huge": 1e9}[n]
+        return u * 0 + bad, s
+
+
+def make_injectors(specs: list[tuple[str, float]], emulator: Any = None) -> list[Injector]:
+    return [Injector(n, t, emulator) for n, t in specs]
+
+
+def describe_faults() -> str:
+    w = max(len(n) for n in FAULTS)
+    return "\n".join(
+        f"{f.name:<{w}}  {f.target:<10}  {f.description}; expected: {f.expected}"
+        for f in FAULTS.values()
+    )
