@@ -33,12 +33,15 @@ def test_two_link_inertia_by_hand_and_inverse_dynamics():
     )
 
 
-def test_two_link_coriolis_does_no_work():
-    # q'^T (V_m q') = 0 for the matrix of ch. 5.4 (skew-symmetry property)
+def test_two_link_coriolis_energy_property():
+    # q'^T (M'/2 - V_m) q' = 0 (skew-symmetry of M' - 2 V_m), with M' by differences
     p = TwoLinkPlant()
     rng = np.random.default_rng(0)
     q, dq = rng.normal(size=(20, 2)), rng.normal(size=(20, 2))
-    assert np.allclose(np.einsum("bi,bi->b", dq, p.coriolis(q, dq)), 0.0)
+    h = 1e-6
+    Md = (p.inertia(q + h * dq) - p.inertia(q - h * dq)) / (2 * h)
+    lhs = 0.5 * np.einsum("bi,bij,bj->b", dq, Md, dq)
+    assert np.allclose(np.einsum("bi,bi->b", dq, p.coriolis(q, dq)), lhs, atol=1e-8)
 
 
 def test_delayed_example_by_hand():
