@@ -53,8 +53,8 @@ class NNRise:
     alpha1: float | np.ndarray  # 1/s, (3-2)
     alpha2: float | np.ndarray  # 1/s, (3-3)
     dt: float  # s
-    gamma1: float = 200.0  # Gamma1 = gamma1 I_(N2+1), (3-57) [tuned, see docs of gains]
-    gamma2: float = 2.0  # Gamma2 = gamma2 I_4, (3-57) [tuned]
+    gamma1: float = 5.0  # Gamma1 = gamma1 I_(N2+1), (3-57) [tuned on the default knee]
+    gamma2: float = 0.05  # Gamma2 = gamma2 I_4, (3-57) [tuned]
     n_hidden: int = 25  # N2, as in the experiments of ch. 3.4.4 [seed]
     W_B: float = 5.0e4  # bound of ||W||_F^2 (3-47), V^2 [guess]
     U_B: float = 100.0  # bound of ||U||_F^2 (3-46) [guess]
