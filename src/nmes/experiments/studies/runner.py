@@ -1,0 +1,102 @@
+"""Run studies: collect their trials (each distinct trial once), run them (in parallel
+processes with ``jobs > 1``; results are identical because every trial is a pure
+function of its arguments), then analyse each study and write its folder."""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from nmes.experiments.studies import all_studies, get_study
+from nmes.experiments.studies.base import Study, StudyOutput, Trial
+
+
+def resolve(names: list[str]) -> list[Study]:
+    """Studies by name; "all" (or no name) is every study. Unknown names are refused."""
+    if not names or names == ["all"]:
+        return all_studies()
+    out, seen = [], set()
+    for n in names:
+        if n == "all":
+            for s in all_studies():
+                if s.name not in seen:
+                    out.append(s)
+                    seen.add(s.name)
+            continue
+        s = get_study(n)
+        if s.name not in seen:
+            out.append(s)
+            seen.add(s.name)
+    return out
+
+
+def collect_trials(studies: list[Study]) -> dict[str, Trial]:
+    trials: dict[str, Trial] = {}
+    for s in studies:
+        for t in s.trials():
+            old = trials.get(t.key)
+            if old is not None and (old.fn, old.kwargs) != (t.fn, t.kwargs):
+                raise ValueError(f"trial key {t.key!r} is used for two different trials")
+            trials[t.key] = t
+    return trials
+
+
+def _run_one(trial: Trial) -> tuple[str, dict, float]:
+    t0 = time.perf_counter()
+    res = trial.run()
+    return trial.key, res, time.perf_counter() - t0
+
+
+def run_trials(trials: dict[str, Trial], *, jobs: int = 1, progress: bool = True) -> dict:
+    """Results by trial key. Heaviest-first scheduling is irrelevant to the numbers."""
+    from tqdm import tqdm
+
+    todo = list(trials.values())
+    out: dict[str, dict] = {}
+    bar = tqdm(total=len(todo), desc="trials", unit="trial", disable=not progress or None,
+               leave=False)
+    if jobs <= 1:
+        for t in todo:
+            key, res, _ = _run_one(t)
+            out[key] = res
+            bar.update(1)
+    else:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")  # fresh interpreters: nothing inherited by accident
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as ex:
+            for key, res, _ in ex.map(_run_one, todo, chunksize=1):
+                out[key] = res
+                bar.update(1)
+    bar.close()
+    return out
+
+
+def analyze(studies: list[Study], results: dict, *, progress: bool = True) -> dict[str,
+                                                                                   StudyOutput]:
+    from tqdm import tqdm
+
+    outs = {}
+    for s in tqdm(studies, desc="studies", unit="study", disable=not progress or None,
+                  leave=False):
+        keys = [t.key for t in s.trials()]
+        outs[s.name] = s.analyze({k: results[k] for k in keys})
+    return outs
+
+
+def reproduce(names: list[str], out: Path, *, jobs: int = 1, progress: bool = True) -> dict:
+    """Run, analyse and write the report; returns the reproduction.json content."""
+    from nmes.io.outputs import atomic_dir, check_out_dir
+    from nmes.report.reproduction import write_all
+
+    out = Path(out)
+    check_out_dir(out)  # refuse a non-empty directory before spending time
+    studies = resolve(names)
+    t0 = time.perf_counter()
+    results = run_trials(collect_trials(studies), jobs=jobs, progress=progress)
+    outputs = analyze(studies, results, progress=progress)
+    wall = time.perf_counter() - t0
+    with atomic_dir(out) as tmp:
+        doc = write_all(tmp, studies, outputs, wall_s=wall, jobs=jobs)
+    return doc

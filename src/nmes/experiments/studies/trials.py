@@ -1,0 +1,111 @@
+"""Trial functions: module-level, pure functions of their (picklable) arguments.
+
+Each returns a dict of plain numbers and numpy arrays: per-leg metrics and the time
+series the figures need, decimated to ``every`` samples. Angles stay in radians here;
+the analyses convert to degrees for tables and plots.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+from nmes.analysis.metrics import result_metrics
+
+DEG = 180.0 / np.pi
+
+
+def merge_sections(raw: dict, sections: dict | None) -> dict:
+    """Lay ``sections`` (section -> values) over raw scenario data. A section whose
+    ``kind`` differs replaces the old one whole; top-level scalars are replaced."""
+    out = copy.deepcopy(raw)
+    for sec, vals in (sections or {}).items():
+        if not isinstance(vals, dict):
+            out[sec] = vals
+            continue
+        old = out.get(sec)
+        if isinstance(old, dict) and vals.get("kind", old.get("kind")) == old.get("kind"):
+            out[sec] = {**old, **vals}
+        else:
+            out[sec] = dict(vals)
+    return out
+
+
+def scenario(name: str, sections: dict | None = None):
+    from nmes.experiments.registry import load_raw, validate_scenario
+
+    return validate_scenario(merge_sections(load_raw(name), sections))
+
+
+def series(res, every: int, *, extra_states: tuple[str, ...] = ()) -> dict:
+    """Decimated time series of every subject: t (T',), q_des (T', n), q (B, T', n),
+    u (B, T', m) (computed command), plus named plant states (B, T')."""
+    sl = slice(0, None, max(1, int(every)))
+    out = {
+        "t": res.t[sl],
+        "q_des": res.q_des[sl, 0, :],
+        "q": res.q[:, sl, :],
+        "u": res.u_cmd[:, sl, :],
+        "end_index": res.end_index // max(1, int(every)),
+    }
+    for name in extra_states:
+        if name in res.state_names:
+            out[name] = res.x[:, sl, res.state_names.index(name)]
+    return out
+
+
+def knee_trial(*, scenario_name: str, sections: dict | None = None, cohort: dict | None = None,
+               seed: int = 0, settle_s: float | None = None, every: int = 10,
+               input_delay_s: float | None = None) -> dict:
+    """One trial of a knee scenario on a cohort of legs (all legs in one batched call).
+
+    ``cohort`` = {"n_subjects", "seed", "legs"} (see :func:`subjects.cohort`); None runs
+    the scenario's default subject. ``seed`` is the trial seed: sensor noise and the
+    spasticity-like disturbance are drawn from it, so repeated trials differ.
+    """
+    from nmes.experiments.components import knee_from_config
+    from nmes.experiments.registry import build
+    from nmes.experiments.studies.subjects import cohort as make_cohort
+
+    sc = scenario(scenario_name, sections)
+    if input_delay_s is not None:
+        sc = sc.model_copy(update={"sim": sc.sim.model_copy(update={"input_delay_s":
+                                                                    input_delay_s})})
+    if cohort is not None:
+        c = make_cohort(**cohort)
+        plant = knee_from_config(sc.plant, c.overrides)
+        labels = list(c.labels)
+    else:
+        plant, labels = None, ["default"]
+    built = build(sc, batch=len(labels), seed=seed, plant=plant)
+    res = built.simulate()
+    settle = built.settle_s if settle_s is None else settle_s
+    return {
+        "labels": labels,
+        "metrics": result_metrics(res, settle_s=settle),
+        "status": list(res.status),
+        "input_unit": res.input_unit,
+        **series(res, every, extra_states=("fatigue", "activation")),
+    }
+
+
+def scenario_trial(*, scenario_name: str, sections: dict | None = None, seed: int = 0,
+                   batch: int = 1, every: int = 10, settle_s: float | None = None,
+                   keep_states: bool = False) -> dict:
+    """One trial of any scenario with its own plant (robot, state-delayed example)."""
+    from nmes.experiments.registry import build
+
+    sc = scenario(scenario_name, sections)
+    built = build(sc, batch=batch, seed=seed)
+    res = built.simulate()
+    settle = built.settle_s if settle_s is None else settle_s
+    out = {
+        "metrics": result_metrics(res, settle_s=settle),
+        "status": list(res.status),
+        "input_unit": res.input_unit,
+        **series(res, every),
+    }
+    if keep_states:
+        out["x"] = res.x[:, :: max(1, every), :]
+    return out
