@@ -133,6 +133,6 @@ def test_activation_and_fatigue_stay_in_range():
     w = np.zeros((8, 1))
     for k in range(4000):
         u = rng.uniform(0, 300, (8, 1))
-        x = rk4_step(lambda t, xs: plant.derivative(t, xs, u, w, xs), k * 1e-3, x, 1e-3)
+        x = rk4_step(lambda t, xs, u=u: plant.derivative(t, xs, u, w, xs), k * 1e-3, x, 1e-3)
         assert np.all((x[:, 2] >= -1e-12) & (x[:, 2] <= 1 + 1e-12))
         assert np.all((x[:, 3] >= plant.muscle.phi_min - 1e-12) & (x[:, 3] <= 1 + 1e-12))

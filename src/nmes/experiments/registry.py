@@ -59,13 +59,19 @@ class SimConfig(Strict):
     dt_s: float = Field(gt=0, le=1.0, description="control sample period, s")
     duration_s: float = Field(gt=0, le=86400, description="trial length, s")
     integration_step_s: float | None = Field(default=None, gt=0, description="RK4 step, s")
-    input_delay_s: float = Field(default=0.0, ge=0, le=5.0, description="physical delay, s")
+    input_delay_s: float | Literal["emd"] = Field(
+        default=0.0, description="physical input delay, s; 'emd' draws one per subject "
+        "from the frequency-dependent electromechanical-delay model of ch. 5.5")
     settle_s: float = Field(default=4.0, ge=0, description="start of steady state, s")
     input_limit: list[float] | None = Field(default=None, description="|u| bounds per input")
     limit_policy: Literal["abort", "saturate"] = "abort"
 
     @model_validator(mode="after")
     def _multiple(self):
+        if self.input_delay_s != "emd" and not 0 <= self.input_delay_s <= 5.0:
+            raise ValueError(
+                f"input_delay_s must be in [0, 5] s or 'emd' (got {self.input_delay_s})"
+            )
         h = self.integration_step_s or self.dt_s
         k = self.dt_s / h
         if abs(k - round(k)) > 1e-9 * max(1.0, k) or round(k) < 1:
@@ -245,7 +251,10 @@ def apply_overrides(raw: dict, overrides: list[str] | None) -> dict:
 
 def _fmt_validation(prefix: str, exc: ValidationError) -> ConfigError:
     err = exc.errors()[0]
-    loc = ".".join(str(x) for x in err.get("loc", ()))
+    # Drop the branch names pydantic adds for union types ("float", "literal['emd']").
+    parts = [str(x) for x in err.get("loc", ())]
+    parts = [x for x in parts if x not in ("float", "int", "str", "bool") and "[" not in x]
+    loc = ".".join(parts)
     field = f"{prefix}.{loc}" if loc else prefix
     msg = err.get("msg", "invalid").removeprefix("Value error, ")
     if err.get("type") == "extra_forbidden":
@@ -332,7 +341,7 @@ class Built:
     dt: float
     duration_s: float
     integration_step_s: float
-    input_delay_s: float
+    input_delay_s: float | np.ndarray  # s, scalar or (B,) per subject
     settle_s: float
     input_limit: Any
     limit_policy: str
@@ -397,6 +406,12 @@ def build(scenario: Scenario, *, batch: int = 1, seed: int = 0, plant=None) -> B
     stim = None
     if scenario.stimulation is not None:
         stim = Stimulation(**scenario.stimulation.model_dump())
+    delay = sim.input_delay_s
+    if delay == "emd":
+        from nmes.plants.emd import EmdParams, subject_delays_s
+
+        freq = stim.frequency_hz if stim is not None else 30.0
+        delay = subject_delays_s(EmdParams(), freq, batch=batch, seed=build_seed)
     return Built(
         scenario=scenario,
         plant=plant,
@@ -408,7 +423,7 @@ def build(scenario: Scenario, *, batch: int = 1, seed: int = 0, plant=None) -> B
         dt=sim.dt_s,
         duration_s=sim.duration_s,
         integration_step_s=sim.integration_step_s or sim.dt_s,
-        input_delay_s=sim.input_delay_s,
+        input_delay_s=delay,
         settle_s=sim.settle_s,
         input_limit=sim.input_limit,
         limit_policy=sim.limit_policy,

@@ -6,29 +6,43 @@ import numpy as np
 
 
 class DelayLine:
-    """A ring buffer delaying a ``(B, m)`` signal by exactly ``d`` samples.
+    """A ring buffer delaying a ``(B, m)`` signal by ``d`` samples, per subject.
 
-    ``push(u)`` stores the newest sample and returns the one pushed ``d`` calls ago
-    (``initial`` before that), so ``d = 0`` is the identity. The buffer is owned by one
-    simulation run; the simulator creates a fresh one per run.
+    ``d`` is an int or a ``(B,)`` integer array (subjects with different
+    electromechanical delays). ``push(u)`` stores the newest sample and returns, for each
+    subject b, the one pushed ``d[b]`` calls ago (``initial`` before that), so ``d = 0``
+    is the identity. The buffer is owned by one simulation run.
     """
 
-    def __init__(self, d: int, shape: tuple[int, ...], initial: float = 0.0):
-        if d < 0:
-            raise ValueError(f"delay: must be >= 0 samples (got {d})")
-        self.d = d
-        self._buf = np.full((d + 1, *shape), initial, dtype=float)
+    def __init__(self, d, shape: tuple[int, ...], initial: float = 0.0):
+        d_arr = np.asarray(d)
+        if d_arr.dtype.kind not in "iu" or np.any(d_arr < 0):
+            raise ValueError(f"delay: must be whole samples >= 0 (got {d})")
+        self.d = d_arr
+        self.n = int(d_arr.max()) + 1
+        self._buf = np.full((self.n, *shape), initial, dtype=float)
         self._i = 0
+        self._uniform = d_arr.ndim == 0
+        if not self._uniform:
+            self._rows = np.arange(shape[0])
 
     def push(self, u: np.ndarray) -> np.ndarray:
         self._buf[self._i] = u
-        out = self._buf[(self._i - self.d) % (self.d + 1)]
-        self._i = (self._i + 1) % (self.d + 1)
+        if self._uniform:
+            out = self._buf[(self._i - int(self.d)) % self.n]
+        else:
+            out = self._buf[(self._i - self.d) % self.n, self._rows]
+        self._i = (self._i + 1) % self.n
         return out
 
 
-def delay_samples(delay_s: float, dt: float) -> int:
-    """Delay in whole control samples (rounded to the nearest: 76.4 ms at 1 kHz -> 76)."""
-    if not (np.isfinite(delay_s) and delay_s >= 0):
-        raise ValueError(f"sim.input_delay_s: must be a finite number >= 0 (got {delay_s})")
-    return int(round(delay_s / dt))
+def delay_samples(delay_s, dt: float):
+    """Delay in whole control samples, rounded to the nearest (76.4 ms at 1 kHz -> 76).
+
+    A scalar gives an int; a ``(B,)`` array of per-subject delays gives an int array.
+    """
+    arr = np.asarray(delay_s, dtype=float)
+    if not (np.all(np.isfinite(arr)) and np.all(arr >= 0)):
+        raise ValueError(f"sim.input_delay_s: must be finite numbers >= 0 (got {delay_s})")
+    d = np.rint(arr / dt).astype(int)
+    return int(d) if d.ndim == 0 else d

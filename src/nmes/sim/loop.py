@@ -82,7 +82,8 @@ def simulate(
         dt: control sample period (s); the controller's ``dt`` must equal it.
         duration_s: trial length (s); T = round(duration_s / dt) samples.
         integration_step_s: RK4 step (s), defaults to dt; dt must be an integer multiple.
-        input_delay_s: physical input (electromechanical) delay, rounded to whole samples.
+        input_delay_s: physical input (electromechanical) delay, rounded to whole samples;
+            a scalar, or a (B,) array of per-subject delays.
         stimulation: a :class:`nmes.stimulation.Stimulation` (limits + pulse hold), or
             None for torque-driven plants (the command is applied as is).
         sensor: an angle sensor model (default: ideal).
@@ -110,6 +111,8 @@ def simulate(
     T = int(round(duration_s / dt))
     n, m = plant.n_q, plant.n_u
     d = delay_samples(input_delay_s, dt)
+    if np.ndim(d) and np.shape(d) != (batch,):
+        raise ValueError(f"sim.input_delay_s: per-subject delays need shape ({batch},)")
     x = plant.initial_state(batch) if x0 is None else np.array(x0, dtype=float, copy=True)
     if x.shape != (batch, len(plant.state_names)):
         raise ValueError(f"x0: must have shape {(batch, len(plant.state_names))}, got {x.shape}")
@@ -225,7 +228,7 @@ def simulate(
         input_unit=getattr(controller, "unit", plant.input_unit),
         status=status,
         end_index=end_index,
-        extras={"delay_samples": d, "substeps": nsub},
+        extras={"delay_samples": d if np.ndim(d) == 0 else d.tolist(), "substeps": nsub},
     )
 
 
