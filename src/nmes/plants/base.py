@@ -24,6 +24,10 @@ class Plant(Protocol):
         state_names: one name (with unit) per state column.
         input_unit: unit of the input ("V", "us", "N m").
         state_delay_s: constant state delay used by ``derivative`` (0 for none).
+
+    A state-delayed plant may define ``history(t, batch) -> (B, n_x)``, the given state
+    for t < 0 (ch. 6: "history before t = 0 is a given function"); without it the
+    simulator holds the initial state.
     """
 
     n_q: int
