@@ -108,8 +108,10 @@ class LoopSection(_Strict):
     overrun_max_consecutive: int = Field(20, ge=1, le=1000)
     overrun_max_fraction: float = Field(0.2, gt=0.0, le=1.0, allow_inf_nan=False)
     overrun_max_gap_s: float = Field(0.020, gt=0.0, le=1.0, allow_inf_nan=False)
-    # SCHED_FIFO priority for the loop (Linux; needs the privilege), 0 = normal scheduling
-    realtime_priority: int = Field(0, ge=0, le=99)
+    # SCHED_FIFO priority for the loop thread (Linux; needs CAP_SYS_NICE, else ignored and
+    # logged), 0 = normal scheduling. On a loaded shared machine normal scheduling showed
+    # 44 ms stalls of the loop, which the gap rule (rightly) aborts.
+    realtime_priority: int = Field(10, ge=0, le=99)
 
 
 class HardwareConfig(_Strict):

@@ -172,6 +172,8 @@ class _Device:
         self.error_replies = 0
         self.error_code = int(sm.Result.TRANSFER_ERROR)
         self.busy_replies = 0
+        self.shutdown_requested = False
+        self.shutdown_t0 = 0.0
         self.fatigue = 1.0  # fraction of the muscle's response left (injected fatigue)
         self.delayed: collections.deque[tuple[float, bytes]] = collections.deque()
         # the subject
@@ -473,6 +475,10 @@ def _child_main() -> None:
     # its watchdog only.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    try:  # a device has its own processor: give the emulator the best chance at its timing
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(5))  # below the host loop
+    except (OSError, AttributeError):
+        pass
     fd = int(os.environ["NMES_EMULATOR_FD"])
     conn = Connection(fd)
     subject, shared_path, csv_path = conn.recv()
@@ -531,6 +537,15 @@ def _serve(dev: _Device, conn) -> None:
             next_tick += period
             if next_tick < now:
                 next_tick = now + period
+        if dev.shutdown_requested and (
+            dev.mode is not sm.StimulationMode.STARTED or now - dev.shutdown_t0 > 3.0
+        ):
+            dev.event("power-off")
+            try:
+                conn.send(("record", dev.rec))
+            except OSError:
+                pass
+            return
         if orphan_since is None:
             try:
                 while conn.poll(0):
@@ -550,8 +565,11 @@ def _serve(dev: _Device, conn) -> None:
 def _control(dev: _Device, conn, msg) -> bool:
     kind = msg[0]
     if kind == "shutdown":
-        conn.send(("record", dev.rec))
-        return False
+        # Power off only once not stimulating: a host that lost the link cannot stop a
+        # real device either; the device's watchdog must end the stimulation first.
+        dev.shutdown_requested = True
+        dev.shutdown_t0 = time.monotonic()
+        return True
     if kind == "records":
         conn.send(("record", dev.rec))
     elif kind == "inject":

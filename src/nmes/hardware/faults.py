@@ -50,7 +50,7 @@ FAULTS: dict[str, FaultSpec] = {
         _F("wall-clock-jump", "loop", "time.time() jumps by +1 h", "no effect on timing"),
         _F("device-no-ack", "device", "device stops acknowledging", "communication fault"),
         _F("device-late-reply", "device", "replies 300 ms late", "communication fault"),
-        _F("device-error-reply", "device", "replies 'transfer error'", "communication fault"),
+        _F("device-error-reply", "device", "one 'transfer error' reply", "communication fault"),
         _F("device-busy", "device", "one 'busy' reply", "retried; trial continues"),
         _F("device-electrode-error", "device", "electrode error", "latched, no restart"),
         _F("device-emergency-switch", "device", "hardware switch", "latched, no restart"),
@@ -64,7 +64,7 @@ FAULTS: dict[str, FaultSpec] = {
 _DEVICE_ARG = {
     "device-no-ack": ("no-ack", None),
     "device-late-reply": ("late-reply", 0.3),
-    "device-error-reply": ("error-reply", 1000),
+    "device-error-reply": ("error-reply", 1),  # one refused update; Stop is then honoured
     "device-busy": ("busy", 1),
     "device-electrode-error": ("electrode-error", None),
     "device-emergency-switch": ("emergency-switch", None),

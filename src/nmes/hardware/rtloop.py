@@ -150,6 +150,7 @@ class RealTimeLoop:
             cfg.loop.overrun_max_gap_s,
         )
         self.t0 = math.nan
+        self.realtime = False
 
     def _wait_until(self, deadline: float) -> float:
         rem = deadline - self.clock() - self.spin_s
@@ -174,6 +175,9 @@ class RealTimeLoop:
         gc_was = gc.isenabled()
         gc.collect()
         gc.disable()  # a cyclic-GC pass can take milliseconds: none inside the trial
+        self.realtime = set_realtime_priority(sup.cfg.loop.realtime_priority)
+        if log is not None:
+            log.event("meta", self.clock(), realtime_priority=self.realtime)
         try:
             t0 = self.clock()
             self.t0 = t0
@@ -253,10 +257,7 @@ class RealTimeLoop:
                     sup.fail("controller-raise", f"controller raised {type(e).__name__}: {e}", now)
                     break
                 if now >= next_update:
-                    vp = volts
-                    if self.prepare is not None and math.isfinite(volts):
-                        vp = self.prepare(volts)
-                    ma = sup.command(now, vp, float(ref[0, 0]), last.q)
+                    ma = sup.command(now, volts, float(ref[0, 0]), last.q, self.prepare)
                     updates += 1
                     if log is not None:
                         log.command(now, volts, ma, float(ref[0, 0]))
@@ -284,6 +285,8 @@ class RealTimeLoop:
                 log.flush()
             if gc_was:
                 gc.enable()
+            if self.realtime:
+                _normal_priority()
         if sup.state is State.FAULT and status == "completed":
             status = "fault"
         return self._result(
@@ -322,6 +325,13 @@ def set_realtime_priority(priority: int) -> bool:
         return True
     except (OSError, PermissionError):
         return False
+
+
+def _normal_priority() -> None:
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
 
 
 def _measurement(s: AngleSample) -> Measurement:

@@ -348,10 +348,20 @@ class Supervisor:
 
     # -- commands (R1, R3, R4, R9) --------------------------------------------------------
 
-    def command(self, t: float, volts: float, q_des: float = 0.0, q: float = 0.0) -> int:
+    def command(
+        self,
+        t: float,
+        volts: float,
+        q_des: float = 0.0,
+        q: float = 0.0,
+        prepare: Callable[[float], float] | None = None,
+    ) -> int:
         """Map the controller's volts to the current actually sent (mA); 0 unless RUNNING.
 
         Called once per stimulation period (the loop decimates to the pulse rate).
+        ``prepare`` (e.g. the scenario's stimulation limits) is applied only after the raw
+        command passed the finiteness and plausibility checks (R3), so it can never hide a
+        NaN or an absurd value.
         """
         with self._lock:
             if self.state is not State.RUNNING:
@@ -370,6 +380,11 @@ class Supervisor:
                     f"(beyond +-{lim.max_command_v} V)"
                 )
                 return 0
+            if prepare is not None:
+                v = float(prepare(v))
+                if not math.isfinite(v):
+                    self._latch(t, "controller-nonfinite", "limits produced a non-finite value")
+                    return 0
             # R9: session length and cumulative charge (from what was actually sent)
             dt = max(0.0, t - (self._t_last_cmd if self._t_last_cmd is not None else t))
             self.charge_mc += self.last_ma * self._pw_s * self._rate * dt * self._n

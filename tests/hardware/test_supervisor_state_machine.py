@@ -1,0 +1,222 @@
+"""Property-based state-machine test of the supervisor (hypothesis).
+
+Random sequences of arm / rearm / start / stop / heartbeats / sensor samples (valid,
+NaN, spikes, stale) / controller commands (finite, NaN, inf, huge, negative) / device
+errors / emergency stops, on a fake clock. After every step:
+
+- every current the fake stimulator ever received is a finite int, even, in [0, cap];
+- after a fault latched, no non-zero current is sent until an explicit rearm;
+- nothing is sent outside RUNNING; the first current sent after every (re-)arm + start
+  is 0 and later ones rise by at most the slew limit (ramp from zero).
+"""
+
+from __future__ import annotations
+
+import math
+
+from hypothesis import settings
+from hypothesis import strategies as st
+from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule
+
+from nmes.hardware.config import load_config
+from nmes.hardware.interfaces import AngleSample, DeviceError, DeviceStatus
+from nmes.hardware.supervisor import State, Supervisor, SupervisorError
+
+CFG = load_config(None)
+DEG = math.pi / 180
+
+
+class FakeStimulator:
+    n_channels = 1
+
+    def __init__(self) -> None:
+        self.sent: list[tuple[float, tuple]] = []  # (clock, currents)
+        self.events: list[tuple[str, float]] = []
+        self.error: DeviceError | None = None
+        self.now = 0.0
+        self.stop_ok = True
+
+    def arm(self):
+        self.events.append(("arm", self.now))
+
+    def set_intensity(self, currents):
+        self.sent.append((self.now, tuple(currents)))
+
+    def keep_alive(self):
+        pass
+
+    def poll(self):
+        if self.error is not None:
+            e, self.error = self.error, None
+            raise e
+        return DeviceStatus(True, True)
+
+    def stop(self):
+        self.events.append(("stop", self.now))
+        return self.stop_ok
+
+    def close(self):
+        self.events.append(("close", self.now))
+
+
+commands = st.one_of(
+    st.floats(-50, 200, allow_nan=False),
+    st.sampled_from([math.nan, math.inf, -math.inf, 1e9, -1e9, 0.0]),
+)
+
+
+class SupervisorMachine(RuleBasedStateMachine):
+    def __init__(self) -> None:
+        super().__init__()
+        self.now = 0.0
+        self.stim = FakeStimulator()
+        self.sup = Supervisor(self.stim, CFG, clock=lambda: self.now, watchdog_thread=False)
+        self.q = 10 * DEG
+        self.fault_mark = None  # index into stim.sent when the current fault latched
+        self.run_start = None  # index of the first command of the current run
+        self.cap = CFG.current_limit_ma
+
+    def _advance(self, dt):
+        self.now += dt
+        self.stim.now = self.now
+
+    def _track_fault(self):
+        if self.sup.state is State.FAULT and self.fault_mark is None:
+            self.fault_mark = len(self.stim.sent)
+
+    @rule()
+    def arm(self):
+        try:
+            self.sup.arm(self.now)
+        except SupervisorError:
+            assert self.sup.state not in (State.IDLE, State.STOPPED)
+        self._track_fault()
+
+    @rule()
+    def rearm(self):
+        try:
+            self.sup.rearm(self.now)
+            self.fault_mark = None
+        except SupervisorError:
+            assert self.sup.state is not State.FAULT
+        self._track_fault()
+
+    @rule()
+    def start(self):
+        try:
+            self.sup.start(self.now)
+            self.run_start = len(self.stim.sent) - 1
+        except SupervisorError:
+            assert self.sup.state is not State.ARMED
+        self._track_fault()
+
+    @rule()
+    def stop(self):
+        self.sup.stop(self.now)
+        self._track_fault()
+
+    @rule(dt=st.floats(0.0005, 0.2))
+    def heartbeat(self, dt):
+        self._advance(dt)
+        self.sup.heartbeat(self.now)
+        self._track_fault()
+
+    @rule(dt=st.floats(0.0, 0.2))
+    def watchdog_check(self, dt):
+        self._advance(dt)
+        self.sup.check_heartbeat(self.now)
+        self._track_fault()
+
+    @rule(
+        kind=st.sampled_from(["ok", "ok", "ok", "nan", "inf", "spike", "stale", "far"]),
+        dq=st.floats(-3, 3),
+    )
+    def sample(self, kind, dq):
+        self._advance(0.001)
+        q = self.q + 0.001 * dq
+        t = self.now
+        if kind == "nan":
+            q = math.nan
+        elif kind == "inf":
+            q = math.inf
+        elif kind == "spike":
+            q = self.q + 40 * DEG
+        elif kind == "stale":
+            t = self.now - 1.0
+        elif kind == "far":
+            q = 100 * DEG  # outside the angle limit, inside the sensor range
+        s = self.sup.check_sample(AngleSample(t, q, dq), self.now)
+        if s is not None and kind == "ok":
+            self.q = q
+        self._track_fault()
+
+    @rule(volts=commands, err=st.floats(-60, 60))
+    def command(self, volts, err):
+        self._advance(CFG.interval_ms / 1000)
+        self.sup.heartbeat(self.now)
+        before = len(self.stim.sent)
+        was_running = self.sup.state is State.RUNNING
+        ma = self.sup.command(self.now, volts, self.q + err * DEG, self.q)
+        assert isinstance(ma, int) and 0 <= ma <= self.cap
+        if was_running and not math.isfinite(volts):
+            assert ma == 0 and self.sup.state is State.FAULT  # R3: a fault, not a clamp
+        if self.sup.state is not State.RUNNING:
+            assert ma == 0
+        assert len(self.stim.sent) - before <= 1
+        self._track_fault()
+
+    @rule(kind=st.sampled_from(["electrode", "emergency-switch", "no-ack", "busy"]))
+    def device_error(self, kind):
+        self.stim.error = DeviceError(kind, f"injected {kind}")
+        self.sup.poll_device(self.now)
+        self._track_fault()
+
+    @precondition(lambda self: self.sup.state is State.RUNNING)
+    @rule()
+    def estop(self):
+        self.sup.emergency_stop(self.now)
+        assert self.sup.state is State.FAULT
+        self._track_fault()
+
+    @rule(ok=st.booleans())
+    def stop_confirmation(self, ok):
+        self.stim.stop_ok = ok
+
+    # -- invariants checked after every step --
+
+    @invariant()
+    def currents_finite_in_range(self):
+        for _, cur in self.stim.sent:
+            for c in cur:
+                assert isinstance(c, int) and not isinstance(c, bool)
+                assert 0 <= c <= self.cap and c % 2 == 0
+
+    @invariant()
+    def nothing_nonzero_after_fault(self):
+        if self.fault_mark is not None:
+            assert self.sup.state is State.FAULT  # latched until an explicit rearm
+            for _, cur in self.stim.sent[self.fault_mark :]:
+                assert cur == (0,), "non-zero command after a fault"
+            assert self.sup.last_ma == 0
+
+    @invariant()
+    def ramp_from_zero(self):
+        if self.run_start is None or self.run_start < 0:
+            return
+        run = [c[0] for _, c in self.stim.sent[self.run_start :]]
+        if run:
+            assert run[0] == 0
+            for a, b in zip(run, run[1:]):
+                assert b - a <= CFG.limits.slew_ma_per_pulse
+
+    @invariant()
+    def unconfirmed_stop_silences_the_link(self):
+        stops = [i for i, (e, _) in enumerate(self.stim.events) if e == "stop"]
+        if stops and self.sup.stop_confirmed is False:
+            assert ("close", self.stim.events[stops[-1]][1]) in self.stim.events
+
+
+SupervisorMachine.TestCase.settings = settings(
+    max_examples=300, stateful_step_count=60, deadline=None
+)
+TestSupervisor = SupervisorMachine.TestCase
