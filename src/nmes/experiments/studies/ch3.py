@@ -1,0 +1,245 @@
+"""Ch. 3: RISE (3.3.2: Tables 3-1...3-3, Figs. 3-1...3-6) and NN+RISE (3.4.4: Tables
+3-4...3-7, Figs. 3-7...3-11) on virtual legs."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nmes.analysis.stats import mean_sd, paired_t
+from nmes.experiments.studies import register
+from nmes.experiments.studies.base import Claim, Row, Study, StudyOutput, Trial
+
+KNEE = "nmes.experiments.studies.trials:knee_trial"
+DEG = 180.0 / np.pi
+# Trial-to-trial variation: a spasticity-like torque tau_d and encoder noise, both drawn
+# from the trial seed, so the RISE and the NN+RISE trial of a leg differ as two sessions.
+NOISE = {"disturbance": {"kind": "spasticity", "rms_nm": 0.5},
+         "sensor": {"kind": "encoder", "noise_deg": 0.05}}
+# NN+RISE (3-54)...(3-58): the RISE feedback gains of rise-dual-period, 25 hidden neurons
+# [seed]; update gains chosen on the default subject (docs/experiments.md).
+NNR = {"kind": "nn_rise", "ks": 10.0, "beta": 5.0, "alpha1": 4.0, "alpha2": 3.0,
+       "gamma1": 5.0, "gamma2": 0.01, "n_hidden": 25}
+STIM_400 = {"stimulation": {"pulse_width_us": 400.0}}
+
+
+def knee(key, scenario_name, *, cohort, seed, sections=None, settle_s=None, every=10):
+    return Trial(key, KNEE, {"scenario_name": scenario_name,
+                             "sections": {**NOISE, **(sections or {})}, "cohort": cohort,
+                             "seed": seed, "settle_s": settle_s, "every": every})
+
+
+def metric(res, name) -> np.ndarray:
+    return np.array([m[name] for m in res["metrics"]], dtype=float)
+
+
+def column(res, leg: int, title: str, *, unit="V") -> dict:
+    return {"t": res["t"], "q_des": res["q_des"][:, 0] * DEG, "q": res["q"][leg, :, 0] * DEG,
+            "u": res["u"][leg, :, 0], "unit": unit, "title": title}
+
+
+def fig(columns, order=("angle", "error", "input"), suptitle=""):
+    def draw(path):
+        from nmes.report.study_figures import panels
+        panels(path, columns, order=order, suptitle=suptitle)
+    return draw
+
+
+def _frame(labels, cols: dict):
+    import pandas as pd
+    return pd.DataFrame({"leg": list(labels), **{k: np.asarray(v) for k, v in cols.items()}})
+
+
+# ----------------------------------------------------------------------------- Table 3-1
+T31 = (4.35, 4.28, 4.26, 4.29)  # RMS error per trial, deg [seed]
+C31 = {"n_subjects": 1, "seed": 31, "legs": "left"}
+
+
+def _t31_trials():
+    return [Trial(f"ch3/t31/trial{i}", KNEE, {"scenario_name": "rise-trial-15s",
+                                               "cohort": C31, "seed": 310 + i})
+            for i in range(1, 5)]
+
+
+def _t31_analyze(res):
+    out = StudyOutput()
+    rms = np.array([res[f"ch3/t31/trial{i}"]["metrics"][0]["rms_error_deg"]
+                    for i in range(1, 5)])
+    for i in range(4):
+        out.rows.append(Row(f"RMS error, trial {i + 1}", "deg", T31[i], float(rms[i])))
+    m, sd = mean_sd(rms)
+    out.rows.append(Row("SD across the four trials", "deg", 0.039, sd))
+    cv = sd / m
+    slope = float(np.polyfit(np.arange(4), rms, 1)[0])
+    out.claims.append(Claim(
+        "RMS errors of four successive trials are relatively equal (no trajectory learning)",
+        "Table 3-1", bool(cv < 0.05),
+        f"SD {sd:.3f} deg = {100 * cv:.1f} % of the mean {m:.2f} deg (criterion < 5 %); trend "
+        f"{slope:+.3f} deg/trial", reason="" if cv < 0.05 else "trial-to-trial spread too large"))
+    out.tables["table_3_1"] = _frame([f"trial {i}" for i in range(1, 5)], {"rms_error_deg": rms})
+    out.notes.append("A virtual subject cannot learn: the trials differ only by the "
+                     "disturbance and sensor noise drawn from each trial's seed.")
+    return out
+
+
+register(Study("table-3-1", "Table 3-1", "RISE: four successive 15 s trials on one leg",
+               _t31_trials, _t31_analyze, chapter=3,
+               description="Dual-period (4 s + 6 s) trajectory, 15 s, one leg, four trials."))
+
+# ----------------------------------------------------------------------------- Table 3-2
+T32 = {"A left": (2.89, 7.55), "A right": (2.36, 7.14), "B left": (2.00, 5.40),
+       "B right": (2.35, 6.99), "C left": (2.07, 4.25), "C right": (2.94, 4.51),
+       "D left": (3.47, 7.30), "D right": (2.89, 6.94), "E left": (3.11, 6.80),
+       "E right": (3.45, 6.30)}
+C32 = {"n_subjects": 5, "seed": 32, "legs": "both"}
+
+
+def _t32_trials():
+    return [knee("ch3/t32/rise", "rise-dual-period", cohort=C32, seed=320)]
+
+
+def _t32_analyze(res):
+    out = StudyOutput()
+    r = res["ch3/t32/rise"]
+    rms, sse = metric(r, "rms_error_deg"), metric(r, "max_steady_state_error_deg")
+    for i, lab in enumerate(r["labels"]):
+        d = T32.get(lab, (None, None))
+        out.rows.append(Row(f"{lab}: RMS error", "deg", d[0], float(rms[i])))
+        out.rows.append(Row(f"{lab}: max steady-state error (t >= 4 s)", "deg", d[1],
+                            float(sse[i])))
+    (mr, sr), (ms, ss) = mean_sd(rms), mean_sd(sse)
+    out.rows += [Row("mean RMS error", "deg", 2.75, mr), Row("SD RMS error", "deg", 0.53, sr),
+                 Row("mean max SSE", "deg", 6.32, ms), Row("SD max SSE", "deg", 1.18, ss)]
+    ok = bool(2.0 <= mr <= 3.47)
+    out.claims.append(Claim(
+        "RISE tracks the dual-period trajectory with a mean RMS error within the published "
+        "range of legs (2.00-3.47 deg)", "Table 3-2", ok,
+        f"mean RMS {mr:.2f} deg (SD {sr:.2f}) over {rms.size} legs",
+        reason="" if ok else "the virtual legs' error level differs from the subjects'"))
+    ok = bool(sr <= 2 * 0.53)
+    out.claims.append(Claim(
+        "results are approximately equal across subjects (SD of RMS error 0.53 deg; "
+        "criterion: within twice that)", "Table 3-2, ch. 3.3.2", ok,
+        f"SD of RMS error across legs {sr:.2f} deg", reason="" if ok else "spread too large"))
+    b = r["labels"].index("B left")
+    out.figures["fig_3-1_subject_B"] = fig(
+        [column(r, b, "Fig. 3-1: subject B, left leg"),
+         column(r, b + 1, "Fig. 3-1: subject B, right leg")])
+    out.tables["table_3_2"] = _frame(r["labels"], {"rms_error_deg": rms,
+                                                   "max_sse_deg": sse})
+    return out
+
+
+register(Study("table-3-2", "Table 3-2, Fig. 3-1",
+               "RISE on five subjects, both legs, dual-period trajectory",
+               _t32_trials, _t32_analyze, chapter=3,
+               description="q_d = 30 + 12.5 sin(2 pi t/4) + 12.5 sin(2 pi t/6) deg, 30 s, "
+                           "maximum steady-state error after 4 s."))
+
+# ----------------------------------------------------------------------------- Table 3-3
+T33 = {"6s": ("Constant 6 sec.", 2.88, 6.13), "2s": ("Constant 2 sec.", 4.11, 10.67),
+       "triple": ("Triple periodic (6, 4, 2) sec.", 3.27, 7.82),
+       "triple65": ("Triple periodic, higher range of motion", 5.46, 12.48)}
+T33_SCEN = {"6s": "rise-single-6s", "2s": "rise-single-2s", "triple": "study-table33-triple",
+            "triple65": "study-table33-triple-65deg"}
+C33 = {"n_subjects": 5, "seed": 33, "legs": "both"}
+
+
+def _t33_trials():
+    return [knee(f"ch3/t33/{k}", T33_SCEN[k], cohort=C33, seed=330 + i)
+            for i, k in enumerate(T33)]
+
+
+def _t33_analyze(res):
+    out = StudyOutput()
+    rms = {k: metric(res[f"ch3/t33/{k}"], "rms_error_deg") for k in T33}
+    sse = {k: metric(res[f"ch3/t33/{k}"], "max_steady_state_error_deg") for k in T33}
+    for k, (lab, a, b) in T33.items():
+        out.rows.append(Row(f"{lab}: RMS error (mean of legs)", "deg", a, mean_sd(rms[k])[0]))
+        out.rows.append(Row(f"{lab}: max steady-state error (mean of legs)", "deg", b,
+                            mean_sd(sse[k])[0]))
+    m = {k: float(np.mean(v)) for k, v in rms.items()}
+    others = [k for k in T33 if k != "6s"]
+    tests = [paired_t(rms["6s"], rms[k], alternative="less") for k in others]
+    p = max(t.p_value for t in tests)
+    ok = bool(all(m["6s"] < m[k] for k in others) and p < 0.05)
+    out.claims.append(Claim(
+        "the constant 6 s period gives the lowest RMS error", "Table 3-3, ch. 3.3.2", ok,
+        "mean RMS: " + ", ".join(f"{k} {m[k]:.2f}" for k in T33)
+        + f" deg; paired one-tailed 6 s < each other, largest p = {p:.3g}", p,
+        reason="" if ok else "a slower trajectory is not the easiest in this model"))
+    hi = min(m["2s"], m["triple65"])
+    ok = bool(hi > max(m["6s"], m["triple"]))
+    out.claims.append(Claim(
+        "the 2 s period and the larger range give the highest RMS errors (the triple period "
+        "lies between)", "Table 3-3, ch. 3.3.2", ok,
+        f"min(2 s, 65 deg) = {hi:.2f} deg > max(6 s, triple) = "
+        f"{max(m['6s'], m['triple']):.2f} deg" + ("" if ok else " is false"),
+        reason="" if ok else "ordering differs in this model"))
+    ms = {k: float(np.mean(v)) for k, v in sse.items()}
+    ok = bool(all(ms["6s"] < ms[k] for k in others))
+    out.claims.append(Claim(
+        "the maximum steady-state error is also lowest for the 6 s period",
+        "Table 3-3, ch. 3.3.2", ok,
+        "mean max SSE: " + ", ".join(f"{k} {ms[k]:.2f}" for k in T33) + " deg",
+        reason="" if ok else "ordering of the maxima differs in this model"))
+    figs = {"triple": "3-2", "2s": "3-3", "triple65": "3-4", "6s": "3-5"}
+    for k, f in figs.items():
+        r = res[f"ch3/t33/{k}"]
+        out.figures[f"fig_{f}_{k}"] = fig([column(r, 0, f"Fig. {f}: {T33[k][0]}, "
+                                                  f"{r['labels'][0]}")], order=("angle", "error"))
+    out.tables["table_3_3"] = _frame(res["ch3/t33/6s"]["labels"],
+                                     {**{f"rms_{k}_deg": v for k, v in rms.items()},
+                                      **{f"max_sse_{k}_deg": v for k, v in sse.items()}})
+    out.notes.append("The dissertation ran these on one leg; here every trajectory runs on "
+                     "the same ten virtual legs and the claims use the mean with paired "
+                     "tests. The 6 s, 2 s and triple trajectories share a 50 deg "
+                     "peak-to-peak range (5-55 deg); the larger one spans 65 deg.")
+    return out
+
+
+register(Study("table-3-3", "Table 3-3, Figs. 3-2 to 3-5",
+               "RISE: 6 s, 2 s, triple period and triple period with a 65 deg range",
+               _t33_trials, _t33_analyze, chapter=3,
+               description="Four trajectories on ten virtual legs, 30 s each, maximum "
+                           "steady-state error after 4 s."))
+
+# ----------------------------------------------------------------------------- Fig. 3-6
+
+
+def _f36_trials():
+    return [knee("ch3/f36/rise", "rise-steps-load", cohort={"n_subjects": 1, "seed": 36,
+                                                            "legs": "left"}, seed=360)]
+
+
+def _window_max(r, leg, t0, t1):
+    t = r["t"]
+    e = np.abs(r["q_des"][:, 0] - r["q"][leg, :, 0]) * DEG
+    sel = (t >= t0) & (t < t1)
+    return float(np.max(e[sel]))
+
+
+def _f36_analyze(res):
+    out = StudyOutput()
+    r = res["ch3/f36/rise"]
+    ss = max(_window_max(r, 0, 6.0, 12.0), _window_max(r, 0, 17.0, 23.0),
+             _window_max(r, 0, 35.0, 40.0))
+    dist = _window_max(r, 0, 23.0, 30.0)
+    out.rows += [Row("steady-state |error| after the steps", "deg", "within 1", ss),
+                 Row("max |error| when the load is added (23-30 s)", "deg", 3.0, dist)]
+    out.claims.append(Claim("steady-state error within +-1 deg after each step", "Fig. 3-6",
+                            bool(ss <= 1.0), f"max |e| in the settled windows = {ss:.2f} deg",
+                            reason="" if ss <= 1.0 else "steady-state error exceeds 1 deg"))
+    out.claims.append(Claim("adding the 4.5 kg load causes at most about 3 deg error",
+                            "Fig. 3-6, ch. 3.3.2", bool(dist <= 3.0),
+                            f"max |e| during 23-30 s = {dist:.2f} deg",
+                            reason="" if dist <= 3.0 else "the load disturbs more here"))
+    out.figures["fig_3-6_steps_load"] = fig([column(r, 0, "Fig. 3-6: steps, load added "
+                                                    "between 23 and 24 s")])
+    out.notes.append("Settled windows: 6-12 s, 17-23 s and 35-40 s (5 s after each step).")
+    return out
+
+
+register(Study("fig-3-6", "Fig. 3-6", "RISE: step responses with a load added at 23-24 s",
+               _f36_trials, _f36_analyze, chapter=3,
+               description="Steps of +36, -15 and +15 deg; a further 4.5 kg lowered onto "
+                           "the bar between 23 and 24 s."))
