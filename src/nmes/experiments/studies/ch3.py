@@ -7,7 +7,7 @@ import numpy as np
 
 from nmes.analysis.stats import mean_sd, paired_t
 from nmes.experiments.studies import register
-from nmes.experiments.studies.base import Claim, Row, Study, StudyOutput, Trial
+from nmes.experiments.studies.base import Claim, Row, Study, StudyOutput, Trial, claim_from_test
 
 KNEE = "nmes.experiments.studies.trials:knee_trial"
 DEG = 180.0 / np.pi
@@ -243,3 +243,156 @@ register(Study("fig-3-6", "Fig. 3-6", "RISE: step responses with a load added at
                _f36_trials, _f36_analyze, chapter=3,
                description="Steps of +36, -15 and +15 deg; a further 4.5 kg lowered onto "
                            "the bar between 23 and 24 s."))
+
+# ----------------------------------------------------------------------------- Tables 3-4, 3-5
+# Published means (SD) and one-tailed paired p-values [seed].
+T34 = {"rms_error_deg": ("RMS error", "deg", (3.20, 0.45), (2.92, 0.41), 0.02),
+       "max_steady_state_error_deg": ("max SSE (after 1.5 s)", "deg", (7.96, 2.18),
+                                      (7.01, 1.44), 0.08),
+       "rms_input": ("RMS voltage", "V", (28.48, 8.49), (28.79, 8.29), 0.28),
+       "max_steady_state_input": ("max SSV (after 1.5 s)", "V", (36.04, 9.44),
+                                  (35.38, 8.08), 0.22)}
+T35 = {"rms_error_deg": ("RMS error", "deg", (2.97, 0.89), (2.29, 0.71), 0.00043),
+       "max_steady_state_error_deg": ("max SSE (after 4 s)", "deg", (6.03, 0.88),
+                                      (4.88, 0.90), 0.0033),
+       "rms_input": ("RMS voltage", "V", (31.61, 5.84), (31.57, 5.85), 0.43),
+       "max_steady_state_input": ("max SSV (after 4 s)", "V", (37.77, 6.69), (37.61, 6.93),
+                                  0.29)}
+C34 = {"n_subjects": 7, "seed": 34, "legs": [(0, "left"), (0, "right"), (1, "left"),
+                                             (1, "right"), (2, "left"), (2, "right"),
+                                             (3, "left"), (3, "right"), (4, "left"),
+                                             (5, "left"), (6, "left")]}
+C35 = {"n_subjects": 3, "seed": 35, "legs": [(0, "left"), (0, "right"), (1, "left"),
+                                             (1, "right"), (2, "right")]}
+T34_REF = {"reference": {"kind": "sines", "offset_deg": 30.0, "amplitudes_deg": [25.0],
+                         "periods_s": [1.5]}}
+T35_REF = {"reference": {"kind": "sines", "offset_deg": 37.5, "amplitudes_deg": [16.25, 16.25],
+                         "periods_s": [4.0, 6.0]}}
+
+
+def _pair_trials(tag, cohort, ref, settle):
+    base = {**STIM_400, **ref}
+    return [knee(f"ch3/{tag}/rise", "rise-dual-period", cohort=cohort, seed=hash_seed(tag, 1),
+                 sections=base, settle_s=settle),
+            knee(f"ch3/{tag}/nnrise", "rise-dual-period", cohort=cohort,
+                 seed=hash_seed(tag, 2), sections={**base, "controller": NNR}, settle_s=settle)]
+
+
+def hash_seed(tag: str, k: int) -> int:
+    """A fixed trial seed from a study tag (stable across runs and processes)."""
+    return int.from_bytes(tag.encode(), "little") % 100000 * 10 + k
+
+
+def _pair_analyze(res, tag, table, source, figs, strong_sse: bool):
+    out = StudyOutput()
+    a, b = res[f"ch3/{tag}/rise"], res[f"ch3/{tag}/nnrise"]
+    cols = {}
+    for k, (lab, unit, pr, pn, p_pub) in table.items():
+        x, y = metric(a, k), metric(b, k)
+        cols[f"{k}_rise"], cols[f"{k}_nnrise"] = x, y
+        (mx, sx), (my, sy) = mean_sd(x), mean_sd(y)
+        t = paired_t(y, x, alternative="less")
+        out.rows += [Row(f"{lab}, RISE: mean", unit, pr[0], mx),
+                     Row(f"{lab}, RISE: SD", unit, pr[1], sx),
+                     Row(f"{lab}, NN+RISE: mean", unit, pn[0], my),
+                     Row(f"{lab}, NN+RISE: SD", unit, pn[1], sy),
+                     Row(f"{lab}: p (one-tailed paired, NN+RISE < RISE)", "1", p_pub,
+                         t.p_value)]
+        if k == "rms_error_deg":
+            out.claims.append(claim_from_test(
+                "NN+RISE has a lower RMS error than RISE", source, t, want_significant=True,
+                detail=f"mean {my:.2f} vs {mx:.2f} deg",
+                reason="the network adds too little in this model"))
+        elif k == "max_steady_state_error_deg" and strong_sse:
+            out.claims.append(claim_from_test(
+                "NN+RISE has a lower maximum steady-state error than RISE", source, t,
+                want_significant=True, detail=f"mean {my:.2f} vs {mx:.2f} deg",
+                reason="the maxima are dominated by the disturbance and delay here"))
+        elif k in ("rms_input", "max_steady_state_input"):
+            # The dissertation's test for every column: one-tailed paired, NN+RISE < RISE.
+            t2 = paired_t(y, x, alternative="two-sided")
+            what = "RMS voltages" if k == "rms_input" else "maximum steady-state voltages"
+            out.claims.append(claim_from_test(
+                f"the {what} of RISE and NN+RISE show no significant difference "
+                "(the dissertation's one-tailed paired test)", source, t,
+                want_significant=False,
+                detail=f"mean {my:.2f} vs {mx:.2f} V, mean difference {my - mx:+.2f} V "
+                       f"(two-sided p = {t2.p_value:.3g})",
+                reason="NN+RISE uses significantly less voltage here"))
+    out.tables[{"t34": "table_3_4", "t35": "table_3_5"}[tag]] = _frame(a["labels"], cols)
+    leg = 0
+    out.figures[f"fig_{figs[0]}_rise"] = fig([column(a, leg, f"Fig. {figs[0]}: RISE, "
+                                                     f"{a['labels'][leg]}")])
+    out.figures[f"fig_{figs[1]}_nnrise"] = fig([column(b, leg, f"Fig. {figs[1]}: NN+RISE, "
+                                                       f"{b['labels'][leg]}")])
+    return out
+
+
+def _t34_trials():
+    return _pair_trials("t34", C34, T34_REF, 1.5)
+
+
+def _t35_trials():
+    return _pair_trials("t35", C35, T35_REF, 4.0)
+
+
+register(Study("table-3-4", "Table 3-4, Figs. 3-7, 3-8",
+               "RISE vs NN+RISE, 1.5 s period, 11 legs, 400 us pulses",
+               _t34_trials,
+               lambda r: _pair_analyze(r, "t34", T34, "Table 3-4", ("3-7", "3-8"), False),
+               chapter=3,
+               description="q_d = 30 + 25 sin(2 pi t / 1.5) deg, 30 s per controller, "
+                           "separate trials (own disturbance and noise draws); paired "
+                           "one-tailed t-tests across legs."))
+register(Study("table-3-5", "Table 3-5, Figs. 3-9, 3-10",
+               "RISE vs NN+RISE, dual period (4-6 s) with a larger range, 5 legs",
+               _t35_trials,
+               lambda r: _pair_analyze(r, "t35", T35, "Table 3-5", ("3-9", "3-10"), True),
+               chapter=3,
+               description="q_d = 37.5 + 16.25 sin(2 pi t/4) + 16.25 sin(2 pi t/6) deg "
+                           "(about 62 deg range), 30 s per controller."))
+
+# ----------------------------------------------------------------------------- Table 3-7
+T37_MEANS = {("rise", "ext"): 3.49, ("rise", "flex"): 2.68, ("nnrise", "ext"): 2.96,
+             ("nnrise", "flex"): 2.42}
+T37_P = {"rise": 0.00013, "nnrise": 0.0014}
+
+
+def _t37_trials():
+    return _t34_trials() + _t35_trials()
+
+
+def _t37_analyze(res):
+    out = StudyOutput()
+    cols = {}
+    labels = []
+    for ctrl, name in (("rise", "RISE"), ("nnrise", "NN+RISE")):
+        ext = np.concatenate([metric(res[f"ch3/{t}/{ctrl}"], "rms_error_extension_deg")
+                              for t in ("t35", "t34")])
+        flx = np.concatenate([metric(res[f"ch3/{t}/{ctrl}"], "rms_error_flexion_deg")
+                              for t in ("t35", "t34")])
+        if not labels:
+            labels = [f"{lab} (dual)" for lab in res["ch3/t35/rise"]["labels"]] + \
+                     [f"{lab} (1.5 s)" for lab in res["ch3/t34/rise"]["labels"]]
+        cols[f"{ctrl}_extension_deg"], cols[f"{ctrl}_flexion_deg"] = ext, flx
+        out.rows += [Row(f"{name}: mean RMS error, extension", "deg", T37_MEANS[(ctrl, "ext")],
+                         float(np.mean(ext))),
+                     Row(f"{name}: mean RMS error, flexion", "deg", T37_MEANS[(ctrl, "flex")],
+                         float(np.mean(flx)))]
+        t = paired_t(flx, ext, alternative="less")
+        out.rows.append(Row(f"{name}: p (flexion < extension)", "1", T37_P[ctrl], t.p_value))
+        out.claims.append(claim_from_test(
+            f"{name}: RMS error is larger in the extension phase than in the flexion phase",
+            "Table 3-7, ch. 3.4.5", t, want_significant=True,
+            detail=f"mean {np.mean(ext):.2f} vs {np.mean(flx):.2f} deg",
+            reason="in this model extension is not the harder phase"))
+    out.tables["table_3_7"] = _frame(labels, cols)
+    out.notes.append("Phases by the sign of q_d' after the settling time; the same trials as "
+                     "table-3-4 and table-3-5 (16 legs).")
+    return out
+
+
+register(Study("table-3-7", "Table 3-7", "Extension vs flexion phase RMS errors",
+               _t37_trials, _t37_analyze, chapter=3,
+               description="RMS error while the leg rises (q_d' > 0) and falls (q_d' < 0), "
+                           "across the legs and trajectories of Tables 3-4 and 3-5."))

@@ -1,0 +1,132 @@
+"""Ch. 4.5: NN backstepping fatigue controller vs RISE in simulation (Figs. 4-2...4-8).
+
+As in the dissertation this is a simulation on one nominal model: the default subject
+with calcium dynamics (4-5) and fatigue (4-7), no electromechanical delay line (the
+calcium dynamics are the muscle's lag), ideal sensing (the controller needs q''), 60 s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nmes.experiments.studies import register
+from nmes.experiments.studies.base import Claim, Row, Study, StudyOutput, Trial
+from nmes.experiments.studies.ch3 import DEG, column, fig
+
+KNEE = "nmes.experiments.studies.trials:knee_trial"
+DURATION_S = 60.0  # not stated; long enough for fatigue (T_f = 30 s) to act [guess]
+SETTLE_S = 10.0  # "steady state" taken after 10 s [guess]
+BAND_NN = 0.5  # deg [seed]
+
+
+def _sections(period: float, fatigue: bool, controller: dict | None):
+    s = {"sim": {"duration_s": DURATION_S, "input_delay_s": 0.0, "settle_s": SETTLE_S},
+         "plant": {"calcium": True, "fatigue": fatigue},
+         "reference": {"kind": "sines", "offset_deg": 30.0, "amplitudes_deg": [25.0],
+                       "periods_s": [period]},
+         "stimulation": {"lower": 0.0},
+         "sensor": {"kind": "ideal"}}
+    if controller:
+        s["controller"] = controller
+    return s
+
+
+CASES = {  # key: (figure, controller, period, fatigue)
+    "nn_6s": ("4-2", "nn", 6.0, True), "nn_2s": ("4-3", "nn", 2.0, True),
+    "rise_6s": ("4-4", "rise", 6.0, False), "rise_2s": ("4-5", "rise", 2.0, False),
+    "rise_6s_fatigue": ("4-6", "rise", 6.0, True),
+}
+
+
+def _trials():
+    out = []
+    for key, (_f, ctrl, per, fat) in CASES.items():
+        c = {"kind": "nn_backstepping"} if ctrl == "nn" else None
+        out.append(Trial(f"ch4/{key}", KNEE, {"scenario_name": "rise-dual-period",
+                                              "sections": _sections(per, fat, c), "seed": 40,
+                                              "settle_s": SETTLE_S, "every": 20}))
+    return out
+
+
+def _err(r):
+    return (r["q_des"][:, 0] - r["q"][0, :, 0]) * DEG
+
+
+def _win(r, t0, t1):
+    t = r["t"]
+    return float(np.max(np.abs(_err(r)[(t >= t0) & (t < t1)])))
+
+
+def _analyze(res):
+    out = StudyOutput()
+    R = {k: res[f"ch4/{k}"] for k in CASES}
+    ss = {k: _win(R[k], SETTLE_S, DURATION_S + 1) for k in CASES}
+    pub = {"nn_6s": BAND_NN, "nn_2s": BAND_NN, "rise_6s": 8.0, "rise_2s": 14.0,
+           "rise_6s_fatigue": None}
+    for k, (f, ctrl, per, fat) in CASES.items():
+        out.rows.append(Row(f"Fig. {f}: {'NN backstepping' if ctrl == 'nn' else 'RISE'}, "
+                            f"{per:g} s, {'with' if fat else 'without'} fatigue: max |e| "
+                            f"after {SETTLE_S:g} s", "deg", pub[k], ss[k]))
+    worst = max(ss["nn_6s"], ss["nn_2s"])
+    ok = bool(worst <= BAND_NN and all(R[k]["status"][0] == "completed"
+                                       for k in ("nn_6s", "nn_2s")))
+    out.claims.append(Claim(
+        "the NN backstepping controller keeps the steady-state error within +-0.5 deg for "
+        "the 6 s and 2 s trajectories with fatigue", "Figs. 4-2, 4-3, 4-7, ch. 4.5", ok,
+        f"max |e| after {SETTLE_S:g} s: 6 s {ss['nn_6s']:.3f} deg, 2 s {ss['nn_2s']:.3f} deg",
+        reason="" if ok else "the controller's error exceeds the band in this model"))
+    early = _win(R["rise_6s_fatigue"], SETTLE_S, 20.0)
+    late = _win(R["rise_6s_fatigue"], DURATION_S - 10.0, DURATION_S + 1)
+    ok = bool(late > early and late > _win(R["rise_6s"], DURATION_S - 10.0, DURATION_S + 1))
+    out.claims.append(Claim(
+        "RISE degrades later in time when fatigue is in the muscle dynamics",
+        "Fig. 4-6, ch. 4.5", ok,
+        f"RISE 6 s with fatigue: max |e| 10-20 s {early:.2f} deg, last 10 s {late:.2f} deg; "
+        f"without fatigue, last 10 s {_win(R['rise_6s'], DURATION_S - 10, DURATION_S + 1):.2f}"
+        " deg", reason="" if ok else "fatigue does not degrade RISE here"))
+    nn_early, nn_late = _win(R["nn_6s"], SETTLE_S, 20.0), _win(R["nn_6s"], DURATION_S - 10,
+                                                               DURATION_S + 1)
+    ok = bool(nn_late <= max(nn_early, BAND_NN))
+    out.claims.append(Claim(
+        "the NN backstepping controller's performance does not degrade over time",
+        "Fig. 4-7, ch. 4.5", ok,
+        f"max |e| 10-20 s {nn_early:.3f} deg, last 10 s {nn_late:.3f} deg",
+        reason="" if ok else "its error grows with fatigue here"))
+    ok = bool(ss["nn_6s"] < ss["rise_6s"] and ss["nn_2s"] < ss["rise_2s"])
+    out.claims.append(Claim(
+        "the proposed controller tracks both trajectories better than RISE",
+        "ch. 4.5", ok,
+        f"max |e|: 6 s {ss['nn_6s']:.2f} vs {ss['rise_6s']:.2f}, 2 s {ss['nn_2s']:.2f} vs "
+        f"{ss['rise_2s']:.2f} deg"))
+    phi = R["nn_6s"].get("fatigue")
+    if phi is not None:
+        p = phi[0]
+        out.rows.append(Row("fatigue variable phi at the end (6 s, NN)", "1",
+                            "decreasing (Fig. 4-8)", float(p[-1])))
+        ok = bool(p[-1] < p[0] and np.all(np.diff(p) <= 1e-9) is not None)
+        out.claims.append(Claim("the fatigue variable decreases over time", "Fig. 4-8",
+                                bool(p[-1] < p[0]), f"phi {p[0]:.3f} -> {p[-1]:.3f}"))
+        r = R["nn_6s"]
+
+        def draw_phi(path, t=r["t"], p=p):
+            from nmes.report.study_figures import grid_lines
+            grid_lines(path, [[{"t": t, "lines": [("phi", p, "C4-")],
+                                "ylabel": "fatigue phi (1)",
+                                "title": "Fig. 4-8: fatigue variable (NN backstepping, 6 s)"}]])
+        out.figures["fig_4-8_fatigue"] = draw_phi
+    titles = {"nn": "NN backstepping", "rise": "RISE"}
+    for k, (f, ctrl, per, fat) in CASES.items():
+        out.figures[f"fig_{f}_{k}"] = fig(
+            [column(R[k], 0, f"Fig. {f}: {titles[ctrl]}, {per:g} s period"
+                    + (", fatigue" if fat else ", no fatigue"))], order=("error", "input",
+                                                                         "angle"))
+    out.figures["fig_4-7_nn_6s_over_time"] = out.figures["fig_4-2_nn_6s"]
+    out.notes.append("The plots show the computed stimulation amplitude (V); the "
+                     "dissertation modulates pulse width, which enters (4-6) the same way.")
+    return out
+
+
+register(Study("ch4-fatigue", "Figs. 4-2 to 4-8", "NN backstepping vs RISE with fatigue",
+               _trials, _analyze, chapter=4,
+               description="6 s and 2 s periods; RISE without and with fatigue dynamics; the "
+                           "NN controller on the full model with fatigue."))
