@@ -26,6 +26,9 @@ dependence the dissertation names as the obstacle to experiments (ch. 4.6).
 stays below V_max, as the text does; the command is not clipped here (limits belong to
 the stimulation wrapper). V_min, V_max are the controller's estimates of (4-6).
 
+Any gain may be a ``(B, 1)`` array (one setting per batch member; the projection bounds
+W_B, U_B per member too), so a grid of gain settings runs in one simulation.
+
 Discretisation: x^ and phi^ are advanced with the exact solution of their linear ODEs
 over one sample with the command and x^ held, which keeps x^ in [0, 1] and phi^ in
 [phi_min, 1] for any sample period. Weights are advanced with the projected Euler step of
@@ -51,6 +54,18 @@ class NNBackState(NamedTuple):
     phi_hat: np.ndarray  # (B, 1) estimated fatigue, in [phi_min, 1]
     W: np.ndarray  # (B, N2+1, 1)
     U: np.ndarray  # (B, 7, N2)
+
+
+def _per_matrix(g):
+    """A gain as a factor of (B, i, j) arrays: a (B, 1) or (B,) gain becomes (B, 1, 1)."""
+    g = np.asarray(g, dtype=float)
+    return g.reshape(-1, 1, 1) if g.ndim else g
+
+
+def _per_member(g):
+    """A bound compared with per-member norms (B,): a (B, 1) bound becomes (B,)."""
+    g = np.asarray(g, dtype=float)
+    return g.reshape(-1) if g.ndim else g
 
 
 def recruitment(V, V_min, V_max):
@@ -112,8 +127,8 @@ class NNBackstepping:
             1,
             seed=self.init_seed,
             scale=self.init_scale,
-            U_B=self.U_B,
-            W_B=self.W_B,
+            U_B=float(np.min(self.U_B)),
+            W_B=float(np.min(self.W_B)),
         )
         return NNBackState(
             x_hat=np.full((batch, 1), float(self.x0)),
@@ -135,9 +150,11 @@ class NNBackstepping:
         sig = nn.hidden(state.U, yv)
         dsig = nn.hidden_jacobian(state.U, yv)
         S_hat = np.einsum("bij,bi->bj", state.W, sig)
-        rate_W = nn.projection(state.W, self.gamma1 * sig[:, :, None] * r[:, None, :], self.W_B)
+        g1, g2 = _per_matrix(self.gamma1), _per_matrix(self.gamma2)
+        W_B, U_B = _per_member(self.W_B), _per_member(self.U_B)
+        rate_W = nn.projection(state.W, g1 * sig[:, :, None] * r[:, None, :], W_B)
         sWr = np.einsum("bij,bik,bk->bj", dsig, state.W, r)  # sigma'^T W r, (B, N2)
-        rate_U = nn.projection(state.U, self.gamma2 * yv[:, :, None] * sWr[:, None, :], self.U_B)
+        rate_U = nn.projection(state.U, g2 * yv[:, :, None] * sWr[:, None, :], U_B)
         x_d = (S_hat + self.ks * r) / ph
         e_x = xh - x_d
         dph = fatigue_rate(ph, xh, self.phi_min, self.T_f_hat, self.T_r_hat)
@@ -198,6 +215,6 @@ class NNBackstepping:
         sat = recruitment(V, self.V_min, self.V_max)
         x_new = step_activation(xh, sat, self.w_hat, dt)
         phi_new = step_fatigue(ph, xh, self.phi_min, self.T_f_hat, self.T_r_hat, dt)
-        W_new = nn.projected_step(state.W, s["rate_W"], dt, self.W_B)
-        U_new = nn.projected_step(state.U, s["rate_U"], dt, self.U_B)
+        W_new = nn.projected_step(state.W, s["rate_W"], dt, _per_member(self.W_B))
+        U_new = nn.projected_step(state.U, s["rate_U"], dt, _per_member(self.U_B))
         return V, NNBackState(x_hat=x_new, phi_hat=phi_new, W=W_new, U=U_new)
