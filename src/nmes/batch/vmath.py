@@ -1,0 +1,145 @@
+"""Vectorisable double-precision exp, sin, arctan and tanh for the compiled kernels.
+
+numba calls the C library for ``np.exp`` and friends one value at a time, which keeps
+LLVM from vectorising a loop over subjects (llvmlite ships without Intel's SVML). The
+functions here are branch-free arithmetic (range reduction by Cody-Waite, polynomial or
+rational approximation from Cephes, selects instead of branches), so the subject loop
+of a batch kernel compiles to AVX-512/AVX2 code. They are accurate to about one unit in
+the last place (tests compare them with numpy over wide ranges), so the batch engine
+computes the same model as the numpy reference to rounding.
+
+The same source runs under plain Python/numpy for the tests (``bits_to_float`` then
+uses ``numpy.view``); under numba ``bits_to_float`` is an intrinsic bit cast.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+LOG2E = 1.4426950408889634
+LN2_HI = 6.93145751953125e-1
+LN2_LO = 1.42860682030941723212e-6
+EXP_HI = 709.782712893384  # log(DBL_MAX): exp overflows to +inf above
+EXP_LO = -745.2  # exp underflows to 0 below (subnormal results in between)
+PIO4 = 0.7853981633974483
+FOPI = 1.2732395447351628  # 4 / pi
+DP1 = 7.853981554508209228515625e-1  # pi/4 split in three parts (Cephes sin.c)
+DP2 = 7.94662735614792836714e-9
+DP3 = 3.06161699786838294307e-17
+T3P8 = 2.41421356237309504880  # tan(3 pi / 8)
+MOREBITS = 6.123233995736765886130e-17
+PIO2 = 1.5707963267948966
+INF = float("inf")
+
+# 1/k! for the exp polynomial on |r| <= ln2/2 (degree 13: truncation < 5e-18 relative).
+_C = [1.0 / float(np.prod(np.arange(1, k + 1))) for k in range(14)]
+(E0, E1, E2, E3, E4, E5, E6, E7, E8, E9, E10, E11, E12, E13) = _C
+
+# Cephes sin/cos coefficients on [-pi/4, pi/4].
+S0, S1, S2, S3, S4, S5 = (
+    1.58962301576546568060e-10, -2.50507477628578072866e-8, 2.75573136213857245213e-6,
+    -1.98412698295895385996e-4, 8.33333333332211858878e-3, -1.66666666666666307295e-1,
+)  # fmt: skip
+C0, C1, C2, C3, C4, C5 = (
+    -1.13585365213876817300e-11, 2.08757008419747316778e-9, -2.75573141792967388112e-7,
+    2.48015872888517045348e-5, -1.38888888888730564116e-3, 4.16666666666665929218e-2,
+)  # fmt: skip
+# Cephes atan rational approximation.
+P0, P1, P2, P3, P4 = (
+    -8.750608600031904122785e-1, -1.615753718733365076637e1, -7.500855792314704667340e1,
+    -1.228866684490136173410e2, -6.485021904942025371773e1,
+)  # fmt: skip
+Q0, Q1, Q2, Q3, Q4 = (
+    2.485846490142306297962e1, 1.650270098316988542046e2, 4.328810604912902668951e2,
+    4.853903996359136964868e2, 1.945506571482613964425e2,
+)  # fmt: skip
+# Cephes tanh rational approximation for |x| <= 0.625.
+TP0, TP1, TP2 = -9.64399179425052238628e-1, -9.92877231001918586564e1, -1.61468768441708447952e3
+TQ0, TQ1, TQ2 = 1.12811678491632931402e2, 2.23548839060100448583e3, 4.84406305325125486048e3
+
+
+def bits_to_float(i):
+    """Reinterpret int64 bits as float64 (numpy reference version)."""
+    return np.asarray(i, dtype=np.int64).view(np.float64)
+
+
+def exp(x):
+    """e^x, about 1 ulp (subnormal results to within a few ulp); inf, 0 and NaN as numpy."""
+    xc = x if x > EXP_LO else EXP_LO
+    xc = xc if xc < EXP_HI else EXP_HI
+    k = np.rint(xc * LOG2E)
+    r = (xc - k * LN2_HI) - k * LN2_LO
+    p = E13
+    p = p * r + E12
+    p = p * r + E11
+    p = p * r + E10
+    p = p * r + E9
+    p = p * r + E8
+    p = p * r + E7
+    p = p * r + E6
+    p = p * r + E5
+    p = p * r + E4
+    p = p * r + E3
+    p = p * r + E2
+    p = p * r + E1
+    p = p * r + E0
+    # 2^k as 2^(k>>1) * 2^(k - k>>1): both factors are normal for k in [-1075, 1024].
+    ki = np.int64(k)
+    k1 = ki >> 1
+    s1 = bits_to_float((k1 + 1023) << 52)
+    s2 = bits_to_float((ki - k1 + 1023) << 52)
+    out = p * s1 * s2
+    out = INF if x > EXP_HI else out
+    out = 0.0 if x < EXP_LO else out
+    return x if x != x else out
+
+
+def sin(x):
+    """sin x (Cephes sin.c reduction by pi/4), about 1 ulp for |x| < 1e8."""
+    sign = -1.0 if x < 0.0 else 1.0
+    a = x * sign
+    j = np.floor(a * FOPI)
+    ji = np.int64(j)
+    odd = ji & 1
+    ji = ji + odd
+    j = j + np.float64(odd)
+    flip = (ji & 4) != 0
+    ji = ji & 3
+    sign = -sign if flip else sign
+    z = ((a - j * DP1) - j * DP2) - j * DP3
+    zz = z * z
+    ps = z + z * zz * (((((S0 * zz + S1) * zz + S2) * zz + S3) * zz + S4) * zz + S5)
+    pc = 1.0 - 0.5 * zz + zz * zz * (((((C0 * zz + C1) * zz + C2) * zz + C3) * zz + C4)
+                                    * zz + C5)
+    y = pc if (ji == 1 or ji == 2) else ps
+    return sign * y
+
+
+def arctan(x):
+    """arctan x (Cephes atan.c), about 1 ulp."""
+    sign = -1.0 if x < 0.0 else 1.0
+    a = x * sign
+    big = a > T3P8
+    mid = a > 0.66
+    # Reduced argument and offset, chosen with selects (all three are computed).
+    safe = a if big else 1.0
+    xr = -1.0 / safe if big else ((a - 1.0) / (a + 1.0) if mid else a)
+    y = PIO2 if big else (PIO4 if mid else 0.0)
+    extra = MOREBITS if big else (0.5 * MOREBITS if mid else 0.0)
+    z = xr * xr
+    num = (((P0 * z + P1) * z + P2) * z + P3) * z + P4
+    den = ((((z + Q0) * z + Q1) * z + Q2) * z + Q3) * z + Q4
+    r = y + (xr * z * num / den + xr + extra)
+    return sign * r
+
+
+def tanh(x):
+    """tanh x (Cephes tanh.c): rational for |x| <= 0.625, 1 - 2/(e^(2|x|) + 1) beyond."""
+    a = x if x >= 0.0 else -x
+    e = exp(2.0 * a)
+    big = 1.0 - 2.0 / (e + 1.0)
+    big = big if x >= 0.0 else -big
+    z = x * x
+    small = x + x * z * ((TP0 * z + TP1) * z + TP2) / (((z + TQ0) * z + TQ1) * z + TQ2)
+    out = big if a > 0.625 else small
+    return x if x != x else out
