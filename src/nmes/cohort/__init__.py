@@ -1,0 +1,1 @@
+"""Cohort studies: a scenario over virtual subjects, locally or on a Dask cluster."""

@@ -1,0 +1,140 @@
+"""``nmes cohort`` and ``nmes tune``: registered into the main CLI by ``register``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+
+def _pos_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer (got {text!r})") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer (got {v})")
+    return v
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer (got {text!r})") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer (got {v})")
+    return v
+
+
+def _pos_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of ms (got {text!r})") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0 ms (got {v})")
+    return v
+
+
+def _common(s):
+    s.add_argument("scenario", help="a built-in scenario name (nmes list) or a .toml file")
+    s.add_argument("--subjects", type=_pos_int, required=True,
+                   help="number of virtual subjects (two legs each)")
+    s.add_argument("--seed", type=_nonneg_int, default=0, help="cohort seed (default 0)")
+    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario value (repeatable)")
+    s.add_argument("--backend", choices=("local", "dask"), default="local")
+    s.add_argument("--scheduler", metavar="ADDRESS",
+                   help="dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a LocalCluster)")
+    s.add_argument("--chunk", type=_pos_int, default=500, help="subjects per chunk (500)")
+    s.add_argument("--engine", choices=("auto", "numba", "numpy"), default="auto",
+                   help="simulation engine (auto: numba when installed)")
+    s.add_argument("--no-variation", action="store_true",
+                   help="no trial variation: the scenario's own disturbance and sensor noise")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _cmd_cohort(args) -> int:
+    from nmes.cohort.study import run_study
+
+    out = Path(args.out) if args.out else Path("runs") / (
+        f"cohort-{Path(args.scenario).stem}-n{args.subjects}-seed{args.seed}-"
+        f"{time.strftime('%Y%m%d-%H%M%S')}")
+    summary, _ = run_study(
+        args.scenario, subjects=args.subjects, seed=args.seed, overrides=args.set,
+        backend=args.backend, scheduler=args.scheduler, chunk=args.chunk,
+        traces_every_ms=args.traces or 0.0, out=out, variation=not args.no_variation,
+        progress=not args.quiet, engine=args.engine,
+    )
+    print(f"{summary['scenario']}: {summary['subjects']} subjects, {summary['legs']} legs, "
+          f"{summary['completed']} completed, {summary['aborted']} aborted "
+          f"({summary['backend']} backend)")
+    for k, v in summary["metrics"].items():
+        if v["mean"] is not None:
+            sd = f"{v['std']:.3f}" if v["std"] is not None else "-"
+            print(f"  {k:<30} {v['mean']:9.3f} +- {sd}")
+    print(f"  wall time {summary['wall_time_s']:.1f} s, "
+          f"{summary['subject_seconds_per_s']:,.0f} subject-seconds per second")
+    print(f"results in {out}/")
+    return 0 if summary["aborted"] == 0 else 3
+
+
+def _cmd_tune(args) -> int:
+    from nmes.cohort.tune import run_tune
+    from nmes.io.outputs import atomic_dir, check_out_dir, write_json
+
+    if args.out:
+        check_out_dir(Path(args.out))
+    r = run_tune(
+        args.scenario, params=args.param, subjects=args.subjects, objective=args.objective,
+        constraints=args.constraint, overrides=args.set, seed=args.seed,
+        holdout_subjects=args.holdout, backend=args.backend, scheduler=args.scheduler,
+        chunk=args.chunk, maxiter=args.maxiter, popsize=args.popsize,
+        progress=not args.quiet, engine=args.engine,
+    )
+    h = r["holdout"]
+    print(f"{r['scenario']}: objective mean {r['objective']} over {args.subjects} subjects "
+          f"({r['search']['evaluations']} cohort evaluations)")
+    print("  gains        " + "  ".join(f"{k}: {r['default_gains'][k]:g} -> {v:.4g}"
+                                        for k, v in r["best_gains"].items()))
+    print(f"  held-out cohort ({h['subjects']} subjects, seed {h['seed']}):   best   defaults")
+    for k, v in h["metrics"].items():
+        if v["best"] is not None and v["defaults"] is not None:
+            print(f"    {k:<30} {v['best']:8.3f} {v['defaults']:8.3f}")
+    for k, v in h["constraints"].items():
+        print(f"    {k:<30} {v['best']:8.3f} {v['defaults']:8.3f}")
+    if h["paired_t_less"]:
+        print(f"  paired one-tailed t-test (best < defaults): t = "
+              f"{h['paired_t_less']['statistic']:.2f}, p = {h['paired_t_less']['p_value']:.2g}")
+    if args.out:
+        with atomic_dir(Path(args.out)) as tmp:
+            write_json(tmp / "tune.json", r)
+        print(f"results in {args.out}/")
+    else:
+        print(json.dumps({"best_gains": r["best_gains"]}))
+    return 0
+
+
+def register(subparsers) -> None:
+    s = subparsers.add_parser("cohort", help="run a scenario over a virtual cohort")
+    _common(s)
+    s.add_argument("--traces", type=_pos_float, metavar="EVERY_MS",
+                   help="also stream traces every EVERY_MS to DIR/traces.parquet")
+    s.add_argument("--out", metavar="DIR", help="output directory (default runs/cohort-...)")
+    s.set_defaults(func=_cmd_cohort)
+
+    s = subparsers.add_parser("tune", help="search controller gains over a virtual cohort")
+    _common(s)
+    s.add_argument("--param", action="append", default=[], required=True,
+                   metavar="controller.NAME=LO:HI[:log]", help="a gain and its range")
+    s.add_argument("--objective", default="rms_error_deg", help="metric to minimise (mean)")
+    s.add_argument("--constraint", action="append", default=[],
+                   metavar="[AGG(]METRIC[)]<=VALUE",
+                   help="e.g. max(max_input)<=50; AGG is mean (default), max, p95, median")
+    s.add_argument("--holdout", type=_pos_int, help="held-out subjects (default --subjects)")
+    s.add_argument("--maxiter", type=_pos_int, default=8, help="generations (8)")
+    s.add_argument("--popsize", type=_pos_int, default=6, help="population per gain (6)")
+    s.add_argument("--out", metavar="DIR", help="write DIR/tune.json")
+    s.set_defaults(func=_cmd_tune)

@@ -1,0 +1,207 @@
+"""Run a scenario over a virtual cohort, chunk by chunk, locally or on a Dask cluster.
+
+A chunk is a contiguous range of subjects (both legs each). Everything a chunk needs
+is rebuilt from ``(scenario, overrides, seed, first, n)``: the subjects from their own
+seeds (:mod:`nmes.population`), the scenario's components, the trial variation. So a
+chunk computes the same numbers wherever it runs, and the Dask backend gives the same
+table as the local one. The reference trajectory is built once from the nominal plant
+(it does not depend on the chunk), each leg starts at its own rest angle.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from nmes.batch import engine
+from nmes.batch.spec import from_built
+from nmes.errors import ConfigError
+from nmes.population import generate, trial_variation
+
+DEG = np.pi / 180.0
+VARIATION_NOISE_DEG = 0.05  # encoder noise when the scenario has none (as rise-trial-15s)
+BACKENDS = ("local", "dask")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ChunkTask:
+    """A picklable description of one chunk."""
+
+    scenario: str
+    overrides: tuple = ()
+    seed: int = 0
+    first: int = 0
+    n: int = 1
+    trial: int = 0
+    variation: bool = True
+    trace_every: int = 0  # ticks; 0 = no traces
+    gains: tuple = ()  # ((name, (2n,) array), ...) controller gains per leg (gain search)
+    threads: bool = True
+    engine: str = "auto"
+    tag: int = 0  # returned with the result (which gain set a chunk belongs to)
+
+
+def _scenario(task: ChunkTask):
+    from nmes.experiments.registry import get_scenario
+
+    return get_scenario(task.scenario, list(task.overrides))
+
+
+def chunk_spec(task: ChunkTask):
+    """The :class:`~nmes.batch.spec.BatchSpec` of a chunk, and its cohort."""
+    from nmes.experiments.components import KneeConfig, knee_from_config
+    from nmes.experiments.registry import build
+
+    sc = _scenario(task)
+    if not isinstance(sc.plant, KneeConfig):
+        raise ConfigError("plant.kind", "cohorts run the knee plant")
+    nominal = knee_from_config(sc.plant)
+    cohort = generate(task.n, seed=task.seed, first=task.first, nominal_knee=nominal.params,
+                      nominal_muscle=nominal.muscle, nominal_delay_s=sc.sim.input_delay_s)
+    B = cohort.size
+    plant = knee_from_config(sc.plant, cohort.overrides())
+    ref_built = build(sc, batch=1, seed=task.seed)
+    built = build(sc, batch=B, seed=task.seed, plant=plant)
+    ctrl = built.controller
+    if task.gains:
+        ctrl = dataclasses.replace(ctrl, **{k: np.asarray(v, float).reshape(B, 1)
+                                            for k, v in task.gains})
+    sensor = built.sensor
+    dist = built.disturbance
+    seeds = "scenario"
+    if task.variation:
+        tv = trial_variation(cohort, trial=task.trial)
+        dist = tv.disturbance
+        if hasattr(sensor, "noise_rad"):
+            if sensor.noise_rad == 0.0:
+                sensor = dataclasses.replace(sensor, noise_rad=VARIATION_NOISE_DEG * DEG)
+            seeds = tv.noise_seeds
+    built = dataclasses.replace(built, controller=ctrl, reference=ref_built.reference,
+                                sensor=sensor, disturbance=dist)
+    return from_built(built, input_delay_s=cohort.delay_s, noise_seeds=seeds), cohort
+
+
+def run_chunk(task: ChunkTask) -> dict:
+    """Simulate one chunk: ``{"table": columns, "traces": columns or None, ...}``."""
+    if not task.threads:
+        try:
+            import numba
+
+            numba.set_num_threads(1)
+        except ImportError:  # pragma: no cover
+            pass
+    t0 = time.perf_counter()
+    spec, cohort = chunk_spec(task)
+    parts = []
+
+    def sink(k, t, q_des, tr):
+        parts.append((t, q_des, tr.copy()))
+
+    res = engine.run(spec, backend=task.engine, trace_every=task.trace_every,
+                     trace_sink=sink if task.trace_every else None, threads=task.threads)
+    table = dict(cohort.columns())
+    table["status"] = np.array(res.status)
+    for k, v in res.metrics.items():
+        table[k] = v
+    traces = None
+    if parts:
+        traces = trace_columns(cohort, parts, spec.controller.unit)
+    return {"first": task.first, "n": task.n, "tag": task.tag, "table": table, "traces": traces,
+            "seconds": time.perf_counter() - t0, "legs": cohort.size,
+            "simulated_s": cohort.size * spec.T * spec.dt}
+
+
+def trace_columns(cohort, parts, unit: str) -> dict:
+    """Long-format trace columns (one row per leg and traced tick), units in names."""
+    from nmes.batch.kernel import TR_DQ, TR_Q, TR_QM, TR_UA, TR_UCMD
+
+    t = np.concatenate([p[0] for p in parts])
+    qd = np.concatenate([p[1] for p in parts])
+    tr = np.concatenate([p[2] for p in parts], axis=1)  # (N_TRACE, n_t, B)
+    B, nt = cohort.size, t.size
+    deg = 180.0 / np.pi
+    return {
+        "subject": np.repeat(cohort.subject, nt),
+        "leg": np.repeat(np.array([("left", "right")[v] for v in cohort.leg]), nt),
+        "time_s": np.tile(t, B),
+        "q_des_deg": np.tile(qd, B) * deg,
+        "q_deg": tr[TR_Q].T.reshape(-1) * deg,
+        "dq_deg_s": tr[TR_DQ].T.reshape(-1) * deg,
+        "q_meas_deg": tr[TR_QM].T.reshape(-1) * deg,
+        f"u_cmd_{unit}": tr[TR_UCMD].T.reshape(-1),
+        f"u_applied_{unit}": tr[TR_UA].T.reshape(-1),
+    }
+
+
+def chunks(subjects: int, chunk: int) -> list[tuple[int, int]]:
+    if subjects < 1:
+        raise ConfigError("--subjects", f"must be >= 1 (got {subjects})")
+    if chunk < 1:
+        raise ConfigError("--chunk", f"must be >= 1 (got {chunk})")
+    return [(a, min(chunk, subjects - a)) for a in range(0, subjects, chunk)]
+
+
+def dask_client(scheduler: str | None, workers: int | None = None):
+    """A client of the scheduler at ``scheduler``, or of a new LocalCluster on loopback."""
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise ConfigError("--backend", "dask is not installed (pip install nmes[dask])") from None
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="20s"), None
+        except (OSError, TimeoutError) as exc:
+            raise ConfigError("--scheduler", f"cannot connect to {scheduler} ({exc})") from None
+    import os
+
+    n = workers or max(1, min(os.cpu_count() or 1, 4))
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                           host="127.0.0.1", dashboard_address=None)
+    return Client(cluster), cluster
+
+
+def map_chunks(tasks: list[ChunkTask], *, backend: str = "local", scheduler: str | None = None,
+               workers: int | None = None, on_result=None, client=None):
+    """Run ``tasks``; call ``on_result(result)`` as each finishes (any order for dask)."""
+    if backend not in BACKENDS:
+        raise ConfigError("--backend", f"must be one of {', '.join(BACKENDS)} (got {backend!r})")
+    if backend == "local":
+        for task in tasks:
+            on_result(run_chunk(task))
+        return
+    own = client is None
+    cluster = None
+    if own:
+        client, cluster = dask_client(scheduler, workers)
+    try:
+        from dask.distributed import as_completed
+
+        nworkers = max(1, len(client.scheduler_info().get("workers", {})))
+        limit = 2 * nworkers  # in flight: bounded, so results do not pile up in memory
+        it = iter(tasks)
+        pending = as_completed()
+        for task in list(_take(it, limit)):
+            pending.add(client.submit(run_chunk, dataclasses.replace(task, threads=False),
+                                      pure=False))
+        for fut in pending:
+            on_result(fut.result())
+            fut.release()
+            for task in _take(it, 1):
+                pending.add(client.submit(run_chunk, dataclasses.replace(task, threads=False),
+                                          pure=False))
+    finally:
+        if own:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+def _take(it, n):
+    for _ in range(n):
+        try:
+            yield next(it)
+        except StopIteration:
+            return

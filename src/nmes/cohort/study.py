@@ -1,0 +1,134 @@
+"""A cohort study written to disk: cohort.parquet, traces.parquet, summary.json.
+
+Results are written into a temporary directory that becomes ``out`` only when every
+file is complete (:func:`nmes.io.outputs.atomic_dir`); traces are appended to Parquet
+row groups chunk by chunk, so memory stays flat as the cohort and the duration grow.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from nmes.batch.engine import METRIC_NAMES
+from nmes.cohort.runner import ChunkTask, chunks, map_chunks
+from nmes.errors import ConfigError
+
+
+def summarize(table, *, wall_s: float, simulated_s: float, extra: dict) -> dict:
+    status = np.asarray(table["status"])
+    out = {
+        **extra,
+        "subjects": int(len(np.unique(table["subject"]))),
+        "legs": int(status.size),
+        "completed": int(np.sum(status == "completed")),
+        "aborted": int(np.sum(status != "completed")),
+        "wall_time_s": round(wall_s, 3),
+        "simulated_leg_seconds": simulated_s,
+        "subject_seconds_per_s": simulated_s / wall_s if wall_s > 0 else None,
+        "metrics": {},
+    }
+    for k in METRIC_NAMES:
+        v = np.asarray(table[k], dtype=float)
+        v = v[np.isfinite(v)]
+        out["metrics"][k] = {
+            "mean": float(v.mean()) if v.size else None,
+            "std": float(v.std(ddof=1)) if v.size > 1 else None,
+            "n": int(v.size),
+        }
+    return out
+
+
+def run_study(
+    scenario: str,
+    *,
+    subjects: int,
+    seed: int = 0,
+    overrides: list[str] | None = None,
+    backend: str = "local",
+    scheduler: str | None = None,
+    chunk: int = 500,
+    traces_every_ms: float = 0.0,
+    out: Path | None = None,
+    variation: bool = True,
+    progress: bool = True,
+    engine: str = "auto",
+    workers: int | None = None,
+) -> dict:
+    """Run the cohort; write ``out`` if given; return the summary (and the table)."""
+    from nmes.experiments.registry import get_scenario
+    from nmes.io.outputs import atomic_dir, check_out_dir, write_json
+
+    sc = get_scenario(scenario, overrides)  # validate before any work
+    every = 0
+    if traces_every_ms:
+        if traces_every_ms < 0:
+            raise ConfigError("--traces", "must be a positive number of milliseconds")
+        every = int(round(traces_every_ms * 1e-3 / sc.sim.dt_s))
+        if every < 1 or abs(every * sc.sim.dt_s - traces_every_ms * 1e-3) > 1e-9:
+            raise ConfigError("--traces", f"must be a multiple of the sample period "
+                                          f"({sc.sim.dt_s * 1e3:g} ms)")
+        if out is None:
+            raise ConfigError("--traces", "needs --out (traces are streamed to Parquet)")
+    if out is not None:
+        check_out_dir(Path(out))
+    tasks = [ChunkTask(scenario=scenario, overrides=tuple(overrides or ()), seed=seed,
+                       first=a, n=n, variation=variation, trace_every=every, engine=engine)
+             for a, n in chunks(subjects, chunk)]
+    if out is None:
+        return _run(tasks, sc, None, backend, scheduler, progress, seed, chunk, workers)
+    with atomic_dir(Path(out)) as tmp:
+        summary, table = _run(tasks, sc, tmp, backend, scheduler, progress, seed, chunk, workers)
+        write_json(tmp / "summary.json", summary)  # last: its presence marks completion
+    return summary, table
+
+
+def _run(tasks, sc, tmp, backend, scheduler, progress, seed, chunk, workers):
+    import pandas as pd
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(tasks), unit="chunk", desc=f"{sc.name} cohort", disable=not progress,
+               leave=False)
+    tables: dict[int, dict] = {}
+    writer = None
+    sim_s = 0.0
+    t0 = time.perf_counter()
+
+    def on_result(r):
+        nonlocal writer, sim_s
+        tables[r["first"]] = r["table"]
+        sim_s += r["simulated_s"]
+        if r["traces"] is not None and tmp is not None:
+            t = pa.table(r["traces"])
+            if writer is None:
+                writer = pq.ParquetWriter(tmp / "traces.parquet", t.schema)
+            writer.write_table(t)
+        bar.update(1)
+
+    try:
+        map_chunks(tasks, backend=backend, scheduler=scheduler, workers=workers,
+                   on_result=on_result)
+    finally:
+        if writer is not None:
+            writer.close()
+        bar.close()
+    wall = time.perf_counter() - t0
+    cols = tables[min(tables)].keys()
+    table = {k: np.concatenate([tables[a][k] for a in sorted(tables)]) for k in cols}
+    summary = summarize(table, wall_s=wall, simulated_s=sim_s, extra={
+        "scenario": sc.name, "mirrors": sc.mirrors, "seed": seed, "backend": backend,
+        "chunk_subjects": chunk, "duration_s": sc.sim.duration_s,
+        "trial_variation": tasks[0].variation,
+    })
+    if tmp is not None:
+        from nmes.io.outputs import write_parquet
+
+        write_parquet(tmp / "cohort.parquet", pd.DataFrame(table),
+                      {"nmes.scenario": sc.name, "nmes.seed": seed,
+                       "nmes.units": "angles in deg, delays in s, input in "
+                                     + getattr(sc.controller, "unit", "V")})
+    return summary, table

@@ -1,0 +1,209 @@
+"""Gain search over a virtual cohort, checked on a held-out cohort.
+
+The objective is the cohort mean of one per-leg metric (e.g. ``rms_error_deg``);
+constraints bound an aggregate of a metric (``max(max_abs_input)<=50``; a bare name
+means the cohort mean). Search is scipy's differential evolution (bounded, derivative
+free: the cohort metrics are not smooth in the gains because of sgn(e2) in RISE and the
+encoder's quantisation), with each generation's candidates evaluated together, so a
+Dask cluster runs them in parallel. Constraint violations are penalised. The best gains
+and the scenario's defaults are then run on a held-out cohort (other subjects: a
+different seed) and compared with a paired t-test.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from nmes.batch.engine import METRIC_NAMES
+from nmes.cohort.runner import ChunkTask, chunks, map_chunks
+from nmes.errors import ConfigError
+
+ALIASES = {"max_input": "max_abs_input"}
+AGGREGATES = ("mean", "max", "p95", "median")
+PENALTY = 1e3
+
+
+@dataclass(frozen=True, slots=True)
+class Param:
+    name: str  # controller field
+    lo: float
+    hi: float
+    log: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Constraint:
+    metric: str
+    agg: str
+    op: str
+    value: float
+
+    def violation(self, v: float) -> float:
+        if not np.isfinite(v):
+            return PENALTY
+        return max(0.0, v - self.value) if self.op == "<=" else max(0.0, self.value - v)
+
+
+def parse_param(text: str) -> Param:
+    m = re.fullmatch(r"\s*controller\.(\w+)\s*=\s*([^:]+):([^:]+)(:log)?\s*", text)
+    if not m:
+        raise ConfigError("--param", f"expected controller.NAME=LO:HI[:log], got {text!r}")
+    try:
+        lo, hi = float(m.group(2)), float(m.group(3))
+    except ValueError:
+        raise ConfigError("--param", f"bounds must be numbers in {text!r}") from None
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+        raise ConfigError("--param", f"need finite LO < HI in {text!r}")
+    log = bool(m.group(4))
+    if log and lo <= 0:
+        raise ConfigError("--param", f"a :log range must be positive in {text!r}")
+    return Param(m.group(1), lo, hi, log)
+
+
+def parse_metric(name: str) -> str:
+    name = ALIASES.get(name.strip(), name.strip())
+    if name not in METRIC_NAMES:
+        raise ConfigError("--objective", f"unknown metric {name!r}; allowed: "
+                                         f"{', '.join(METRIC_NAMES)} (or max_input)")
+    return name
+
+
+def parse_constraint(text: str) -> Constraint:
+    m = re.fullmatch(r"\s*(?:(\w+)\((\w+)\)|(\w+))\s*(<=|>=)\s*(\S+)\s*", text)
+    if not m:
+        raise ConfigError("--constraint", f"expected METRIC<=VALUE or AGG(METRIC)<=VALUE, "
+                                          f"got {text!r}")
+    agg = m.group(1) or "mean"
+    if agg not in AGGREGATES:
+        raise ConfigError("--constraint", f"aggregate must be one of {AGGREGATES}")
+    try:
+        value = float(m.group(5))
+    except ValueError:
+        raise ConfigError("--constraint", f"value must be a number in {text!r}") from None
+    return Constraint(parse_metric(m.group(2) or m.group(3)), agg, m.group(4), value)
+
+
+def aggregate(v: np.ndarray, agg: str) -> float:
+    v = np.asarray(v, float)
+    if v.size == 0 or not np.all(np.isfinite(v)):
+        return float("nan")
+    return float({"mean": np.mean, "max": np.max, "median": np.median,
+                  "p95": lambda a: np.percentile(a, 95)}[agg](v))
+
+
+def evaluate(scenario, overrides, gain_sets: list[dict], *, subjects, seed, chunk, backend,
+             scheduler=None, client=None, engine="auto") -> list[dict]:
+    """Per-leg metric columns for each gain set (dicts of controller field -> value)."""
+    tasks = []
+    for gi, gains in enumerate(gain_sets):
+        for a, n in chunks(subjects, chunk):
+            g = tuple((k, np.full(2 * n, float(v))) for k, v in gains.items())
+            tasks.append(ChunkTask(scenario=scenario, overrides=tuple(overrides), seed=seed,
+                                   first=a, n=n, gains=g, engine=engine, tag=gi))
+    results: dict[tuple[int, int], dict] = {}
+
+    def on_result(r):
+        results[(r["tag"], r["first"])] = r["table"]
+
+    map_chunks(tasks, backend=backend, scheduler=scheduler, on_result=on_result, client=client)
+    out = []
+    for gi in range(len(gain_sets)):
+        parts = [results[(gi, a)] for a, _ in chunks(subjects, chunk)]
+        out.append({k: np.concatenate([p[k] for p in parts]) for k in parts[0]})
+    return out
+
+
+def run_tune(scenario: str, *, params: list[str], subjects: int, objective: str,
+             constraints: list[str] = (), overrides: list[str] = (), seed: int = 0,
+             holdout_subjects: int | None = None, holdout_seed: int | None = None,
+             backend: str = "local", scheduler: str | None = None, chunk: int = 500,
+             maxiter: int = 8, popsize: int = 6, progress: bool = True, engine="auto") -> dict:
+    """Search the gains; return the best, its cohort metrics and the held-out comparison."""
+    from scipy import optimize, stats
+    from tqdm import tqdm
+
+    from nmes.experiments.registry import get_scenario
+
+    sc = get_scenario(scenario, list(overrides))
+    ps = [parse_param(p) for p in params]
+    if not ps:
+        raise ConfigError("--param", "give at least one controller.NAME=LO:HI")
+    for p in ps:
+        if not hasattr(sc.controller, p.name) or p.name == "kind":
+            raise ConfigError("--param", f"controller {sc.controller.kind!r} has no gain "
+                                         f"{p.name!r}")
+    obj = parse_metric(objective)
+    cons = [parse_constraint(c) for c in constraints]
+    defaults = {p.name: float(getattr(sc.controller, p.name)) for p in ps}
+
+    def to_gains(z):
+        return {p.name: float(10 ** zi if p.log else zi) for p, zi in zip(ps, z)}
+
+    def score(table) -> float:
+        v = aggregate(table[obj], "mean")
+        if not np.isfinite(v) or np.any(table["status"] != "completed"):
+            return PENALTY
+        return v + PENALTY * sum(c.violation(aggregate(table[c.metric], c.agg)) for c in cons)
+
+    client = cluster = None
+    if backend == "dask":
+        from nmes.cohort.runner import dask_client
+
+        client, cluster = dask_client(scheduler)
+    bar = tqdm(total=(maxiter + 1) * popsize * len(ps), unit="candidate", desc="tune",
+               disable=not progress, leave=False)
+    history = []
+
+    def f(Z):
+        Z = np.atleast_2d(Z.T).T if Z.ndim == 1 else Z
+        gs = [to_gains(Z[:, j]) for j in range(Z.shape[1])]
+        tabs = evaluate(scenario, overrides, gs, subjects=subjects, seed=seed, chunk=chunk,
+                        backend=backend, client=client, engine=engine)
+        out = np.array([score(t) for t in tabs])
+        history.extend({"gains": g, "score": float(s)} for g, s in zip(gs, out))
+        bar.update(len(gs))
+        return out
+
+    bounds = [(np.log10(p.lo), np.log10(p.hi)) if p.log else (p.lo, p.hi) for p in ps]
+    try:
+        res = optimize.differential_evolution(
+            f, bounds, vectorized=True, updating="deferred", maxiter=maxiter,
+            popsize=popsize, polish=False, seed=seed, tol=1e-3, init="sobol",
+        )
+        best = to_gains(res.x)
+        hs = seed + 1_000_003 if holdout_seed is None else holdout_seed
+        hn = subjects if holdout_subjects is None else holdout_subjects
+        tabs = evaluate(scenario, overrides, [best, defaults], subjects=hn, seed=hs,
+                        chunk=chunk, backend=backend, client=client, engine=engine)
+    finally:
+        bar.close()
+        if client is not None:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    tb, td = tabs
+    a, b = np.asarray(tb[obj], float), np.asarray(td[obj], float)
+    ok = np.isfinite(a) & np.isfinite(b)
+    t = stats.ttest_rel(a[ok], b[ok], alternative="less") if ok.sum() > 1 else None
+    summary = {k: {"best": aggregate(tb[k], "mean"), "defaults": aggregate(td[k], "mean"),
+                   "best_sd": float(np.nanstd(tb[k], ddof=1)),
+                   "defaults_sd": float(np.nanstd(td[k], ddof=1))} for k in METRIC_NAMES}
+    return {
+        "scenario": sc.name, "objective": obj,
+        "constraints": [f"{c.agg}({c.metric}){c.op}{c.value:g}" for c in cons],
+        "search": {"subjects": subjects, "seed": seed, "evaluations": len(history),
+                   "best_score": float(res.fun), "params": list(params)},
+        "best_gains": best, "default_gains": defaults,
+        "holdout": {"subjects": hn, "seed": hs, "metrics": summary,
+                    "constraints": {f"{c.agg}({c.metric}){c.op}{c.value:g}": {
+                        "best": aggregate(tb[c.metric], c.agg),
+                        "defaults": aggregate(td[c.metric], c.agg)} for c in cons},
+                    "paired_t_less": None if t is None else
+                    {"statistic": float(t.statistic), "p_value": float(t.pvalue)},
+                    "completed": {"best": int(np.sum(tb["status"] == "completed")),
+                                  "defaults": int(np.sum(td["status"] == "completed"))}},
+        "history": history,
+    }

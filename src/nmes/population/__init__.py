@@ -1,0 +1,14 @@
+"""Virtual subjects (two legs each) and their trial-to-trial variation."""
+
+from nmes.population.subjects import (
+    DISTRIBUTIONS,
+    Cohort,
+    TrialVariation,
+    generate,
+    subject_seed,
+    trial_seed,
+    trial_variation,
+)
+
+__all__ = ["DISTRIBUTIONS", "Cohort", "TrialVariation", "generate", "subject_seed",
+           "trial_seed", "trial_variation"]
