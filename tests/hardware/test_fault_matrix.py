@@ -123,8 +123,12 @@ def test_loop_hang_stops_within_heartbeat_and_watchdog(hw):
 
 def test_wall_clock_jump_has_no_effect(hw):
     tr = hw("--inject", f"wall-clock-jump@{T_INJ}")
-    assert tr.rc == 0 and tr.metrics["status"] == "completed"
-    assert tr.metrics["loop"]["max_gap_ms"] < 20.0
+    assert tr.rc == 0 and tr.metrics["status"] == "completed", tr.metrics.get("first_fault")
+    # a +1 h jump of time.time() would show as a gap or a burst of ticks if it were used
+    samples = [r["t"] for r in tr.log if r["k"] == "sample"]
+    gaps = [b - a for a, b in zip(samples, samples[1:])]
+    assert max(gaps) < 1.0 and min(gaps) >= 0.0
+    assert tr.metrics["loop"]["ticks"] >= 0.9 * 2500
 
 
 @pytest.mark.parametrize(

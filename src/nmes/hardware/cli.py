@@ -151,7 +151,11 @@ def cmd_run(args) -> int:
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir()
-    return _run_trial(args, cfg, built, device, port, sensor, injects, duration, out, tmp)
+    try:
+        return _run_trial(args, cfg, built, device, port, sensor, injects, duration, out, tmp)
+    except NmesError:
+        shutil.rmtree(tmp, ignore_errors=True)  # bad input: leave nothing behind
+        raise
 
 
 def _run_trial(args, cfg, built, device, port, sensor, injects, duration, out, tmp) -> int:
