@@ -71,6 +71,7 @@ def test_sigint_sigterm_send_stop_and_exit_within_1s(tmp_path, sig):
     finally:
         if p.poll() is None:
             p.kill()
+    print(f"{sig.name}: exit after {1e3 * (t_exit - t_sig):.0f} ms")
     assert t_exit - t_sig < 1.0, f"exit took {t_exit - t_sig:.2f} s"
     assert p.returncode == 3
     # the complete directory appeared (metrics written), with status "interrupted"
@@ -105,6 +106,7 @@ def test_sigkill_device_watchdog_stops_and_log_is_readable(tmp_path):
         rec = read_csv_record(str(csv))
     assert rec.event_times("watchdog"), "the device watchdog did not fire"
     last = rec.last_nonzero_t()
+    print(f"SIGKILL: last non-zero pulse {1e3 * (last - t_kill):.0f} ms after the kill")
     assert last - t_kill <= 1.2 + INTERVAL_S, f"stimulated {last - t_kill:.3f} s after SIGKILL"
     # the log is readable up to its last flush (at most 100 ms before the kill)
     log = read_log(partial / "trial.log.jsonl")

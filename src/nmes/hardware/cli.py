@@ -275,7 +275,13 @@ def _metrics(cfg: HardwareConfig, built, sup, res, record, status, duration) -> 
         m["status"] = "fault" if status == "completed" else status
         m["first_fault"] = {"kind": fault.kind, "t_s": fault.t - t0, "message": fault.message}
     m["faults"] = [{"kind": f.kind, "t_s": f.t - t0} for f in (sup.faults if sup else [])]
-    m["stop_confirmed"] = sup.stop_confirmed if sup is not None else None
+    # Was the Stop acknowledged: the one sent at the first fault, else the final one.
+    # (After a long hang the device's own watchdog has reset it, so a later Stop is
+    # answered "wrong mode"; the Stop that mattered is the one sent at the fault.)
+    if sup is not None and sup.fault is not None:
+        m["stop_confirmed"] = sup.fault_stop_confirmed
+    else:
+        m["stop_confirmed"] = sup.stop_confirmed if sup is not None else None
     if res is not None:
         m["loop"] = res.timing()
         m["injected"] = {k: v - t0 for k, v in res.injected.items()}

@@ -105,7 +105,8 @@ class Supervisor:
         self._wd_stop = threading.Event()
         self._wd: threading.Thread | None = None
         self._use_wd = watchdog_thread
-        self.stop_confirmed: bool | None = None
+        self.stop_confirmed: bool | None = None  # result of the last Stop
+        self.fault_stop_confirmed: bool | None = None  # result of the Stop sent at the fault
 
     # -- state bookkeeping ---------------------------------------------------------
 
@@ -207,7 +208,7 @@ class Supervisor:
         self._set_state(State.FAULT, t, kind)
         if self._log is not None:
             self._log("fault", t, fault=kind, message=message)
-        self._stop_device()
+        self.fault_stop_confirmed = self._stop_device()
 
     def _stop_device(self) -> bool:
         self.last_ma = 0
