@@ -53,7 +53,8 @@ def tuned_scale(kind: str, delay_s: float) -> tuple[float, float]:
     built = build(sc, batch=len(GRID), seed=0)
     scales = np.array([[a, a * b] for a, b in GRID])
     ctrl = _comp_controller(kind, built.controller, scales, delay_s)
-    res = dataclasses.replace(built, controller=ctrl).simulate()
+    with np.errstate(over="ignore", invalid="ignore"):
+        res = dataclasses.replace(built, controller=ctrl).simulate()
     best, best_cost = 0, np.inf
     for i, st in enumerate(res.status):
         if st != "completed":
@@ -96,7 +97,8 @@ def robot_trial(*, kind: str, delay_s: float, assumed_delay_s: float | None = No
                                     c.alpha2, dt=c.dt, n_out=2, unit=c.unit)
         batch = len(REDUCTIONS)
     built = dataclasses.replace(built, controller=ctrl, batch=batch)
-    res = built.simulate()
+    with np.errstate(over="ignore", invalid="ignore"):  # aborted members keep integrating
+        res = built.simulate()
     done = [s == "completed" for s in res.status]
     pick = next((i for i, d in enumerate(done) if d), batch - 1)
     e = res.error[pick] * DEG  # (T, 2)
