@@ -1,0 +1,317 @@
+"""Speed and scale of the batch engine, measured in one process: ``python benchmarks/run.py``.
+
+    single_trial_rtf              simulated s per wall s, one 30 s knee + RISE trial
+                                  (70 ms delay, 1 kHz, 30 Hz pulses, encoder), compiled
+    compile_s                     first call (numba compile, or cache load)
+    cohort_subject_seconds_per_s  the same trial for 10,000 subjects (1,000 with --quick)
+    cohort_peak_rss_mb            peak resident memory during that cohort (metrics only)
+    vs_solve_ivp                  our single-trial speed / scipy solve_ivp restarted every
+                                  sample (zero-order hold), same closed loop
+    vs_python_control             ... / python-control nonlinear I/O systems (discrete
+                                  controller, plant stepped with RK4)
+    controller_step_us            median and p99 of one controller.step (B = 1), RISE and
+                                  NN+RISE, as the real-time loop calls it
+
+Both baselines are checked to produce our trajectory (stated tolerances) so the ratio
+compares equal work. Baselines run a shorter trial (3 s, 1 s with --quick) and are
+compared as real-time factors.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+
+import numpy as np
+
+from nmes import batch
+from nmes.batch import kernel as K
+from nmes.experiments.registry import build, get_scenario
+
+SCENARIO = "rise-dual-period"
+TARGETS = {"single_trial_rtf": 2000, "cohort_subject_seconds_per_s": 10000,
+           "vs_solve_ivp": 300, "vs_python_control": 100, "rise_step_median_us": 10,
+           "nn_rise_step_median_us": 50, "cohort_peak_rss_mb": 1000}
+
+
+def built_trial(duration_s=30.0, batch_size=1):
+    return build(get_scenario(SCENARIO, [f"sim.duration_s={duration_s}"]), batch=batch_size)
+
+
+def bench_single(repeats=5):
+    built = built_trial()
+    spec = batch.from_built(built)
+    t0 = time.perf_counter()
+    batch.run(spec, threads=False)
+    compile_s = time.perf_counter() - t0
+    hits = sum(d.stats.cache_hits and 1 or 0 for d in (K.run_ticks_serial,) if hasattr(
+        d, "stats"))
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        res = batch.run(spec, threads=False, time_block=30000)
+        best = min(best, time.perf_counter() - t0)
+    return {"single_trial_rtf": 30.0 / best, "single_trial_ms": best * 1e3,
+            "compile_s": compile_s, "compile_from_cache": bool(hits)}, res
+
+
+def bench_cohort(n):
+    import psutil
+
+    from nmes.cohort.study import run_study
+
+    proc = psutil.Process()
+    peak = [proc.memory_info().rss]
+    stop = threading.Event()
+
+    def sample():
+        while not stop.is_set():
+            peak[0] = max(peak[0], proc.memory_info().rss)
+            time.sleep(0.02)
+
+    th = threading.Thread(target=sample, daemon=True)
+    base = proc.memory_info().rss
+    th.start()
+    t0 = time.perf_counter()
+    summary, _ = run_study(SCENARIO, subjects=n // 2, seed=0, chunk=1000, progress=False,
+                           variation=False)
+    wall = time.perf_counter() - t0
+    stop.set()
+    th.join()
+    legs = summary["legs"]
+    return {"cohort_trials": legs, "cohort_wall_s": wall,
+            "cohort_subject_seconds_per_s": legs * 30.0 / wall,
+            "cohort_peak_rss_mb": peak[0] / 2**20, "cohort_rss_before_mb": base / 2**20}
+
+
+# ----------------------------------------------------------------------- baselines
+
+
+def _loop_pieces(duration_s):
+    built = built_trial(duration_s)
+    from nmes.sim.delay import DelayLine, delay_samples
+
+    T = int(round(duration_s / built.dt))
+    d = delay_samples(built.input_delay_s, built.dt)
+    refs = built.reference.sample_many(np.arange(T) * built.dt)
+    pulses = built.stimulation.pulse_ticks(T, built.dt)
+    return built, T, DelayLine(d, (1, 1)), refs, pulses
+
+
+def solve_ivp_trial(duration_s):
+    """The usual way: scipy solve_ivp (RK45) restarted every sample, input held (ZOH)."""
+    from scipy.integrate import solve_ivp
+
+    built, T, delay, refs, pulses = _loop_pieces(duration_s)
+    plant, ctrl, sensor, stim, dt = (built.plant, built.controller, built.sensor,
+                                     built.stimulation, built.dt)
+    x = plant.initial_state(1)[0]
+    s = sensor.init(1, x[None, :1])
+    nan = np.full((1, 1), np.nan)
+    y, s = sensor.read(s, x[None, :1], x[None, 1:2], nan, None, dt)
+    c = ctrl.init(1, 0.0, y, refs[0])
+    held = np.zeros((1, 1))
+    zero = np.zeros((1, 1))
+    q = np.empty(T)
+    for k in range(T):
+        t = k * dt
+        if k:
+            y, s = sensor.read(s, x[None, :1], x[None, 1:2], nan, None, dt)
+        u, c = ctrl.step(c, t, dt, y, refs[k])
+        if pulses[k]:
+            held = stim.clamp(u)
+        ua = delay.push(held).copy()
+        q[k] = x[0]
+
+        def f(tt, xx, ua=ua):
+            return plant.derivative(tt, xx[None, :], ua, zero, xx[None, :])[0]
+
+        x = solve_ivp(f, (t, t + dt), x, method="RK45", rtol=1e-8, atol=1e-10).y[:, -1]
+    return q
+
+
+def python_control_trial(duration_s):
+    """python-control: the plant as a discrete nonlinear I/O system stepped by RK4, the
+    encoder, RISE, pulse hold and delay line as a discrete I/O system, interconnected in
+    feedback and simulated with ``input_output_response``."""
+    import control as ct
+
+    built, T, _, refs, pulses = _loop_pieces(duration_s)
+    plant, ctrl, sensor, stim, dt = (built.plant, built.controller, built.sensor,
+                                     built.stimulation, built.dt)
+    from nmes.sim.delay import delay_samples
+
+    d = delay_samples(built.input_delay_s, dt)
+    zero = np.zeros((1, 1))
+
+    def f(t, x, u):
+        return plant.derivative(t, x[None, :], np.array([[u]]), zero, x[None, :])[0]
+
+    def plant_update(t, x, u, params):
+        h = dt
+        k1 = f(t, x, u[0])
+        k2 = f(t + 0.5 * h, x + (0.5 * h) * k1, u[0])
+        k3 = f(t + 0.5 * h, x + (0.5 * h) * k2, u[0])
+        k4 = f(t + h, x + h * k3, u[0])
+        return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+
+    x0 = plant.initial_state(1)[0]
+    plant_sys = ct.nlsys(plant_update, lambda t, x, u, p: x[:1], inputs=["u"],
+                         outputs=["q"], states=2, dt=dt, name="knee")
+    # controller state: [q_prev, dq_f, nu, e2_0, held, delay line d entries, k]
+    a = 1.0 - np.exp(-2.0 * np.pi * sensor.velocity_cutoff_hz * dt)
+    k1g = ctrl.ks + 1.0
+
+    def meas(xc, q):
+        qm = sensor.quantise(q)
+        dqf = xc[1] + a * ((qm - xc[0]) / dt - xc[1])
+        return qm, dqf
+
+    def command(t, xc, q):
+        k = int(round(xc[-1]))
+        qm, dqf = (xc[0], xc[1]) if k == 0 else meas(xc, q)
+        e2 = (refs[k, 1, 0] - dqf) + ctrl.alpha1 * (refs[k, 0, 0] - qm)
+        v = k1g * (e2 - xc[3]) + xc[2]
+        return k, qm, dqf, e2, v
+
+    def ctrl_update(t, xc, u, params):
+        k, qm, dqf, e2, v = command(t, xc, u[0])
+        xn = xc.copy()
+        xn[0], xn[1] = qm, dqf
+        xn[2] = xc[2] + dt * (k1g * ctrl.alpha2 * e2 + ctrl.beta * np.sign(e2))
+        held = float(stim.clamp(np.array([v]))[0]) if pulses[k] else xc[4]
+        xn[4] = held
+        line = np.concatenate([[held], xc[5:5 + d]])  # newest first
+        xn[5:5 + d] = line[:d]
+        xn[-1] = k + 1
+        return xn
+
+    def ctrl_output(t, xc, u, params):
+        k = int(round(xc[-1]))
+        held = (float(stim.clamp(np.array([command(t, xc, u[0])[4]]))[0]) if pulses[k]
+                else xc[4])
+        line = np.concatenate([[held], xc[5:5 + d]])
+        return [line[d]]
+
+    ctrl_sys = ct.nlsys(ctrl_update, ctrl_output, inputs=["q"], outputs=["u"],
+                        states=6 + d, dt=dt, name="rise")
+    loop = ct.interconnect([plant_sys, ctrl_sys], inplist=[], outlist=["knee.q"],
+                           connections=[["knee.u", "rise.u"], ["rise.q", "knee.q"]])
+    # initial controller state: the encoder's first reading and e2(0)
+    s = sensor.init(1, x0[None, :1])
+    y, s = sensor.read(s, x0[None, :1], x0[None, 1:2], np.full((1, 1), np.nan), None, dt)
+    c = ctrl.init(1, 0.0, y, refs[0])
+    xc0 = np.zeros(6 + d)
+    xc0[0], xc0[1], xc0[3] = s.q_prev[0, 0], s.dq_f[0, 0], c.e2_0[0, 0]
+    tt = np.arange(T) * dt
+    resp = ct.input_output_response(loop, tt, 0.0, X0=np.concatenate([x0, xc0]))
+    return np.asarray(resp.outputs).reshape(-1)
+
+
+def reference_q(duration_s):
+    """Our trajectory q(t_k) (true angle) for the baseline checks."""
+    res = built_trial(duration_s).simulate()
+    return res.q[0, :, 0]
+
+
+def bench_baselines(duration_s, our_rtf):
+    out = {}
+    q_ref = reference_q(duration_s)
+    t0 = time.perf_counter()
+    q = solve_ivp_trial(duration_s)
+    wall = time.perf_counter() - t0
+    err = float(np.max(np.abs(q - q_ref)) * 180 / np.pi)
+    out.update(solve_ivp_rtf=duration_s / wall, vs_solve_ivp=our_rtf / (duration_s / wall),
+               solve_ivp_max_dev_deg=err, solve_ivp_same=err < 0.05)
+    t0 = time.perf_counter()
+    q = python_control_trial(duration_s)
+    wall = time.perf_counter() - t0
+    err = float(np.max(np.abs(q - q_ref)) * 180 / np.pi)
+    out.update(python_control_rtf=duration_s / wall,
+               vs_python_control=our_rtf / (duration_s / wall),
+               python_control_max_dev_deg=err, python_control_same=err < 1e-6)
+    return out
+
+
+def bench_controller_step(n=20000):
+    from nmes.controllers.nn_rise import NNRise
+
+    built = built_trial(1.0)
+    rise = built.controller
+    nnr = NNRise(ks=rise.ks, beta=rise.beta, alpha1=rise.alpha1, alpha2=rise.alpha2, dt=rise.dt)
+    refs = built.reference.sample_many(np.arange(n) * rise.dt)
+    rng = np.random.default_rng(0)
+    from nmes.controllers.base import Measurement
+
+    out = {}
+    for name, c in (("rise", rise), ("nn_rise", nnr)):
+        y = Measurement(np.array([[0.4]]), np.array([[0.1]]), np.array([[np.nan]]))
+        s = c.init(1, 0.0, y, refs[0])
+        times = np.empty(n)
+        qs = 0.4 + 0.01 * rng.standard_normal(n)
+        for k in range(n):
+            y = Measurement(np.array([[qs[k]]]), np.array([[0.1]]), np.array([[np.nan]]))
+            t0 = time.perf_counter_ns()
+            _, s = c.step(s, k * c.dt, c.dt, y, refs[k])
+            times[k] = time.perf_counter_ns() - t0
+        out[f"{name}_step_median_us"] = float(np.median(times) / 1e3)
+        out[f"{name}_step_p99_us"] = float(np.percentile(times, 99) / 1e3)
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="1,000-subject cohort, 2 s baselines")
+    p.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    args = p.parse_args(argv)
+    if not K.HAVE_NUMBA:
+        print("numba is not installed: measuring the numpy path", file=sys.stderr)
+    r = {"quick": args.quick, "numba": K.HAVE_NUMBA}
+    single, _ = bench_single()
+    r.update(single)
+    r.update(bench_cohort(1000 if args.quick else 10000))
+    r.update(bench_baselines(2.0 if args.quick else 3.0, r["single_trial_rtf"]))
+    r.update(bench_controller_step(5000 if args.quick else 20000))
+    rows = [
+        ("single_trial_rtf", r["single_trial_rtf"], "x real time",
+         f"30 s trial in {r['single_trial_ms']:.1f} ms"),
+        ("compile_s", r["compile_s"], "s", "from cache" if r["compile_from_cache"] else
+         "compiled"),
+        ("cohort_subject_seconds_per_s", r["cohort_subject_seconds_per_s"], "subj-s/s",
+         f"{r['cohort_trials']} trials x 30 s in {r['cohort_wall_s']:.1f} s"),
+        ("cohort_peak_rss_mb", r["cohort_peak_rss_mb"], "MB",
+         f"{r['cohort_rss_before_mb']:.0f} MB before"),
+        ("vs_solve_ivp", r["vs_solve_ivp"], "x", f"solve_ivp rtf {r['solve_ivp_rtf']:.2f}, "
+         f"max |dq| {r['solve_ivp_max_dev_deg']:.2g} deg (tol 0.05)"),
+        ("vs_python_control", r["vs_python_control"], "x",
+         f"python-control rtf {r['python_control_rtf']:.2f}, max |dq| "
+         f"{r['python_control_max_dev_deg']:.2g} deg (tol 1e-6)"),
+        ("rise_step_median_us", r["rise_step_median_us"], "us",
+         f"p99 {r['rise_step_p99_us']:.1f} us"),
+        ("nn_rise_step_median_us", r["nn_rise_step_median_us"], "us",
+         f"p99 {r['nn_rise_step_p99_us']:.1f} us"),
+    ]
+    print(f"{'measure':<30} {'value':>12} {'unit':<12} {'target':>8}  notes")
+    for name, v, unit, note in rows:
+        tgt = TARGETS.get(name)
+        ok = ""
+        if tgt is not None:
+            better = v <= tgt if name.endswith(("_us", "_mb")) else v >= tgt
+            ok = "met" if better else "MISSED"
+        ts = f"{tgt:,}" if tgt is not None else ""
+        print(f"{name:<30} {v:>12,.2f} {unit:<12} {ts:>8}  {ok:<6} {note}")
+    ok_base = r["solve_ivp_same"] and r["python_control_same"]
+    print(f"baselines reproduce our trajectory: {'yes' if ok_base else 'NO'}")
+    r["targets"] = TARGETS
+    print(json.dumps(r, indent=1, default=float))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(r, fh, indent=1, default=float)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
