@@ -97,11 +97,14 @@ def step_fatigue(phi, x, phi_min, T_f, T_r, dt):
 class NNBackstepping:
     """NN backstepping fatigue controller (4-15), (4-16), (4-28)...(4-30), (4-41)."""
 
-    alpha: float = 3.0  # 1/s, (4-9) [tuned, see tests/closed_loop]
-    ks: float = 0.05  # activation per rad/s, (4-28) [tuned]
-    k: float = 10.0  # 1/s, backstepping gain of (4-41) [tuned]
-    gamma1: float = 0.5  # Gamma1 = gamma1 I, (4-30) [tuned]
-    gamma2: float = 0.05  # Gamma2 = gamma2 I, (4-30) [tuned]
+    # Gains tuned by grid search on the ch. 4 subject, 2 s and 6 s periods
+    # (docs/parameters.md, "Chapter 4"); ks and the NN output are in activation units,
+    # so they do not depend on the stimulation variable's unit.
+    alpha: float | np.ndarray = 10.0  # 1/s, (4-9) [tuned]
+    ks: float | np.ndarray = 0.75  # activation per rad/s, (4-28) [tuned]
+    k: float | np.ndarray = 10.0  # 1/s, backstepping gain of (4-41) [tuned]
+    gamma1: float | np.ndarray = 3.0  # Gamma1 = gamma1 I, (4-30) [tuned]
+    gamma2: float | np.ndarray = 0.05  # Gamma2 = gamma2 I, (4-30) [tuned; insensitive]
     n_hidden: int = 10  # hidden neurons N2 [guess; not reported]
     W_B: float = 4.0  # bound of ||W||_F^2, (3-47) [guess]
     U_B: float = 50.0  # bound of ||U||_F^2, (3-46) [guess]
