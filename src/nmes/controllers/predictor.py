@@ -112,12 +112,29 @@ class PDCompensated:
     the knee, ch. 5.5.2). With ZOH commands the finite integral at t_k is exactly
     dt * (u_{k-1} + ... + u_{k-d}). With ``delay_s = 0`` or B = 0 this is the
     traditional PD u = k_b (e1' + alpha e1).
+
+    Two options for stimulated muscle (ch. 5.5.2); their defaults leave (5-37), (5-42)
+    exactly as printed (the robot):
+
+    - ``bias`` u_0: a constant command added to (5-42), u = u_0 + k_b e2, as the knee's
+      PD baseline has its resting voltage. The predictor integrates u - u_0: for the
+      plant J q'' = f(q, q') + Omega u(t - tau), this is (5-37) for the input u - u_0,
+      with the holding term Omega u_0 moved into f, where it nearly cancels gravity.
+      Integrating the whole voltage instead would subtract B tau u_0 (about 2 rad/s for
+      a 30 V holding voltage and the knee's 76 ms delay) from e2 at all times, a bias
+      the PD must then hold with a steady-state error.
+    - ``u_min``, ``u_max``: the limits the stimulator clamps the command to (the 10 V
+      lower limit of Fig. 5-10). The finite integral of (5-37) is over the input the
+      plant receives, so the history is integrated clamped to these limits.
     """
 
     k_b: float | np.ndarray  # command per rad/s, k_b = k_b1 + k_b2 + k_b3 (5-43)
     alpha: float | np.ndarray  # 1/s
     B: float | np.ndarray  # (n, n) or scalar, rad/s^2 per command unit (approximates M^-1)
     delay_s: float  # s, the delay the predictor assumes
+    bias: float | np.ndarray = 0.0  # command unit, constant u_0 added to (5-42)
+    u_min: float = -np.inf  # command unit, lower limit of the delivered input
+    u_max: float = np.inf  # command unit, upper limit of the delivered input
     dt: float = 1e-3
     n_out: int = 2
     unit: str = "N m"
@@ -135,14 +152,20 @@ class PDCompensated:
         return PDCompState(history=np.zeros((batch, self.delay_samples, self.n_out)))
 
     def predictor_term(self, state: PDCompState) -> np.ndarray:
-        """B int_{t-tau}^t u, the delay-compensating part of e2 (Fig. 5-2), (B, n)."""
-        ez = self.dt * state.history.sum(axis=1)
+        """B int_{t-tau}^t (u - u_0), the delay-compensating part of e2 (Fig. 5-2), (B, n).
+
+        u is the delivered input: the stored commands clamped to [u_min, u_max].
+        """
+        delivered = np.clip(state.history, self.u_min, self.u_max)
+        n_hist = delivered.shape[1]
+        ez = self.dt * (delivered.sum(axis=1) - n_hist * np.asarray(self.bias, dtype=float))
         return ez @ self._B().T
 
     def step(self, state: PDCompState, t: float, dt: float, y: Measurement, ref: np.ndarray):
         e1 = ref[0] - y.q
         e2 = (ref[1] - y.dq) + np.asarray(self.alpha) * e1 - self.predictor_term(state)
-        u = np.broadcast_to(np.asarray(self.k_b) * e2, e1.shape).astype(float)
+        u = np.asarray(self.bias) + np.asarray(self.k_b) * e2
+        u = np.broadcast_to(u, e1.shape).astype(float)
         history = np.concatenate([u[:, None, :], state.history[:, :-1, :]], axis=1)
         history = history[:, : self.delay_samples, :]
         return u, PDCompState(history=history)

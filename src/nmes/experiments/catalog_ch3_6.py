@@ -92,7 +92,12 @@ class PIDConfig(Strict):
 
 class PDCompConfig(Strict):
     """PD + delay compensation (5-37), (5-42). B: scalar, matrix, or omitted to use the
-    plant's M^-1 at q = 0 times ``B_scale`` (the robot's "known inverse inertia")."""
+    plant's M^-1 at q = 0 times ``B_scale`` (the robot's "known inverse inertia").
+
+    ``bias`` is a constant command u_0 added to (5-42) (the knee's resting voltage); the
+    predictor integrates u - u_0. With a [stimulation] section the predictor integrates
+    the command clamped to its lower/upper limits, i.e. the input the muscle receives.
+    """
 
     kind: Literal["pd_comp"] = "pd_comp"
     k_b: Gain
@@ -100,6 +105,7 @@ class PDCompConfig(Strict):
     delay_s: float = Field(ge=0, le=5.0, description="the delay the predictor assumes, s")
     B: float | list[list[float]] | None = None
     B_scale: float = Field(default=1.0, gt=0)
+    bias: float = Field(default=0.0, description="constant command u_0 added to (5-42)")
 
 
 class PIDCompConfig(Strict):
@@ -120,8 +126,16 @@ def _pd_comp(cfg: PDCompConfig, ctx):
         B = inv(np.zeros((1, ctx.plant.n_q)))[0] * cfg.B_scale
     else:
         B = _arr(cfg.B) * cfg.B_scale
+    stim = getattr(ctx.scenario, "stimulation", None)
+    limits = {} if stim is None else dict(u_min=stim.lower, u_max=stim.upper)
     return PDCompensated(
-        k_b=_arr(cfg.k_b), alpha=_arr(cfg.alpha), B=B, delay_s=cfg.delay_s, **_common(ctx)
+        k_b=_arr(cfg.k_b),
+        alpha=_arr(cfg.alpha),
+        B=B,
+        delay_s=cfg.delay_s,
+        bias=cfg.bias,
+        **limits,
+        **_common(ctx),
     )
 
 
@@ -188,10 +202,10 @@ class NNBackConfig(Strict):
     """NN backstepping fatigue controller (4-28)...(4-41); needs q'' from the sensor."""
 
     kind: Literal["nn_backstepping"] = "nn_backstepping"
-    alpha: float = Field(default=3.0, gt=0)
-    ks: float = Field(default=0.05, gt=0)
-    k: float = Field(default=10.0, gt=0)
-    gamma1: float = Field(default=0.5, ge=0)
+    alpha: float = Field(default=10.0, gt=0, description="1/s")
+    ks: float = Field(default=0.75, gt=0, description="activation per rad/s")
+    k: float = Field(default=10.0, gt=0, description="1/s")
+    gamma1: float = Field(default=3.0, ge=0)
     gamma2: float = Field(default=0.05, ge=0)
     n_hidden: int = Field(default=10, ge=1, le=1000)
     W_B: float = Field(default=4.0, gt=0)
@@ -204,12 +218,19 @@ class NNBackConfig(Strict):
     V_max: float = Field(default=200.0, gt=0)
 
 
+def _stim_unit(ctx) -> str:
+    stim = getattr(ctx.scenario, "stimulation", None)
+    return "us" if stim is not None and stim.variable == "pulse_width" else "V"
+
+
 register_component(
     "controller",
     "nn_backstepping",
     NNBackConfig,
     lambda cfg, ctx: NNBackstepping(
-        **{k: v for k, v in cfg.model_dump().items() if k != "kind"}, dt=ctx.dt
+        **{k: v for k, v in cfg.model_dump().items() if k != "kind"},
+        dt=ctx.dt,
+        unit=_stim_unit(ctx),
     ),
 )
 
