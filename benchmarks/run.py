@@ -13,7 +13,7 @@
                                   NN+RISE, as the real-time loop calls it
 
 Both baselines are checked to produce our trajectory (stated tolerances) so the ratio
-compares equal work. Baselines run a shorter trial (3 s, 1 s with --quick) and are
+compares equal work. Baselines run a shorter trial (3 s, 2 s with --quick) and are
 compared as real-time factors.
 """
 
