@@ -43,7 +43,7 @@ def test_pd_compensated_hand_sequence():
 def test_pd_compensated_bias_and_delivered_input_hand_sequence():
     # As above, with a resting command u_0 = 1 and delivered-input limits [0.5, 1.5]:
     # u = u_0 + k_b e2, and the predictor integrates clip(u) - u_0 (the stored history
-    # starts at 0, which the limits deliver as 0.5).
+    # starts at u_0, an empty integral).
     c = PDCompensated(
         k_b=2.0, alpha=3.0, B=0.5, delay_s=0.2, dt=0.1, n_out=1, bias=1.0, u_min=0.5, u_max=1.5
     )
@@ -53,9 +53,12 @@ def test_pd_compensated_bias_and_delivered_input_hand_sequence():
         (0.01, 0.2, 0.1, 0.0),
         (0.03, 0.1, 0.12, 0.1),
         (0.05, -0.3, 0.1, 0.0),
+        (0.3, 0.5, 0.1, 0.0),
+        (0.02, 0.0, 0.1, 0.0),
         (0.02, 0.0, 0.1, 0.0),
     ]
-    past = [0.0, 0.0]  # u_{k-1}, u_{k-2} as commanded
+    past = [1.0, 1.0]  # u_{k-1}, u_{k-2} as commanded
+    seen = []
 
     def delivered(u):
         return min(max(u, 0.5), 1.5)
@@ -66,8 +69,9 @@ def test_pd_compensated_bias_and_delivered_input_hand_sequence():
         u_hand = 1.0 + 2.0 * (de1 + 3.0 * e1 - 0.5 * integral)
         u, s = c.step(s, 0.0, 0.1, _y(q, dq), _ref(qd, dqd))
         assert u[0, 0] == pytest.approx(u_hand, abs=1e-12)
+        seen.append(u_hand)
         past = [u_hand, past[0]]
-    assert max(past) > 1.5  # the upper limit was exercised
+    assert max(seen) > 1.5 and min(seen) < 0.5  # both limits were exercised
 
 
 def test_pid_compensated_hand_sequence():

@@ -122,7 +122,8 @@ class PDCompensated:
       with the holding term Omega u_0 moved into f, where it nearly cancels gravity.
       Integrating the whole voltage instead would subtract B tau u_0 (about 2 rad/s for
       a 30 V holding voltage and the knee's 76 ms delay) from e2 at all times, a bias
-      the PD must then hold with a steady-state error.
+      the PD must then hold with a steady-state error. The integral starts empty (the
+      history starts at u_0), as it does for the robot (u_0 = 0).
     - ``u_min``, ``u_max``: the limits the stimulator clamps the command to (the 10 V
       lower limit of Fig. 5-10). The finite integral of (5-37) is over the input the
       plant receives, so the history is integrated clamped to these limits.
@@ -149,7 +150,11 @@ class PDCompensated:
         return B * np.eye(self.n_out) if B.ndim == 0 else B
 
     def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> PDCompState:
-        return PDCompState(history=np.zeros((batch, self.delay_samples, self.n_out)))
+        # The finite integral starts empty: the history holds u_0 (zero deviation).
+        shape = (batch, self.delay_samples, self.n_out)
+        u0 = np.asarray(self.bias, dtype=float)
+        u0 = u0.reshape(-1, 1, 1) if u0.ndim == 2 else u0
+        return PDCompState(history=np.broadcast_to(u0, shape).astype(float))
 
     def predictor_term(self, state: PDCompState) -> np.ndarray:
         """B int_{t-tau}^t (u - u_0), the delay-compensating part of e2 (Fig. 5-2), (B, n).
