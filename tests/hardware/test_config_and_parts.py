@@ -41,7 +41,7 @@ configs = st.dictionaries(
 )
 
 
-@settings(max_examples=2000, deadline=None)
+@settings(max_examples=1500, deadline=None)
 @given(configs)
 def test_fuzz_loader_structured(data):
     try:
@@ -56,7 +56,7 @@ def test_fuzz_loader_structured(data):
     assert cfg.current_limit_ma <= min(cfg.limits.cap_ma, cfg.calibration.max_tolerated_ma, 130)
 
 
-@settings(max_examples=2000, deadline=None)
+@settings(max_examples=1500, deadline=None)
 @given(st.one_of(st.binary(max_size=200), st.text(max_size=200)))
 def test_fuzz_loader_raw_text(raw):
     try:

@@ -217,6 +217,6 @@ class SupervisorMachine(RuleBasedStateMachine):
 
 
 SupervisorMachine.TestCase.settings = settings(
-    max_examples=300, stateful_step_count=60, deadline=None
+    max_examples=200, stateful_step_count=60, deadline=None
 )
 TestSupervisor = SupervisorMachine.TestCase

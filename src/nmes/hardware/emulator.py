@@ -680,26 +680,36 @@ class EmulatedRehastim2:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def _ask(self, msg, timeout: float = 5.0):
+    def _ask(self, msg, timeout: float = 5.0, want: str = ""):
         self._conn.send(msg)
-        if not self._conn.poll(timeout):
-            raise RuntimeError(f"the emulator did not answer {msg[0]!r}")
-        return self._conn.recv()[1]
+        t_end = time.monotonic() + timeout
+        while True:
+            left = t_end - time.monotonic()
+            if left <= 0 or not self._conn.poll(left):
+                raise RuntimeError(f"the emulator did not answer {msg[0]!r}")
+            tag, value = self._conn.recv()
+            if not want or tag == want:
+                return value  # (acknowledgements of earlier injections are skipped)
 
-    def inject(self, name: str, arg: Any = None) -> None:
+    def inject(self, name: str, arg: Any = None, *, wait: bool = True) -> None:
+        """Trigger a device fault. ``wait=False`` (used from inside the control loop)
+        does not block on the emulator's acknowledgement."""
         if name not in self.DEVICE_FAULTS:
             raise ValueError(f"unknown device fault {name!r}; allowed: {self.DEVICE_FAULTS}")
-        self._ask(("inject", name, arg))
+        if wait:
+            self._ask(("inject", name, arg), want="ok")
+        else:
+            self._conn.send(("inject", name, arg))
 
     def record(self) -> Record:
         if self._final is not None:
             return self._final
-        return self._ask(("records",))
+        return self._ask(("records",), want="record")
 
     def close(self) -> Record | None:
         if self._final is None and self._proc.poll() is None:
             try:
-                self._final = self._ask(("shutdown",))
+                self._final = self._ask(("shutdown",), want="record")
             except (RuntimeError, OSError, EOFError):
                 pass
         try:

@@ -138,7 +138,7 @@ class Injector:
             loop.sup.emergency_stop(now)
         elif self.spec.target == "device":
             kind, arg = _DEVICE_ARG[n]
-            self.emulator.inject(kind, arg)
+            self.emulator.inject(kind, arg, wait=False)  # never block the loop
         if loop.log is not None:
             loop.log.event("inject", now, fault=n)
         self._done = True

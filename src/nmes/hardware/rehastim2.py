@@ -36,6 +36,7 @@ from .config import HardwareConfig
 from .interfaces import DeviceError, DeviceStatus
 
 ACK_TIMEOUT_S = sm.DEVICE_MAX_REPLY_S + 0.05  # R6: 100 ms plus margin
+CONFIG_TIMEOUT_S = 1.0  # bounded wait for handshake/arm replies (nothing stimulates yet)
 KEEP_ALIVE_AFTER_S = 0.5  # send Watchdog if nothing else was sent for this long
 
 
@@ -215,7 +216,7 @@ class Rehastim2:
                 if p.command == sm.Command.INIT:
                     self._write(sm.init_ack(p.number, sm.Result.OK))
                     self._send_command(sm.Command.GET_STIMULATION_MODE)
-                    self._wait_for(sm.Command.GET_STIMULATION_MODE_ACK, self._ack_timeout)
+                    self._wait_for(sm.Command.GET_STIMULATION_MODE_ACK, CONFIG_TIMEOUT_S)
                     self._outstanding.clear()
                     return
             if self._clock() > deadline:
@@ -233,7 +234,10 @@ class Rehastim2:
             # rebuild with our numbering: init_channel_list_mode validated the fields
             payload = sm.decode_frame(data).data
             self._send_command(sm.Command.INIT_CHANNEL_LIST_MODE, payload)
-            self._wait_for(sm.Command.INIT_CHANNEL_LIST_MODE_ACK, self._ack_timeout)
+            # Configuration happens before any current flows, so its bounded wait may be
+            # longer than the 150 ms that applies once stimulating (R6).
+            self._wait_for(sm.Command.INIT_CHANNEL_LIST_MODE_ACK, CONFIG_TIMEOUT_S)
+            self._outstanding.clear()
             self._armed = True
 
     def set_intensity(self, currents_ma: tuple[int, ...]) -> None:
