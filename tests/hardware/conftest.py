@@ -41,13 +41,15 @@ class Trial:
 
 
 # The shared CI machine is a VM whose processes stall now and then (measured: up to 44 ms
-# without a tick, 15 ms without an encoder update) whatever the scheduling priority. The
-# defaults (10 ms stale, 20 ms gap) abort such trials, rightly, and then the fault under
-# test is not the first one. Tests of other rows therefore run with these two limits
-# relaxed; the stale and overrun rows are tested with the defaults.
+# without a tick, 15 ms without an encoder update, 55 ms without a heartbeat when two
+# test runs shared its 2 cores) whatever the scheduling priority. The defaults (10 ms
+# stale, 50 ms heartbeat, 20 ms gap) abort such trials, rightly, and then the fault under
+# test is not the first one. Tests of other rows therefore run with these limits relaxed;
+# the stale, heartbeat (loop-hang) and overrun rows are tested with the defaults.
 CI_CONFIG = """
 [limits]
 stale_s = 0.04
+heartbeat_timeout_s = 0.2
 [loop]
 overrun_max_gap_s = 0.08
 """

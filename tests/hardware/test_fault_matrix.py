@@ -115,7 +115,7 @@ def test_loop_overrun_policy(hw):
 
 
 def test_loop_hang_stops_within_heartbeat_and_watchdog(hw):
-    tr = hw("--inject", f"loop-hang@{T_INJ}", duration=2.0)
+    tr = hw("--inject", f"loop-hang@{T_INJ}", duration=2.0, defaults=True)
     assert_fault(tr, {"heartbeat"}, within_s=0.05 + 0.03)
     assert_stopped_within(tr, STOP_BOUND_S)
     assert tr.record.last_nonzero_t() - tr.injected_t("loop-hang") <= WATCHDOG_S
