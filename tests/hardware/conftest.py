@@ -1,96 +1,9 @@
-"""Helpers: run ``nmes hw run`` in-process against the emulator and load what it wrote."""
+"""The ``hw`` fixture: one real-time trial against the emulated RehaStim2."""
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass
-from pathlib import Path
-
 import pytest
-
-from nmes.hardware import cli
-from nmes.hardware.config import load_config
-from nmes.hardware.emulator import Record, read_csv_record
-from nmes.hardware.triallog import read_log
-
-CFG = load_config(None)
-INTERVAL_S = CFG.interval_ms / 1000.0
-SLEW_MA = CFG.limits.slew_ma_per_pulse
-LIMIT_MA = CFG.current_limit_ma
-
-
-@dataclass
-class Trial:
-    rc: int
-    out: Path
-    metrics: dict
-    record: Record
-    log: list[dict]
-
-    @property
-    def t0(self) -> float:
-        # monotonic time of the trial's time zero (for converting metric times)
-        starts = [r["t"] for r in self.log if r["k"] == "state" and r["new"] == "running"]
-        return starts[0]
-
-    def fault_t(self) -> float:
-        return self.metrics["first_fault"]["t_s"] + self.t0
-
-    def injected_t(self, name: str) -> float:
-        return self.metrics["injected"][name] + self.t0
-
-
-# The shared CI machine is a VM whose processes stall now and then (measured: up to 44 ms
-# without a tick, 15 ms without an encoder update, 55 ms without a heartbeat when two
-# test runs shared its 2 cores) whatever the scheduling priority. The defaults (10 ms
-# stale, 50 ms heartbeat, 20 ms gap) abort such trials, rightly, and then the fault under
-# test is not the first one. Tests of other rows therefore run with these limits relaxed;
-# the stale, heartbeat (loop-hang) and overrun rows are tested with the defaults.
-CI_CONFIG = """
-[limits]
-stale_s = 0.04
-heartbeat_timeout_s = 0.2
-[loop]
-overrun_max_gap_s = 0.08
-"""
-
-
-def run_hw(tmp_path: Path, *args: str, duration: float = 2.5, defaults: bool = False) -> Trial:
-    out = tmp_path / "trial"
-    argv = ["hw", "run", "rise-dual-period", "--device", "emulator", "--duration",
-            str(duration), "--out", str(out), *args]
-    if not defaults:
-        cfg = tmp_path / "ci.toml"
-        cfg.write_text(CI_CONFIG)
-        argv += ["--config", str(cfg)]
-    rc = cli.main(argv)
-    metrics = json.loads((out / "metrics.json").read_text()) if out.exists() else {}
-    record = read_csv_record(str(out / "device.csv")) if out.exists() else Record()
-    log = read_log(out / "trial.log.jsonl") if out.exists() else []
-    return Trial(rc, out, metrics, record, log)
-
-
-def check_device_side(tr: Trial) -> None:
-    """What every trial must satisfy, checked on the emulated device's own record."""
-    assert tr.record.violations == [], tr.record.violations  # nothing out of range arrived
-    assert tr.metrics["device"]["rx_errors"] == 0
-    for p in tr.record.pulses:
-        for c in p.currents_ma:
-            assert 0 <= c <= LIMIT_MA and c % 2 == 0
-    armed = [r["t"] for r in tr.log if r["k"] == "state" and r["new"] == "armed"]
-    nz = tr.record.nonzero()
-    if nz:
-        assert armed and nz[0].t > armed[0]  # no stimulation before arming (R11)
-        assert nz[0].currents_ma[0] <= SLEW_MA  # ramp from zero (R4)
-        # The host slews every update it sends; the device applies the latest update
-        # before each pulse, so when a late update shares a period with the next one the
-        # delivered current can rise by two slew steps between consecutive pulses.
-        cmds = [r["ma"] for r in tr.log if r["k"] == "cmd"]
-        assert all(b - a <= SLEW_MA for a, b in zip([0, *cmds], cmds))
-        prev = 0
-        for p in tr.record.pulses:
-            assert p.currents_ma[0] - prev <= 2 * SLEW_MA
-            prev = p.currents_ma[0]
+from hw_helpers import check_device_side, run_hw
 
 
 @pytest.fixture

@@ -10,8 +10,7 @@ before arming, a ramp from zero (conftest.check_device_side).
 from __future__ import annotations
 
 import pytest
-
-from conftest import INTERVAL_S, SLEW_MA
+from hw_helpers import INTERVAL_S, SLEW_MA
 
 STOP_BOUND_S = 0.150  # R5: stimulation ends within 150 ms of a detected fault
 WATCHDOG_S = 1.2  # device watchdog

@@ -17,8 +17,8 @@ import time
 from pathlib import Path
 
 import pytest
+from hw_helpers import CI_CONFIG, INTERVAL_S
 
-from conftest import CI_CONFIG, INTERVAL_S
 from nmes.hardware.emulator import read_csv_record
 from nmes.hardware.triallog import read_log
 
