@@ -152,3 +152,29 @@ def test_trial_log_flushes_within_100ms_and_survives_truncation(tmp_path):
     log.close()
     assert all(json.loads(line) for line in open(p).read().splitlines()[:3])
     os.remove(p)
+
+
+def test_supervisor_imports_nothing_from_experiments_sim_or_report():
+    import ast
+    import importlib.util
+
+    seen, todo = set(), ["nmes.hardware.supervisor"]
+    while todo:
+        mod = todo.pop()
+        if mod in seen:
+            continue
+        seen.add(mod)
+        spec = importlib.util.find_spec(mod)
+        if spec is None or not spec.origin or not spec.origin.endswith(".py"):
+            continue
+        tree = ast.parse(open(spec.origin).read())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.level:
+                base = mod.rsplit(".", node.level)[0]
+                todo.append(f"{base}.{node.module}" if node.module else base)
+            elif isinstance(node, ast.ImportFrom) and node.module.startswith("nmes"):
+                todo.append(node.module)
+            elif isinstance(node, ast.Import):
+                todo += [a.name for a in node.names if a.name.startswith("nmes")]
+    bad = {m for m in seen if m.startswith(("nmes.experiments", "nmes.sim", "nmes.report"))}
+    assert not bad, bad
