@@ -5,7 +5,8 @@ constraints bound an aggregate of a metric (``max(max_abs_input)<=50``; a bare n
 means the cohort mean). Search is scipy's differential evolution (bounded, derivative
 free: the cohort metrics are not smooth in the gains because of sgn(e2) in RISE and the
 encoder's quantisation), with each generation's candidates evaluated together, so a
-Dask cluster runs them in parallel. Constraint violations are penalised. The best gains
+Dask cluster runs them in parallel; the scenario's gains are a member of the initial
+population. Constraint violations are penalised. The best gains
 and the scenario's defaults are then run on a held-out cohort (other subjects: a
 different seed) and compared with a paired t-test.
 """
@@ -168,10 +169,16 @@ def run_tune(scenario: str, *, params: list[str], subjects: int, objective: str,
         return out
 
     bounds = [(np.log10(p.lo), np.log10(p.hi)) if p.log else (p.lo, p.hi) for p in ps]
+    # The defaults join the initial population (when inside the bounds), so the search
+    # result is never worse than the defaults on the search cohort.
+    z0 = np.array([np.log10(defaults[p.name]) if p.log and defaults[p.name] > 0
+                   else defaults[p.name] for p in ps])
+    inside = all(lo <= z <= hi for z, (lo, hi) in zip(z0, bounds))
     try:
         res = optimize.differential_evolution(
             f, bounds, vectorized=True, updating="deferred", maxiter=maxiter,
             popsize=popsize, polish=False, seed=seed, tol=1e-3, init="sobol",
+            x0=z0 if inside else None,
         )
         best = to_gains(res.x)
         hs = seed + 1_000_003 if holdout_seed is None else holdout_seed
