@@ -120,13 +120,21 @@ def _n_out(ctx) -> int:
     return ctx.plant.n_u
 
 
+def command_unit(ctx) -> str:
+    """Unit of the command: the stimulation variable's ("V" or "us"), else the plant's."""
+    stim = getattr(ctx.scenario, "stimulation", None)
+    if stim is not None:
+        return "V" if stim.variable == "amplitude" else "us"
+    return ctx.plant.input_unit
+
+
 register_component(
     "controller",
     "rise",
     RiseConfig,
     lambda cfg, ctx: Rise(
         ks=cfg.ks, beta=cfg.beta, alpha1=cfg.alpha1, alpha2=cfg.alpha2, dt=ctx.dt,
-        n_out=_n_out(ctx), unit=ctx.plant.input_unit,
+        n_out=_n_out(ctx), unit=command_unit(ctx),
     ),
 )
 register_component(
@@ -134,7 +142,7 @@ register_component(
     "constant",
     ConstantConfig,
     lambda cfg, ctx: Constant(value=cfg.value, dt=ctx.dt, n_out=_n_out(ctx),
-                              unit=ctx.plant.input_unit),
+                              unit=command_unit(ctx)),
 )
 
 # --------------------------------------------------------------------------- references
