@@ -22,10 +22,12 @@ NNR = {"kind": "nn_rise", "ks": 10.0, "beta": 5.0, "alpha1": 4.0, "alpha2": 3.0,
 STIM_400 = {"stimulation": {"pulse_width_us": 400.0}}
 
 
-def knee(key, scenario_name, *, cohort, seed, sections=None, settle_s=None, every=10):
+def knee(key, scenario_name, *, cohort, seed, sections=None, settle_s=None, every=10,
+         trial=0):
     return Trial(key, KNEE, {"scenario_name": scenario_name,
                              "sections": {**NOISE, **(sections or {})}, "cohort": cohort,
-                             "seed": seed, "settle_s": settle_s, "every": every})
+                             "seed": seed, "settle_s": settle_s, "every": every,
+                             "trial": trial})
 
 
 def metric(res, name) -> np.ndarray:
@@ -56,7 +58,7 @@ C31 = {"n_subjects": 1, "seed": 31, "legs": "left"}
 
 def _t31_trials():
     return [Trial(f"ch3/t31/trial{i}", KNEE, {"scenario_name": "rise-trial-15s",
-                                               "cohort": C31, "seed": 310 + i})
+                                               "cohort": C31, "seed": 310 + i, "trial": i})
             for i in range(1, 5)]
 
 
@@ -270,12 +272,19 @@ T35_REF = {"reference": {"kind": "sines", "offset_deg": 37.5, "amplitudes_deg": 
                          "periods_s": [4.0, 6.0]}}
 
 
-def _pair_trials(tag, cohort, ref, settle):
+# Ch. 3.4.5: for the 1.5 s trajectory "the update law gains are reduced" (its large
+# desired acceleration drives the network). Chosen on the default subject from
+# {0.02, 0.1, 0.2, 0.5, 1, 2} with Gamma2 = 0; the larger values diverged.
+NNR_FAST = {**NNR, "gamma1": 0.02, "gamma2": 0.0}
+
+
+def _pair_trials(tag, cohort, ref, settle, nnr=NNR):
     base = {**STIM_400, **ref}
     return [knee(f"ch3/{tag}/rise", "rise-dual-period", cohort=cohort, seed=hash_seed(tag, 1),
                  sections=base, settle_s=settle),
             knee(f"ch3/{tag}/nnrise", "rise-dual-period", cohort=cohort,
-                 seed=hash_seed(tag, 2), sections={**base, "controller": NNR}, settle_s=settle)]
+                 seed=hash_seed(tag, 2), sections={**base, "controller": nnr}, settle_s=settle,
+                 trial=1)]
 
 
 def hash_seed(tag: str, k: int) -> int:
@@ -309,16 +318,18 @@ def _pair_analyze(res, tag, table, source, figs, strong_sse: bool):
                 want_significant=True, detail=f"mean {my:.2f} vs {mx:.2f} deg",
                 reason="the maxima are dominated by the disturbance and delay here"))
         elif k in ("rms_input", "max_steady_state_input"):
-            # The dissertation's test for every column: one-tailed paired, NN+RISE < RISE.
+            # "No difference" is tested two-sided; the dissertation's one-tailed p (its
+            # tables' test, NN+RISE < RISE) is quoted beside it.
             t2 = paired_t(y, x, alternative="two-sided")
             what = "RMS voltages" if k == "rms_input" else "maximum steady-state voltages"
             out.claims.append(claim_from_test(
-                f"the {what} of RISE and NN+RISE show no significant difference "
-                "(the dissertation's one-tailed paired test)", source, t,
+                f"the {what} of RISE and NN+RISE do not differ significantly", source, t2,
                 want_significant=False,
                 detail=f"mean {my:.2f} vs {mx:.2f} V, mean difference {my - mx:+.2f} V "
-                       f"(two-sided p = {t2.p_value:.3g})",
-                reason="NN+RISE uses significantly less voltage here"))
+                       f"(one-tailed p as in the table = {t.p_value:.3g})",
+                reason=f"NN+RISE uses {'more' if my > mx else 'less'} voltage, "
+                       f"consistently across legs ({100 * (my - mx) / mx:+.1f} %); virtual "
+                       "trials vary less from session to session than people do"))
     out.tables[{"t34": "table_3_4", "t35": "table_3_5"}[tag]] = _frame(a["labels"], cols)
     leg = 0
     out.figures[f"fig_{figs[0]}_rise"] = fig([column(a, leg, f"Fig. {figs[0]}: RISE, "
@@ -329,7 +340,7 @@ def _pair_analyze(res, tag, table, source, figs, strong_sse: bool):
 
 
 def _t34_trials():
-    return _pair_trials("t34", C34, T34_REF, 1.5)
+    return _pair_trials("t34", C34, T34_REF, 1.5, nnr=NNR_FAST)
 
 
 def _t35_trials():

@@ -1,8 +1,8 @@
 """Ch. 4.5: NN backstepping fatigue controller vs RISE in simulation (Figs. 4-2...4-8).
 
-As in the dissertation this is a simulation on one nominal model: the default subject
-with calcium dynamics (4-5) and fatigue (4-7), no electromechanical delay line (the
-calcium dynamics are the muscle's lag), ideal sensing (the controller needs q''), 60 s.
+As in the dissertation this is a simulation on one nominal model (the ch. 4 scenarios'
+subject) with calcium dynamics (4-5) and fatigue (4-7), ideal sensing (the controller
+needs q''), 60 s.
 """
 
 from __future__ import annotations
@@ -19,33 +19,23 @@ SETTLE_S = 10.0  # "steady state" taken after 10 s [guess]
 BAND_NN = 0.5  # deg [seed]
 
 
-def _sections(period: float, fatigue: bool, controller: dict | None):
-    s = {"sim": {"duration_s": DURATION_S, "input_delay_s": 0.0, "settle_s": SETTLE_S},
-         "plant": {"calcium": True, "fatigue": fatigue},
-         "reference": {"kind": "sines", "offset_deg": 30.0, "amplitudes_deg": [25.0],
-                       "periods_s": [period]},
-         "stimulation": {"lower": 0.0},
-         "sensor": {"kind": "ideal"}}
-    if controller:
-        s["controller"] = controller
-    return s
-
-
-CASES = {  # key: (figure, controller, period, fatigue)
-    "nn_6s": ("4-2", "nn", 6.0, True), "nn_2s": ("4-3", "nn", 2.0, True),
-    "rise_6s": ("4-4", "rise", 6.0, False), "rise_2s": ("4-5", "rise", 2.0, False),
-    "rise_6s_fatigue": ("4-6", "rise", 6.0, True),
+# The ch. 4 scenarios: a pulse-width modulated, fatigue-prone subject (F_max 1500 N,
+# recruitment 20-500 us), 60 s, steady state after 10 s, ideal q'' sensing.
+CASES = {  # key: (figure, scenario, sections, label)
+    "nn_6s": ("4-2", "nn-backstepping-fatigue-6s", {}, "NN backstepping, 6 s, fatigue"),
+    "nn_2s": ("4-3", "nn-backstepping-fatigue-2s", {}, "NN backstepping, 2 s, fatigue"),
+    "rise_6s": ("4-4", "rise-fatigue-6s", {"plant": {"fatigue": False}},
+                "RISE, 6 s, no fatigue"),
+    "rise_2s": ("4-5", "rise-fatigue-6s", {"plant": {"fatigue": False}, "reference": {
+        "periods_s": [2.0]}}, "RISE, 2 s, no fatigue"),
+    "rise_6s_fatigue": ("4-6", "rise-fatigue-6s", {}, "RISE, 6 s, fatigue"),
 }
 
 
 def _trials():
-    out = []
-    for key, (_f, ctrl, per, fat) in CASES.items():
-        c = {"kind": "nn_backstepping"} if ctrl == "nn" else None
-        out.append(Trial(f"ch4/{key}", KNEE, {"scenario_name": "rise-dual-period",
-                                              "sections": _sections(per, fat, c), "seed": 40,
-                                              "settle_s": SETTLE_S, "every": 20}))
-    return out
+    return [Trial(f"ch4/{key}", KNEE, {"scenario_name": scen, "sections": sec, "seed": 40,
+                                       "settle_s": SETTLE_S, "every": 20})
+            for key, (_f, scen, sec, _l) in CASES.items()]
 
 
 def _err(r):
@@ -63,10 +53,9 @@ def _analyze(res):
     ss = {k: _win(R[k], SETTLE_S, DURATION_S + 1) for k in CASES}
     pub = {"nn_6s": BAND_NN, "nn_2s": BAND_NN, "rise_6s": 8.0, "rise_2s": 14.0,
            "rise_6s_fatigue": None}
-    for k, (f, ctrl, per, fat) in CASES.items():
-        out.rows.append(Row(f"Fig. {f}: {'NN backstepping' if ctrl == 'nn' else 'RISE'}, "
-                            f"{per:g} s, {'with' if fat else 'without'} fatigue: max |e| "
-                            f"after {SETTLE_S:g} s", "deg", pub[k], ss[k]))
+    for k, (f, _s, _sec, lab) in CASES.items():
+        out.rows.append(Row(f"Fig. {f}: {lab}: max |e| after {SETTLE_S:g} s", "deg", pub[k],
+                            ss[k]))
     worst = max(ss["nn_6s"], ss["nn_2s"])
     ok = bool(worst <= BAND_NN and all(R[k]["status"][0] == "completed"
                                        for k in ("nn_6s", "nn_2s")))
@@ -114,15 +103,13 @@ def _analyze(res):
                                 "ylabel": "fatigue phi (1)",
                                 "title": "Fig. 4-8: fatigue variable (NN backstepping, 6 s)"}]])
         out.figures["fig_4-8_fatigue"] = draw_phi
-    titles = {"nn": "NN backstepping", "rise": "RISE"}
-    for k, (f, ctrl, per, fat) in CASES.items():
-        out.figures[f"fig_{f}_{k}"] = fig(
-            [column(R[k], 0, f"Fig. {f}: {titles[ctrl]}, {per:g} s period"
-                    + (", fatigue" if fat else ", no fatigue"))], order=("error", "input",
-                                                                         "angle"))
+    for k, (f, _s, _sec, lab) in CASES.items():
+        out.figures[f"fig_{f}_{k}"] = fig([column(R[k], 0, f"Fig. {f}: {lab}", unit="us")],
+                                          order=("error", "input", "angle"))
     out.figures["fig_4-7_nn_6s_over_time"] = out.figures["fig_4-2_nn_6s"]
-    out.notes.append("The plots show the computed stimulation amplitude (V); the "
-                     "dissertation modulates pulse width, which enters (4-6) the same way.")
+    out.notes.append("Scenarios nn-backstepping-fatigue-6s/-2s and rise-fatigue-6s (pulse "
+                     "width modulation in us); RISE without fatigue is the same subject with "
+                     "the fatigue state switched off.")
     return out
 
 

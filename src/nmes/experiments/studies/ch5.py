@@ -238,13 +238,14 @@ def _t52_analyze(results):
     out.claims.append(Claim(
         "no significant degradation when B over-approximates M^-1 by 100 % (RMS within 25 % "
         "of nominal on both links)", "Table 5-2, ch. 5.4", ok,
-        f"RMS(+100 %) / RMS(0 %) = {r100[0]:.2f}, {r100[1]:.2f}",
+        f"RMS(+100 %) / RMS(0 %) = {r100[0]:.2f}, {r100[1]:.2f}; trial {st[100]}",
         reason="" if ok else "the +100 % B degrades tracking in this model"))
     r75 = rms[-75] / rms[0]
     ok = bool(np.all(r75 > 1.0))
     out.claims.append(Claim(
         "underestimating B by 75 % increases the tracking error (both links)",
-        "Table 5-2, ch. 5.4", ok, f"RMS(-75 %) / RMS(0 %) = {r75[0]:.2f}, {r75[1]:.2f}",
+        "Table 5-2, ch. 5.4", ok, f"RMS(-75 %) / RMS(0 %) = {r75[0]:.2f}, {r75[1]:.2f}; "
+        f"trial {st[-75]}",
         reason="" if ok else "in this model a smaller B does not hurt on every link"))
     return out
 
@@ -285,17 +286,15 @@ def _t53_analyze(results):
         "PD + compensator: the error increases significantly (more than doubles on a link) "
         "when the delay is overestimated by 80 % or more", "Table 5-3, ch. 5.4", ok,
         "largest link ratio RMS/RMS(0 %) at +80, +90, +100 %: "
-        + ", ".join(f"{np.max(o):.2f}" for o in over),
+        + ", ".join(f"{np.max(o):.2f}" for o in over) + " (inf = trial aborted at a torque "
+        "limit)",
         reason="" if ok else "the overestimated delay does not degrade this much here"))
-    r = results.get(_key("pd", 100))
     worse = []
     for k in ("pd_comp", "pid_comp"):
         for p in (-50, -30, -20, -10, 10, 20, 30, 50):
             worse.append(float(np.max(g[(k, p)]["rms_deg"])))
     out.rows.append(Row("largest RMS error with delay uncertainty up to +-50 %", "deg",
                         2.513, max(worse)))
-    ok = bool(all(np.all(g[(k, 0)]["rms_deg"] <= np.max(g[(k, p)]["rms_deg"]) * 1.0 + 1e9)
-                  for k in ("pd_comp",) for p in (0,)))
     mono = [float(np.max(g[("pd_comp", p)]["rms_deg"])) for p in (0, 30, 50, 80, 100)]
     ok = bool(all(b >= a * 0.95 for a, b in zip(mono, mono[1:], strict=False)))
     out.claims.append(Claim(
@@ -303,7 +302,11 @@ def _t53_analyze(results):
         "(0, +30, +50, +80, +100 %)", "Table 5-3, ch. 5.4", ok,
         "max-link RMS: " + ", ".join(f"{m:.3f}" for m in mono) + " deg",
         reason="" if ok else "not monotone in this model"))
-    del r
+    aborted = sorted({p for p in T53 for k in ("pd_comp", "pid_comp")
+                      if g[(k, p)]["status"] != "completed"})
+    if aborted:
+        out.notes.append("Trials aborted at a torque limit (reported as infinite error): "
+                         + ", ".join(f"{p:+d} %" for p in aborted))
     return out
 
 

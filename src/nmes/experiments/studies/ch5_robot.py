@@ -103,12 +103,16 @@ def robot_trial(*, kind: str, delay_s: float, assumed_delay_s: float | None = No
     pick = next((i for i, d in enumerate(done) if d), batch - 1)
     e = res.error[pick] * DEG  # (T, 2)
     end = int(res.end_index[pick])
+    # An aborted trial's error up to the abort says nothing about tracking (the motion has
+    # hardly started): it is reported as infinite RMS / peak error.
+    aborted = res.status[pick] != "completed"
     out = {
         "status": res.status[pick],
+        "aborted": aborted,
         "reduction": REDUCTIONS[pick] if batch > 1 else 1.0,
         "scale": scale,
-        "rms_deg": np.sqrt(np.mean(e[:end] ** 2, axis=0)),
-        "peak_deg": np.max(np.abs(e[:end]), axis=0),
+        "rms_deg": np.full(2, np.inf) if aborted else np.sqrt(np.mean(e[:end] ** 2, axis=0)),
+        "peak_deg": np.full(2, np.inf) if aborted else np.max(np.abs(e[:end]), axis=0),
     }
     if every:
         s = series(res, every)

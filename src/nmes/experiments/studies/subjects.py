@@ -1,7 +1,8 @@
 """Virtual legs for the studies.
 
-Uses :mod:`nmes.population` (the shared virtual-subject generator) when it is
-installed; until then a small stand-in below draws per-leg knee and muscle parameters.
+Uses :mod:`nmes.population` (the shared virtual-subject generator, its distributions in
+docs/population.md) and its trial-to-trial variation; the stand-in below is used only if
+that package is absent.
 Either way a cohort is ``n_subjects`` subjects with a left and a right leg, one
 ``SeedSequence`` child per subject (a subject replays alone), and the result is a dict
 of ``(B,)`` arrays accepted by :func:`nmes.experiments.components.knee_from_config`.
@@ -27,6 +28,8 @@ class Cohort:
     labels: tuple[str, ...]  # "A left", "A right", ...
     overrides: dict  # parameter name -> (B,) array
     seed: int
+    rows: tuple[int, ...] = ()  # rows of the full (2n,) cohort that were picked
+    population: object = None  # the nmes.population Cohort when it is used
 
     @property
     def size(self) -> int:
@@ -70,15 +73,17 @@ def _stand_in_legs(n_subjects: int, seed: int) -> tuple[list[str], list[dict]]:
 
 
 def _population_legs(n_subjects: int, seed: int):
-    """Legs from :mod:`nmes.population` if it offers ``knee_overrides``; else None."""
+    """Legs from :mod:`nmes.population` (labels, per-leg rows, its Cohort); else None."""
     try:
         import nmes.population as pop
     except ImportError:
         return None
-    fn = getattr(pop, "knee_overrides", None)
-    if fn is None:
-        return None
-    return fn(n_subjects=n_subjects, seed=seed)
+    c = pop.generate(n_subjects, seed=seed)
+    over = c.overrides()
+    labels = [f"{_SUBJECT_NAMES[int(i) % 26]}{'' if i < 26 else int(i) // 26} "
+              f"{('left', 'right')[int(leg)]}" for i, leg in zip(c.subject, c.leg, strict=True)]
+    rows = [{k: float(v[j]) for k, v in over.items()} for j in range(c.size)]
+    return labels, rows, c
 
 
 def cohort(n_subjects: int, seed: int, *, legs: str | list[tuple[int, str]] = "both") -> Cohort:
@@ -88,8 +93,9 @@ def cohort(n_subjects: int, seed: int, *, legs: str | list[tuple[int, str]] = "b
     got = _population_legs(n_subjects, seed)
     if got is None:
         labels, rows = _stand_in_legs(n_subjects, seed)
+        population = None
     else:
-        labels, rows = got
+        labels, rows, population = got
     if legs == "both":
         pick = list(range(len(rows)))
     elif legs in ("left", "right"):
@@ -98,4 +104,19 @@ def cohort(n_subjects: int, seed: int, *, legs: str | list[tuple[int, str]] = "b
         pick = [2 * s + (0 if side == "left" else 1) for s, side in legs]
     keys = sorted(rows[0])
     over = {k: np.array([rows[i][k] for i in pick], dtype=float) for k in keys}
-    return Cohort(labels=tuple(labels[i] for i in pick), overrides=over, seed=seed)
+    return Cohort(labels=tuple(labels[i] for i in pick), overrides=over, seed=seed,
+                  rows=tuple(pick), population=population)
+
+
+def trial_disturbance(c: Cohort, trial: int):
+    """The spasticity-like torque of trial ``trial`` of each picked leg (from
+    :func:`nmes.population.trial_variation`), or None with the stand-in generator."""
+    if c.population is None:
+        return None
+    from nmes.population import trial_variation
+    from nmes.signals.disturbances import SumOfSinesDisturbance
+
+    d = trial_variation(c.population, trial=trial).disturbance
+    idx = list(c.rows)
+    return SumOfSinesDisturbance(amplitudes=d.amplitudes[idx], omegas=d.omegas[idx],
+                                 phases=d.phases[idx])

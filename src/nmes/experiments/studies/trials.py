@@ -57,28 +57,38 @@ def series(res, every: int, *, extra_states: tuple[str, ...] = ()) -> dict:
 
 def knee_trial(*, scenario_name: str, sections: dict | None = None, cohort: dict | None = None,
                seed: int = 0, settle_s: float | None = None, every: int = 10,
-               input_delay_s: float | None = None) -> dict:
+               input_delay_s: float | None = None, trial: int = 0) -> dict:
     """One trial of a knee scenario on a cohort of legs (all legs in one batched call).
 
     ``cohort`` = {"n_subjects", "seed", "legs"} (see :func:`subjects.cohort`); None runs
     the scenario's default subject. ``seed`` is the trial seed: sensor noise and the
-    spasticity-like disturbance are drawn from it, so repeated trials differ.
+    spasticity-like disturbance are drawn from it, so repeated trials differ. With the
+    shared population generator the disturbance is instead the population's trial
+    ``trial`` of each leg (its RMS a property of the leg).
     """
+    import dataclasses
+
     from nmes.experiments.components import knee_from_config
     from nmes.experiments.registry import build
     from nmes.experiments.studies.subjects import cohort as make_cohort
+    from nmes.experiments.studies.subjects import trial_disturbance
 
     sc = scenario(scenario_name, sections)
     if input_delay_s is not None:
         sc = sc.model_copy(update={"sim": sc.sim.model_copy(update={"input_delay_s":
                                                                     input_delay_s})})
+    dist = None
     if cohort is not None:
         c = make_cohort(**cohort)
         plant = knee_from_config(sc.plant, c.overrides)
         labels = list(c.labels)
+        if sc.disturbance is not None and sc.disturbance.kind == "spasticity":
+            dist = trial_disturbance(c, trial)
     else:
         plant, labels = None, ["default"]
     built = build(sc, batch=len(labels), seed=seed, plant=plant)
+    if dist is not None:
+        built = dataclasses.replace(built, disturbance=dist)
     res = built.simulate()
     settle = built.settle_s if settle_s is None else settle_s
     return {
