@@ -154,7 +154,9 @@ def run_tune(scenario: str, *, params: list[str], subjects: int, objective: str,
         from nmes.cohort.runner import dask_client
 
         client, cluster = dask_client(scheduler)
-    bar = tqdm(total=(maxiter + 1) * popsize * len(ps), unit="candidate", desc="tune",
+    npop = popsize * len(ps)
+    npop = 1 << (npop - 1).bit_length()  # scipy rounds a Sobol population up to 2^m
+    bar = tqdm(total=(maxiter + 1) * npop, unit="candidate", desc="tune",
                disable=not progress, leave=False)
     history = []
 
