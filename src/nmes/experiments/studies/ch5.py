@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from nmes.experiments.studies import register
-from nmes.experiments.studies.base import Claim, Row, Study, StudyOutput, Trial
-from nmes.experiments.studies.ch5_robot import DELAYS_MS
+from nmes.experiments.studies.base import Claim, Row, Study, StudyOutput, Trial, claim_from_test
+from nmes.experiments.studies.ch5_robot import DEG, DELAYS_MS
 
 ROBOT = "nmes.experiments.studies.ch5_robot:robot_trial"
 CTRLS = ("pid", "pid_comp", "pd", "pd_comp")
@@ -315,3 +315,229 @@ register(Study(name="table-5-3", mirrors="Table 5-3", chapter=5,
                trials=_t53_trials, analyze=_t53_analyze,
                description="The predictor assumes 100 ms x (1 + error); the true delay is "
                            "100 ms. -100 % is no compensation at all with the same gains."))
+
+# ----------------------------------------------------------------------------- Table 5-4
+KNEE5 = "nmes.experiments.studies.ch5_knee"
+FREQS = (30, 40, 50, 60, 70, 80, 90, 100)
+PWS = (100, 200, 300, 400, 500, 600, 700, 800, 900, 1000)
+ADDED = (5, 10, 15, 20)
+# Table 5-4 [seed]: (frequency Hz, pulse width us, added V) -> (tau1, tau2, tau3) s.
+T54 = {(30, 100, 10): (0.069, 0.053, 0.073), (40, 100, 10): (0.076, 0.064, 0.077),
+       (50, 100, 10): (0.073, 0.069, 0.075), (60, 100, 10): (0.062, 0.074, 0.06),
+       (70, 100, 10): (0.064, 0.066, 0.051), (80, 100, 10): (0.062, 0.059, 0.077),
+       (90, 100, 10): (0.062, 0.057, 0.048), (100, 100, 10): (0.055, 0.061, 0.059),
+       (30, 200, 10): (0.065, 0.066, 0.094), (30, 300, 10): (0.07, 0.072, 0.079),
+       (30, 400, 10): (0.065, 0.065, 0.09), (30, 500, 10): (0.058, 0.056, 0.071),
+       (30, 600, 10): (0.05, 0.073, 0.064), (30, 700, 10): (0.065, 0.077, 0.058),
+       (30, 800, 10): (0.065, 0.067, 0.061), (30, 900, 10): (0.071, 0.053, 0.055),
+       (30, 1000, 10): (0.057, 0.083, 0.065), (30, 100, 5): (0.081, 0.061, 0.061),
+       (30, 100, 15): (0.068, 0.079, 0.087), (30, 100, 20): (0.082, 0.084, 0.059)}
+
+
+def impulse_sd_s() -> float:
+    """Pooled within-setting SD of single impulses in Table 5-4 (s): the per-impulse
+    variation of the virtual delay."""
+    dev = [np.var(v, ddof=1) for v in T54.values()]
+    return float(np.sqrt(np.mean(dev)))
+
+
+def _t54_trials():
+    return [Trial("ch5/emd", f"{KNEE5}:emd_trial", {"n_subjects": 10, "seed": 54})]
+
+
+def _t54_delays(r):
+    """Detected delays (s) per (setting) -> (subjects, 3 impulses), and the settings."""
+    from nmes.plants.emd import EmdParams, mean_delay_s
+
+    p = EmdParams()
+    rng = np.random.default_rng(np.random.SeedSequence(5400))
+    sd = impulse_sd_s()
+    base = r["delay_30hz_s"]  # (S,) each leg's delay at 30 Hz
+    settings = [(f, 100, 10) for f in FREQS] + [(30, w, 10) for w in PWS[1:]] + \
+               [(30, 100, a) for a in ADDED if a != 10]
+    out = {}
+    ai = {a: i for i, a in enumerate(r["added_v"].astype(int))}
+    for f, w, a in settings:
+        emd = base + (mean_delay_s(p, f) - mean_delay_s(p, 30))
+        jitter = rng.normal(0.0, sd, (base.size, 3))
+        tm = r["t_mech_s"][:, ai[a]][:, None]
+        out[(f, w, a)] = np.round(np.maximum(emd[:, None] + jitter, 0.0), 3) + tm
+    return out
+
+
+def _t54_analyze(res):
+    import pandas as pd
+
+    from nmes.analysis.stats import one_way_anova, tukey_hsd, tukey_pair
+
+    out = StudyOutput()
+    r = res["ch5/emd"]
+    d = _t54_delays(r)
+    avg = {k: v.mean(axis=1) for k, v in d.items()}  # per-subject averages of 3 impulses
+    for k, pub in T54.items():
+        out.rows.append(Row(f"subject {r['labels'][0]}: avg delay at {k[0]} Hz, {k[1]} us, "
+                            f"threshold + {k[2]} V", "s", round(float(np.mean(pub)), 3),
+                            float(avg[k][0])))
+    fg = {f"{f} Hz": avg[(f, 100, 10)] for f in FREQS}
+    pg = {f"{w} us": avg[(30, w, 10)] for w in PWS}
+    vg = {f"+{a} V": avg[(30, 100, a)] for a in ADDED}
+    out.rows += [Row("mean delay at 30 Hz (10 subjects)", "s", 0.076, float(np.mean(fg["30 Hz"]))),
+                 Row("mean delay at 100 Hz (10 subjects)", "s", 0.051,
+                     float(np.mean(fg["100 Hz"])))]
+    af, ap, av = one_way_anova(fg), one_way_anova(pg), one_way_anova(vg)
+    out.rows += [Row("ANOVA p, frequency", "1", 1.50372e-10, af.p_value),
+                 Row("ANOVA p, pulse width", "1", 0.6870, ap.p_value),
+                 Row("ANOVA p, voltage", "1", 0.072, av.p_value)]
+    out.claims.append(claim_from_test("the delay differs across stimulation frequencies",
+                                      "ch. 5.5.1, Fig. 5-6", af, want_significant=True))
+    tk = tukey_pair(tukey_hsd(fg), "30 Hz", "100 Hz")
+    ok = bool(tk["mean_diff"] > 0 and tk["p_value"] < 0.05)
+    out.claims.append(Claim("the delay is longer at 30 Hz than at 100 Hz (Tukey)",
+                            "ch. 5.5.1, Fig. 5-6", ok,
+                            f"Tukey HSD: 30 - 100 Hz = {1000 * tk['mean_diff']:.1f} ms, "
+                            f"p = {tk['p_value']:.3g}", tk["p_value"]))
+    out.claims.append(claim_from_test(
+        "pulse width has no significant effect on the delay", "ch. 5.5.1, Fig. 5-8", ap,
+        want_significant=False))
+    out.claims.append(claim_from_test(
+        "voltage has no significant effect on the delay", "ch. 5.5.1, Fig. 5-7", av,
+        want_significant=False,
+        reason="a stronger impulse moves the leg sooner: the detection time falls with "
+               "voltage in the model"))
+    rows = []
+    for (f, w, a), v in d.items():
+        for s, lab in enumerate(r["labels"]):
+            rows.append({"subject": lab, "frequency_hz": f, "pulse_width_us": w,
+                         "added_v": a, "tau1_s": v[s, 0], "tau2_s": v[s, 1], "tau3_s": v[s, 2],
+                         "avg_tau_s": v[s].mean()})
+    out.tables["table_5_4_all_subjects"] = pd.DataFrame(rows)
+    out.tables["thresholds"] = pd.DataFrame({"subject": r["labels"],
+                                             "threshold_v": r["threshold_v"],
+                                             "delay_30hz_s": r["delay_30hz_s"]})
+    from nmes.report.study_figures import bars, grid_lines
+
+    def mk(groups, xlabel, fname, title, pub):
+        def draw(path):
+            bars(path, list(groups), [1000 * np.mean(v) for v in groups.values()],
+                 [1000 * np.std(v, ddof=1) for v in groups.values()], xlabel=xlabel,
+                 ylabel="delay (ms)", title=title, published=pub)
+        out.figures[fname] = draw
+
+    mk(fg, "frequency", "fig_5-6_delay_vs_frequency",
+       "Fig. 5-6: delay across frequencies (10 subjects)",
+       [76.0] + [np.nan] * 6 + [51.0])
+    mk(vg, "added voltage", "fig_5-7_delay_vs_voltage",
+       "Fig. 5-7: delay across voltages (10 subjects)", None)
+    mk(pg, "pulse width", "fig_5-8_delay_vs_pulse_width",
+       "Fig. 5-8: delay across pulse widths (10 subjects)", None)
+    d0 = float(r["delay_30hz_s"][0])
+    t = r["fig_t"] - 0.5
+    n = int(round(d0 / (t[1] - t[0])))
+    q = np.concatenate([np.full(n, r["fig_q"][0]), r["fig_q"][:-n or None]]) * DEG
+    sel = (t >= -0.05) & (t <= 0.3)
+
+    def fig55(path):
+        grid_lines(path, [[{"t": t[sel], "lines": [
+            ("stimulation on", np.where(t[sel] >= 0, 1.0, 0.0) * 2 + q[sel].min(), "k--"),
+            ("leg angle", q[sel], "C0-")], "ylabel": "angle (deg)",
+            "title": f"Fig. 5-5: impulse at threshold + 10 V, delay {1000 * d0:.0f} ms"}]])
+    out.figures["fig_5-5_typical_delay"] = fig55
+    out.notes.append("Detected delay = the leg's electromechanical delay (population, shifted "
+                     "with frequency by nmes.plants.emd) + a per-impulse variation with the "
+                     f"pooled within-setting SD of Table 5-4 ({1000 * impulse_sd_s():.1f} ms) "
+                     "+ the simulated time to the first encoder count. The frequency effect "
+                     "is built into the delay model (fitted to ch. 5.5.1's means); pulse width "
+                     "does not enter the muscle model, so no effect can appear.")
+    return out
+
+
+register(Study(name="table-5-4", mirrors="Table 5-4, Figs. 5-5 to 5-8", chapter=5,
+               title="Electromechanical delay characterization on 10 virtual subjects",
+               trials=_t54_trials, analyze=_t54_analyze,
+               description="Threshold by 0.2 s impulses from 10 V up; then three 0.2 s "
+                           "impulses per setting at threshold + 10 V: 30-100 Hz, 100-1000 us, "
+                           "and threshold + 5...20 V; one-way ANOVA per parameter, Tukey HSD."))
+
+# ----------------------------------------------------------------------------- Table 5-5
+T55 = [("A", (4.48, 5.26), (31.49, 33.18), (11.84, 11.51), (42.95, 42.02)),
+       ("A", (7.63, 3.52), (29.30, 32.26), (20.41, 9.04), (50, 44.38)),
+       ("B", (8.48, 6.35), (20.93, 22.93), (25.78, 9.611), (45.1, 27.43)),
+       ("B", (6.54, 5.96), (24.72, 22.65), (10.79, 10.72), (31.28, 26.51)),
+       ("C", (3.11, 2.85), (25.58, 26.17), (12.84, 5.68), (43.68, 38.8)),
+       ("C", (5.91, 2.61), (23.65, 27.60), (16.66, 5.6), (49.33, 36.7))]
+T55_MEAN = {"rms_error_deg": (6.03, 4.43, 0.003), "rms_input": (25.95, 27.47, 0.095),
+            "max_steady_state_error_deg": (16.37, 8.69, 0.008),
+            "max_abs_input": (43.72, 35.97, 0.040)}
+T55_LABEL = {"rms_error_deg": ("RMS error", "deg"), "rms_input": ("RMS voltage", "V"),
+             "max_steady_state_error_deg": ("max SSE", "deg"),
+             "max_abs_input": ("max voltage", "V")}
+N_TRIALS_55 = 4  # "two to four trials for each controller" [seed: at most four]
+
+
+def _t55_trials():
+    return [Trial(f"ch5/t55/{ctrl}/s{s}", f"{KNEE5}:pd_knee_trial",
+                  {"scenario_name": scen, "subject": s, "seed": 550 + 10 * s + i,
+                   "n_trials": N_TRIALS_55, "cohort_seed": 55})
+            for s in range(3)
+            for i, (ctrl, scen) in enumerate((("pd", "knee-pd-2s"),
+                                              ("pdc", "knee-pd-comp-2s")))]
+
+
+def _t55_analyze(res):
+    import pandas as pd
+
+    from nmes.analysis.stats import paired_t
+
+    out = StudyOutput()
+    best = {}
+    rows = []
+    for s in range(3):
+        for ctrl in ("pd", "pdc"):
+            r = res[f"ch5/t55/{ctrl}/s{s}"]
+            ms = sorted(r["metrics"], key=lambda m: m["rms_error_deg"])[:2]  # best two
+            best[(ctrl, s)] = ms
+            for j, m in enumerate(ms):
+                rows.append({"subject": r["label"], "controller": ctrl, "rank": j + 1,
+                             "delay_s": r["delay_s"],
+                             **{k: m[k] for k in T55_MEAN}})
+    for k, (pub_pd, pub_c, pub_p) in T55_MEAN.items():
+        lab, unit = T55_LABEL[k]
+        pd_ = np.array([np.mean([m[k] for m in best[("pd", s)]]) for s in range(3)])
+        pc = np.array([np.mean([m[k] for m in best[("pdc", s)]]) for s in range(3)])
+        out.rows += [Row(f"{lab}, PD: mean of best two, 3 subjects", unit, pub_pd,
+                         float(pd_.mean())),
+                     Row(f"{lab}, PD + CTR: mean", unit, pub_c, float(pc.mean()))]
+        if k == "rms_input":
+            t = paired_t(pc, pd_, alternative="two-sided")
+            out.rows.append(Row(f"{lab}: p (two-sided)", "1", pub_p, t.p_value))
+            out.claims.append(claim_from_test(
+                "RMS voltages of PD and PD + compensator do not differ significantly",
+                "Table 5-5", t, want_significant=False,
+                detail=f"mean {pc.mean():.2f} vs {pd_.mean():.2f} V",
+                reason="the two controllers use consistently different voltages here"))
+        else:
+            t = paired_t(pc, pd_, alternative="less")
+            out.rows.append(Row(f"{lab}: p (one-tailed, PD + CTR < PD)", "1", pub_p,
+                                t.p_value))
+            out.claims.append(claim_from_test(
+                f"PD + compensator gives a lower {lab} than PD", "Table 5-5, ch. 5.5.2", t,
+                want_significant=True, detail=f"mean {pc.mean():.2f} vs {pd_.mean():.2f} {unit}",
+                reason="with three subjects the difference is not significant here"))
+    out.tables["table_5_5_best_two"] = pd.DataFrame(rows)
+    from nmes.experiments.studies.ch3 import column, fig
+
+    rc, rp = res["ch5/t55/pdc/s2"], res["ch5/t55/pd/s2"]
+    out.figures["fig_5-9_pd_comp"] = fig([column(rc, 0, f"Fig. 5-9: PD + compensator, "
+                                                 f"{rc['label']}")])
+    out.figures["fig_5-10_pd"] = fig([column(rp, 0, f"Fig. 5-10: PD, {rp['label']}")])
+    out.notes.append("Each virtual subject's delay is the population's value for the leg; "
+                     "the compensator assumes that measured value. Four trials per "
+                     "controller, the best two (lowest RMS error) kept; statistics on the "
+                     "per-subject averages of the best two, as ch. 5.5.2.")
+    return out
+
+
+register(Study(name="table-5-5", mirrors="Table 5-5, Figs. 5-9, 5-10", chapter=5,
+               title="Knee: PD vs PD + delay compensation, 2 s period, three subjects",
+               trials=_t55_trials, analyze=_t55_analyze,
+               description="Scenarios knee-pd-2s and knee-pd-comp-2s, 30 s trials."))
