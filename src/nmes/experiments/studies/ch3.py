@@ -407,3 +407,62 @@ register(Study("table-3-7", "Table 3-7", "Extension vs flexion phase RMS errors"
                _t37_trials, _t37_analyze, chapter=3,
                description="RMS error while the leg rises (q_d' > 0) and falls (q_d' < 0), "
                            "across the legs and trajectories of Tables 3-4 and 3-5."))
+
+# ----------------------------------------------------------------------------- Table 3-6
+T36 = {"A left": (0.7, 9.5, 2.8, 42.2), "B right": (0.6, 9.52, 2.0, 19.2)}  # [seed]
+C36 = {"n_subjects": 2, "seed": 36, "legs": [(0, "left"), (1, "right")]}
+# Steps with NN+RISE: up to 40 deg, down 15 deg at 6 s, a further 4.5 kg lowered on at
+# 13-15 s (Fig. 3-11), then up 15 deg at 20 s with the total 9 kg; 30 s.
+T36_SECTIONS = {**STIM_400, "controller": NNR,
+                "sim": {"duration_s": 30.0},
+                "plant": {"load_change_kg": 4.5, "load_change_time_s": 13.0,
+                          "load_change_ramp_s": 2.0},
+                "reference": {"kind": "steps", "steps_deg": [36.0, -15.0, 15.0],
+                              "times_s": [1.0, 6.0, 20.0], "rise_s": 1.5}}
+
+
+def _t36_trials():
+    return [knee("ch3/t36/nnrise", "rise-steps-load", cohort=C36, seed=361,
+                 sections=T36_SECTIONS)]
+
+
+def _t36_analyze(res):
+    import pandas as pd
+
+    out = StudyOutput()
+    r = res["ch3/t36/nnrise"]
+    rows = []
+    for i, lab in enumerate(r["labels"]):
+        t = r["t"]
+        sse = max(_window_max(r, i, 4.5, 6.0), _window_max(r, i, 10.0, 13.0),
+                  _window_max(r, i, 25.0, 30.0))
+        trans = _window_max(r, i, 0.0, 30.0)
+        dist = _window_max(r, i, 13.0, 20.0)
+        u = r["u"][i, :, 0]
+        ssv = float(np.max(u[t >= 25.0]))
+        pub = T36.get(lab, (None,) * 4)
+        out.rows += [Row(f"{lab}: max SSE after the steps", "deg", pub[0], sse),
+                     Row(f"{lab}: max transient error", "deg", pub[1], trans),
+                     Row(f"{lab}: max error during the load change", "deg", pub[2], dist),
+                     Row(f"{lab}: max SSV after the last step", "V", pub[3], ssv)]
+        rows.append({"leg": lab, "max_sse_deg": sse, "max_transient_deg": trans,
+                     "max_disturbance_error_deg": dist, "max_ssv_v": ssv})
+    df = pd.DataFrame(rows)
+    worst_sse, worst_dist = float(df.max_sse_deg.max()), float(df.max_disturbance_error_deg.max())
+    out.claims.append(Claim("NN+RISE settles within 1 deg after the step inputs", "Table 3-6",
+                            bool(worst_sse <= 1.0), f"largest max SSE {worst_sse:.2f} deg",
+                            reason="" if worst_sse <= 1.0 else "steady-state error larger"))
+    out.claims.append(Claim("NN+RISE keeps the error below 3 deg while the load is added",
+                            "Table 3-6", bool(worst_dist <= 3.0),
+                            f"largest max error during 13-20 s {worst_dist:.2f} deg",
+                            reason="" if worst_dist <= 3.0 else "the load disturbs more"))
+    out.tables["table_3_6"] = df
+    out.figures["fig_3-11_nnrise_steps_load"] = fig([column(r, 0, f"Fig. 3-11: NN+RISE, steps "
+                                                            f"and load, {r['labels'][0]}")])
+    out.notes.append("Settled windows: 4.5-6 s, 10-13 s and 25-30 s.")
+    return out
+
+
+register(Study("table-3-6", "Table 3-6, Fig. 3-11", "NN+RISE: steps and a load change",
+               _t36_trials, _t36_analyze, chapter=3,
+               description="Two legs, step inputs with a further 4.5 kg added at 13-15 s."))
