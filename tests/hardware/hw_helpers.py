@@ -7,6 +7,7 @@ ambiguous.)
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,8 +58,41 @@ overrun_max_gap_s = 0.08
 """
 
 
-def run_hw(tmp_path: Path, *args: str, duration: float = 2.5, defaults: bool = False) -> Trial:
-    out = tmp_path / "trial"
+# A whole-machine stall is told apart from a fault by the emulated device's own record.
+# The emulator is a separate process at a higher real-time priority than the host loop,
+# playing a device that has its own processor; when it, too, was not running ("stall"
+# events, emulator.py) around the time a timing fault (stale sample, silent loop, control
+# gap) was detected, the machine stalled as a whole, which is not the behaviour under
+# test: the host was right to stop, and a real device and encoder would not have stalled
+# with it. Such a trial, and only such a trial, is run again, at most MAX_ATTEMPTS times
+# in all; each re-run is reported as a warning. A fault the host detects while the device
+# kept running is never re-run, so every injected fault (all of them act on the host or
+# on the device's replies, never on its scheduling) is judged on the first trial.
+TIMING_FAULTS = frozenset({"sensor-stale", "heartbeat", "loop-overrun"})
+STALL_LOOKBACK_S = 0.25  # a stall that ended this long before the fault can explain it
+MAX_ATTEMPTS = 3
+
+
+class MachineStallWarning(UserWarning):
+    """A trial was run again because the whole test machine stalled during it."""
+
+
+def machine_stall_at_fault(tr: Trial) -> str:
+    """The device-side stall that explains the trial's first fault, or ""."""
+    ff = tr.metrics.get("first_fault")
+    if tr.rc != 3 or not ff or ff["kind"] not in TIMING_FAULTS:
+        return ""
+    t_fault = next(r["t"] for r in tr.log if r["k"] == "fault")
+    for t_end, kind, detail in tr.record.events:
+        if kind != "stall":
+            continue
+        t_start = t_end - float(detail.split()[0]) / 1e3
+        if t_end >= t_fault - STALL_LOOKBACK_S and t_start <= t_fault + 0.01:
+            return f"{ff['kind']} at {ff['t_s']:.3f} s; the emulated device stalled {detail}"
+    return ""
+
+
+def _run_once(tmp_path: Path, out: Path, args, duration: float, defaults: bool) -> Trial:
     argv = ["hw", "run", "rise-dual-period", "--device", "emulator", "--duration",
             str(duration), "--out", str(out), *args]
     if not defaults:
@@ -70,6 +104,19 @@ def run_hw(tmp_path: Path, *args: str, duration: float = 2.5, defaults: bool = F
     record = read_csv_record(str(out / "device.csv")) if out.exists() else Record()
     log = read_log(out / "trial.log.jsonl") if out.exists() else []
     return Trial(rc, out, metrics, record, log)
+
+
+def run_hw(tmp_path: Path, *args: str, duration: float = 2.5, defaults: bool = False) -> Trial:
+    """One trial (re-run only after a whole-machine stall, see above)."""
+    for attempt in range(1, MAX_ATTEMPTS + 1):
+        out = tmp_path / ("trial" if attempt == 1 else f"trial-{attempt}")
+        tr = _run_once(tmp_path, out, args, duration, defaults)
+        why = machine_stall_at_fault(tr)
+        if not why or attempt == MAX_ATTEMPTS:
+            return tr
+        warnings.warn(f"trial {args} run again (attempt {attempt + 1}): {why}",
+                      MachineStallWarning, stacklevel=2)
+    raise AssertionError("unreachable")
 
 
 def check_device_side(tr: Trial) -> None:

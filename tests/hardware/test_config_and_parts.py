@@ -133,18 +133,32 @@ def test_no_stimulation_before_arming():
 # --- trial log -------------------------------------------------------------------------
 
 
+def _last_line_on_disk(p) -> dict:
+    data = p.read_bytes()
+    return json.loads(data[data.rstrip(b"\n").rfind(b"\n") + 1 :])
+
+
 def test_trial_log_flushes_within_100ms_and_survives_truncation(tmp_path):
+    # R12 on the log's own clock (a fake one: the property is about the log, not about
+    # how the machine schedules this test): while samples are logged at 1 kHz, what is
+    # on disk is never more than 100 ms behind the newest sample, without close().
     p = tmp_path / "log.jsonl"
-    log = TrialLog(p)
-    t0 = time.monotonic()
-    log.event("meta", t0, note="start")
-    for k in range(200):
-        log.sample(time.monotonic(), 0.0, math.nan if k == 5 else 0.1, 0.0, k != 5)
-        time.sleep(0.001)
-    # without close(): what is on disk must be at most ~100 ms behind
+    now = [0.0]
+    log = TrialLog(p, clock=lambda: now[0])
+    log.event("meta", 0.0, note="start")
+    worst = 0.0
+    for k in range(1, 1001):
+        now[0] = k * 0.001
+        log.sample(now[0], 0.0, math.nan if k == 5 else 0.1, 0.0, k != 5)
+        last = _last_line_on_disk(p)
+        worst = max(worst, now[0] - (last["t"] if last["k"] == "sample" else 0.0))
+    assert worst <= 0.100, worst
+    assert worst >= 0.040  # the log buffers (about 50 ms): this test can see a lag
+    # a state change or a fault is written through at once
+    now[0] += 0.001
+    log.event("fault", now[0], fault="x")
+    assert _last_line_on_disk(p)["k"] == "fault"
     on_disk = read_log(p)
-    last = max(r["t"] for r in on_disk if r["k"] == "sample")
-    assert time.monotonic() - last <= 0.100
     assert any(r["k"] == "sample" and math.isnan(r["q"]) for r in on_disk)
     with open(p, "ab") as f:
         f.write(b'{"k":"sample","t":1.0,"q":')  # a line cut short by a kill

@@ -36,6 +36,7 @@ def assert_fault(tr, kinds, within_s=None):
     kind = tr.metrics["first_fault"]["kind"]
     assert kind in kinds, tr.metrics["first_fault"]
     if within_s is not None:
+        assert tr.metrics["injected"], f"fault before the injection: {tr.metrics['first_fault']}"
         name = next(iter(tr.metrics["injected"]))
         assert tr.fault_t() - tr.injected_t(name) <= within_s
 
@@ -87,6 +88,17 @@ def test_wrong_sensor_or_angle_aborts(hw, name):
     assert_stopped_within(tr, STOP_BOUND_S)
     if name == "angle-limit":
         assert tr.metrics["first_fault"]["kind"] == "angle-limit"
+    else:
+        # A sign or scale switch moves the angle by q or q/2 (16 deg and more at T_INJ)
+        # with no matching velocity: rejected at once whatever the sample spacing (R8),
+        # max_rejects samples later a fault. (Tracking error and saturation see nothing
+        # within 8 s of a scale error: the loop tracks the halved angle, and the cap is
+        # first reached about 6 s after the injection; see docs/hardware.md.)
+        assert tr.metrics["first_fault"]["kind"] == "sensor-rejects"
+        assert "velocity" in tr.metrics["first_fault"]["message"] or (
+            "jump" in tr.metrics["first_fault"]["message"]
+        )
+        assert tr.fault_t() - tr.injected_t(name) <= 0.1
 
 
 @pytest.mark.parametrize(

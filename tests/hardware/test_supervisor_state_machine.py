@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 
+import pytest
 from hypothesis import settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule
@@ -145,7 +146,9 @@ class SupervisorMachine(RuleBasedStateMachine):
             t = self.now - 1.0
         elif kind == "far":
             q = 100 * DEG  # outside the angle limit, inside the sensor range
-        s = self.sup.check_sample(AngleSample(t, q, dq), self.now)
+        # "ok" samples move at most 0.17 deg and report no velocity: consistent with it
+        # whatever time passed (R8 compares the angle change with the reported velocity)
+        s = self.sup.check_sample(AngleSample(t, q, 0.0 if kind == "ok" else dq), self.now)
         if s is not None and kind == "ok":
             self.q = q
         self._track_fault()
@@ -220,3 +223,54 @@ SupervisorMachine.TestCase.settings = settings(
     max_examples=200, stateful_step_count=60, deadline=None
 )
 TestSupervisor = SupervisorMachine.TestCase
+
+
+# --- R8: the angle change must agree with the sensor's own velocity -----------------------
+
+
+def _running_supervisor():
+    now = [0.0]
+    stim = FakeStimulator()
+    sup = Supervisor(stim, CFG, clock=lambda: now[0], watchdog_thread=False)
+    sup.arm(0.0)
+    sup.start(0.0)
+    return sup, now
+
+
+@pytest.mark.parametrize("spacing_s", [0.001, 0.005, 0.010, 0.030])
+@pytest.mark.parametrize("fault", ["scale", "sign"])
+def test_sign_or_scale_switch_rejected_whatever_the_sample_spacing(spacing_s, fault):
+    # a leg moving at 60 deg/s around 16 deg: accepted at every spacing; then the
+    # angle is halved (or negated) with its velocity: rejected at every spacing, and
+    # max_rejects such samples latch a fault (safety.md: sensor sign or scale wrong)
+    sup, now = _running_supervisor()
+    v = 60 * DEG
+    q = 16 * DEG
+    for _ in range(5):
+        now[0] += spacing_s
+        q += v * spacing_s
+        assert sup.check_sample(AngleSample(now[0], q, v), now[0]) is not None
+    g = 0.5 if fault == "scale" else -1.0
+    for _ in range(CFG.limits.max_rejects):
+        now[0] += spacing_s
+        q += v * spacing_s
+        assert sup.check_sample(AngleSample(now[0], g * q, g * v), now[0]) is None
+    assert sup.state is State.FAULT
+    # max_rejects samples 5 ms or more apart take longer than stale_s (10 ms)
+    assert sup.fault.kind in ({"sensor-rejects"} if spacing_s < 0.002 else
+                              {"sensor-rejects", "sensor-stale"})
+
+
+def test_fast_consistent_motion_is_not_rejected():
+    # q = 40 + 35 sin(w t) deg: up to 400 deg/s and 4600 deg/s^2, samples 1-20 ms apart
+    sup, now = _running_supervisor()
+    w = 400 / 35
+    t = 0.0
+    for k in range(300):
+        t += 0.001 * (1 + k % 20)
+        now[0] = t
+        q = (40 + 35 * math.sin(w * t)) * DEG
+        v = 35 * w * math.cos(w * t) * DEG
+        assert sup.check_sample(AngleSample(t, q, v), t) is not None, k
+        sup.heartbeat(t)
+    assert sup.state is State.RUNNING

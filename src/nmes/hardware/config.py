@@ -74,6 +74,11 @@ class LimitsSection(_Strict):
     sensor_max_deg: float = Field(120.0, allow_inf_nan=False)
     max_velocity_deg_s: float = Field(1500.0, gt=0.0, allow_inf_nan=False)
     max_jump_deg: float = Field(10.0, gt=0.0, allow_inf_nan=False)
+    # The angle change between two valid samples must agree with the sensor's own
+    # velocity (trapezoid over the samples' timestamps) to within this; the emulated
+    # encoder agrees to 0.04 deg. A sign or scale switch (0.5 q at q = 16 deg: 8 deg)
+    # is caught however far apart the samples are, unlike the velocity estimate.
+    max_step_mismatch_deg: float = Field(2.0, gt=0.0, allow_inf_nan=False)
     max_rejects: int = Field(5, ge=1, le=1000)
     stale_s: float = Field(0.010, gt=0.0, le=1.0, allow_inf_nan=False)
     stuck_s: float = Field(1.0, gt=0.0, le=10.0, allow_inf_nan=False)

@@ -143,6 +143,18 @@ class Record:
 # Device side (runs in the emulator process)
 # ----------------------------------------------------------------------------------
 
+# SCHED_FIFO priority of the emulator process where permitted (root or CAP_SYS_NICE).
+# Above the host loop's default (config.py, loop.realtime_priority = 10): a real device
+# has its own processor, so nothing the host does (a spinning loop, a busy-wait) may
+# delay it. The emulator never spins (it sleeps in select() between 1 ms ticks), so it
+# cannot starve the host either.
+EMULATOR_PRIORITY = 20
+# A gap longer than this between two passes of the emulator's service loop is recorded
+# as a "stall" event: the device process was not running, which a real device never
+# does. It happens when the whole test machine stalls (a virtual machine descheduled by
+# its host); the test harness uses it to tell such stalls from faults (hw_helpers.py).
+STALL_S = 0.010
+
 
 class _Device:
     """The protocol state machine and the pulse generator (one process, one thread)."""
@@ -361,6 +373,8 @@ class _Device:
             if now - self.last_valid_rx > sm.DEVICE_WATCHDOG_S:
                 if self.mode is sm.StimulationMode.STARTED:
                     self.event("watchdog", "no valid packet for 1200 ms")
+                else:  # connected but idle: forget the host, announce ourselves again
+                    self.event("disconnected", "no valid packet for 1200 ms")
                 self._halt("watchdog")
                 self.mode = sm.StimulationMode.START
                 self.connected = False
@@ -476,7 +490,7 @@ def _child_main() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     try:  # a device has its own processor: give the emulator the best chance at its timing
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(5))  # below the host loop
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(EMULATOR_PRIORITY))
     except (OSError, AttributeError):
         pass
     fd = int(os.environ["NMES_EMULATOR_FD"])
@@ -506,8 +520,12 @@ def _serve(dev: _Device, conn) -> None:
     period = 0.001
     next_tick = time.monotonic()
     orphan_since: float | None = None
+    last_pass = next_tick
     while True:
         now = time.monotonic()
+        if now - last_pass > STALL_S:
+            dev.event("stall", f"{(now - last_pass) * 1e3:.1f} ms")
+        last_pass = now
         timeout = max(0.0, next_tick - now)
         ready: list = []
         if dev.fd is None:

@@ -18,9 +18,19 @@ The project owns, here, everything safety.md lists as hazards of the published d
 7. The driver is tested against a protocol-level emulator (emulator.py), no device needed.
 
 Error handling (R6, R10): any error reply, stimulation error, unexpected Init (device
-reset), missing acknowledgement or serial exception raises :class:`DeviceError`; the
-supervisor latches it. "Busy" (-8) is the only reply that is retried, at most
-``busy_retries`` times.
+reset) once armed, missing acknowledgement or serial exception raises
+:class:`DeviceError`; the supervisor latches it. "Busy" (-8) is the only reply that is
+retried, at most ``busy_retries`` times.
+
+Before arming, the link may go quiet for longer than the device watchdog (1200 ms): the
+host loads the controller, collects garbage, and nothing may feed the keep-alive but the
+control loop (hazard 1). A device whose watchdog fired while connected forgets the
+connection and announces itself again with Init. ``arm`` therefore first asks the device
+for its mode (GetStimulationMode) and, if the device has re-initialised in the meantime,
+answers its Init and asks again (at most ``RECONNECTS_BEFORE_ARM`` times) before sending
+InitChannelListMode; a device that reports it is already stimulating is refused. Nothing
+can stimulate before InitChannelListMode and the first update, so this reconnection is
+not a retry of a refused stimulation command (R10 applies from arming on).
 """
 
 from __future__ import annotations
@@ -38,6 +48,7 @@ from .interfaces import DeviceError, DeviceStatus
 ACK_TIMEOUT_S = sm.DEVICE_MAX_REPLY_S + 0.05  # R6: 100 ms plus margin
 CONFIG_TIMEOUT_S = 1.0  # bounded wait for handshake/arm replies (nothing stimulates yet)
 KEEP_ALIVE_AFTER_S = 0.5  # send Watchdog if nothing else was sent for this long
+RECONNECTS_BEFORE_ARM = 2  # device re-initialisations tolerated while arming (module doc)
 
 
 @dataclass(slots=True)
@@ -109,6 +120,9 @@ class Rehastim2:
         self._lock = threading.RLock()
         self._reader = sm.FrameReader()
         self._outstanding: collections.deque[_Outstanding] = collections.deque()
+        self._rx: collections.deque[sm.Packet] = collections.deque()  # decoded, unhandled
+        self._inits_seen = 0  # Init packets received (the device (re)announcing itself)
+        self.reconnects = 0  # re-handshakes with a device that re-initialised before arming
         self._number = 0
         self._last_tx = -1e9
         self._closed = False
@@ -148,6 +162,7 @@ class Rehastim2:
         self._last_tx = self._clock()
 
     def _read_packets(self) -> list[sm.Packet]:
+        """Every packet received and not yet handled (non-blocking, hazard 3)."""
         if self._closed:
             return []
         try:
@@ -156,7 +171,18 @@ class Rehastim2:
         except Exception as e:  # noqa: BLE001
             self.last_error = f"serial read failed: {e}"
             raise DeviceError("link", f"serial link lost: {e}") from None
-        return self._reader.feed(chunk) if chunk else []
+        if chunk:
+            self._rx.extend(self._reader.feed(chunk))
+        out = list(self._rx)
+        self._rx.clear()
+        return out
+
+    def _next_packet(self) -> sm.Packet | None:
+        """One packet, keeping the rest of a chunk for later: a wait that returns on its
+        acknowledgement never discards the packets that arrived after it."""
+        if not self._rx:
+            self._rx.extend(self._read_packets())
+        return self._rx.popleft() if self._rx else None
 
     def _send_command(self, command: sm.Command, data: bytes = b"", retries: int = 0) -> None:
         frame = sm.encode_packet(self._next_number(), command, data)
@@ -170,10 +196,12 @@ class Rehastim2:
         """Bounded wait for one acknowledgement (R6); other packets are processed."""
         deadline = self._clock() + timeout_s
         while True:
-            for p in self._read_packets():
+            p = self._next_packet()
+            while p is not None:
                 got = self._handle(p)
                 if got is not None and got.command == ack:
                     return got
+                p = self._next_packet()
             if self._clock() > deadline:
                 raise DeviceError("no-ack", f"no {ack.name} within {timeout_s * 1e3:.0f} ms")
             time.sleep(0.0005)
@@ -191,6 +219,7 @@ class Rehastim2:
                 # The device restarted its protocol (power cycle or its watchdog fired).
                 self.stimulating = False
                 raise DeviceError("device-reset", "the device re-initialised (watchdog?)")
+            self._inits_seen += 1
             self._write(sm.init_ack(p.number, sm.Result.OK))
             return None
         if p.command == sm.Command.UNKNOWN_COMMAND:
@@ -210,34 +239,102 @@ class Rehastim2:
         return None  # an ack nobody waits for (e.g. after a timeout): ignore
 
     def _handshake(self, timeout_s: float) -> None:
+        self._handshake_init(timeout_s)
+        self._query_mode()
+
+    def _await_init(self, timeout_s: float, since: int | None = None) -> bool:
+        """Bounded wait (R6) for an Init received after the count ``since`` (default: now);
+        ``_handle`` answers it with InitAck. False if none came in time."""
+        seen = self._inits_seen if since is None else since
         deadline = self._clock() + timeout_s
-        while True:
-            for p in self._read_packets():
-                if p.command == sm.Command.INIT:
-                    self._write(sm.init_ack(p.number, sm.Result.OK))
-                    self._send_command(sm.Command.GET_STIMULATION_MODE)
-                    self._wait_for(sm.Command.GET_STIMULATION_MODE_ACK, CONFIG_TIMEOUT_S)
-                    self._outstanding.clear()
-                    return
+        while self._inits_seen == seen:
+            p = self._next_packet()
+            if p is not None:
+                self._handle(p)
+                continue
             if self._clock() > deadline:
-                raise DeviceError("no-ack", f"no Init from the device within {timeout_s:.1f} s")
+                return False
             time.sleep(0.001)
+        return True
+
+    def _handshake_init(self, timeout_s: float) -> None:
+        if not self._await_init(timeout_s):
+            raise DeviceError("no-ack", f"no Init from the device within {timeout_s:.1f} s")
+
+    def _query_mode(self) -> sm.StimulationMode:
+        """GetStimulationMode with a bounded wait (R6); the device's current mode."""
+        self._send_command(sm.Command.GET_STIMULATION_MODE)
+        try:
+            p = self._wait_for(sm.Command.GET_STIMULATION_MODE_ACK, CONFIG_TIMEOUT_S)
+        finally:
+            self._outstanding.clear()
+        try:
+            return sm.StimulationMode(p.data[1])
+        except (IndexError, ValueError):
+            raise DeviceError("protocol", f"GetStimulationModeAck carries {p.data!r}") from None
+
+    def _reconnect(self, refused: DeviceError, since: int) -> None:
+        """Before arming only (module doc): a command was answered "wrong mode" because
+        the device had forgotten the connection. Its Init (received after the count
+        ``since``, now or within CONFIG_TIMEOUT_S) is answered by ``_handle``; without
+        one, or after RECONNECTS_BEFORE_ARM of them, the refusal stands."""
+        if self.reconnects >= RECONNECTS_BEFORE_ARM or not self._await_init(
+            CONFIG_TIMEOUT_S, since
+        ):
+            raise refused
+        self.reconnects += 1
+        self.last_error = ""  # the refusal was answered by the new handshake
+        if self._log is not None:
+            self._log("device", self._clock(), event="reconnect", why=str(refused))
+
+    def _connected_mode(self) -> sm.StimulationMode:
+        """The device's mode, after a new handshake if it forgot the connection."""
+        for _ in range(RECONNECTS_BEFORE_ARM + 1):
+            inits = self._inits_seen
+            try:
+                return self._query_mode()
+            except DeviceError as e:
+                if e.kind != "wrong-mode":
+                    raise
+                # Only a device that is not connected answers GetStimulationMode so.
+                self._reconnect(e, inits)
+        raise DeviceError("wrong-mode", "the device keeps re-initialising")
 
     # -- Stimulator interface ---------------------------------------------------------
 
     def arm(self) -> None:
         """InitChannelListMode with the configured channels and interval (no current)."""
         with self._lock:
+            if self._closed:
+                raise DeviceError("link", self.last_error or "the link is closed")
             data = sm.init_channel_list_mode(
                 0, channels=self.channels, interval_ms=self.cfg.interval_ms
             )
             # rebuild with our numbering: init_channel_list_mode validated the fields
             payload = sm.decode_frame(data).data
-            self._send_command(sm.Command.INIT_CHANNEL_LIST_MODE, payload)
-            # Configuration happens before any current flows, so its bounded wait may be
-            # longer than the 150 ms that applies once stimulating (R6).
-            self._wait_for(sm.Command.INIT_CHANNEL_LIST_MODE_ACK, CONFIG_TIMEOUT_S)
-            self._outstanding.clear()
+            for _ in range(RECONNECTS_BEFORE_ARM + 1):
+                # The link may have been quiet for longer than the device watchdog since
+                # the handshake: make sure the device still knows us (module doc).
+                if self._connected_mode() is sm.StimulationMode.STARTED:
+                    raise DeviceError(
+                        "wrong-mode", "the device is already stimulating; refusing to arm"
+                    )
+                inits = self._inits_seen
+                self._send_command(sm.Command.INIT_CHANNEL_LIST_MODE, payload)
+                # Configuration happens before any current flows, so its bounded wait may
+                # be longer than the 150 ms that applies once stimulating (R6).
+                try:
+                    self._wait_for(sm.Command.INIT_CHANNEL_LIST_MODE_ACK, CONFIG_TIMEOUT_S)
+                    break
+                except DeviceError as e:
+                    if e.kind != "wrong-mode":
+                        raise
+                    # The device re-initialised between the query and the command?
+                    self._reconnect(e, inits)
+                finally:
+                    self._outstanding.clear()
+            else:
+                raise DeviceError("wrong-mode", "the device keeps re-initialising")
             self._armed = True
 
     def set_intensity(self, currents_ma: tuple[int, ...]) -> None:

@@ -173,12 +173,17 @@ class RealTimeLoop:
         interrupted_by = ""
         ma = 0
         gc_was = gc.isenabled()
-        gc.collect()
-        gc.disable()  # a cyclic-GC pass can take milliseconds: none inside the trial
-        self.realtime = set_realtime_priority(sup.cfg.loop.realtime_priority)
-        if log is not None:
-            log.event("meta", self.clock(), realtime_priority=self.realtime)
         try:
+            # Everything slow comes before arming (and at normal priority): once ARMED,
+            # the heartbeat watchdog runs (R5) and the device expects traffic; a link
+            # quiet for 1200 ms before arming lets the device watchdog fire, after which
+            # the driver re-handshakes in ``arm`` (rehastim2.py).
+            self._warm_up()
+            gc.collect()
+            gc.disable()  # a cyclic-GC pass can take milliseconds: none inside the trial
+            self.realtime = set_realtime_priority(sup.cfg.loop.realtime_priority)
+            if log is not None:
+                log.event("meta", self.clock(), realtime_priority=self.realtime)
             t0 = self.clock()
             self.t0 = t0
             for inj in self.injectors:
@@ -202,11 +207,7 @@ class RealTimeLoop:
             ref = self.reference.sample(0.0)
             y = _measurement(last)
             state = self.controller.init(1, 0.0, y, ref)
-            # Warm-up outside the timed loop (first calls may compile or allocate); the
-            # result is discarded, the controller being pure.
-            self.controller.step(state, 0.0, self.period, y, ref)
-            self.reference.sample(0.0)
-            t0 = self.clock()  # time zero of the trial: after arming and warm-up
+            t0 = self.clock()  # time zero of the trial: after arming
             self.t0 = t0
             for inj in self.injectors:
                 inj.start(t0, self)
@@ -292,6 +293,19 @@ class RealTimeLoop:
         return self._result(
             status, T, QD, Q, U, MA, LAT, k, updates, max_gap, interrupted_by
         )
+
+    def _warm_up(self) -> None:
+        """First calls of the controller and the reference, before arming and outside
+        the timed loop (they may compile or allocate); results are discarded, the
+        controller being pure. Injectors have not started: nothing is faulted here."""
+        s = self.sensor.read()
+        q = s.q if math.isfinite(s.q) else 0.0
+        dq = s.dq if math.isfinite(s.dq) else 0.0
+        y = _measurement(AngleSample(s.t, q, dq))
+        ref = self.reference.sample(0.0)
+        state = self.controller.init(1, 0.0, y, ref)
+        self.controller.step(state, 0.0, self.period, y, ref)
+        self.reference.sample(self.period)
 
     def _result(self, status, T, QD, Q, U, MA, LAT, k, updates, max_gap, by) -> LoopResult:
         n = min(k, T.size)

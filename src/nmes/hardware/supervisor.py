@@ -17,7 +17,8 @@ What it enforces:
   thread latches a fault after ``heartbeat_timeout_s`` without one and sends Stop. If
   the device does not confirm Stop within the driver's bounded wait, the link is closed
   so that no traffic feeds the device watchdog (which then ends stimulation).
-- R8 sensor validation (finite, range of motion, jumps, velocity, stale, stuck).
+- R8 sensor validation (finite, range of motion, jumps, velocity, angle change against
+  the sensor's own velocity, stale, stuck).
 - R9 aborts: angle limits, tracking error too large for too long, output saturated for
   too long (fatigue/overstimulation), session length, cumulative charge. There is no
   torque sensor on the encoder-only leg-extension set-up of the dissertation (ch. 3.3.2.1);
@@ -293,8 +294,10 @@ class Supervisor:
     def check_sample(self, s: AngleSample, t: float | None = None) -> AngleSample | None:
         """Return the sample if valid, else None (the loop then holds the last valid one).
 
-        Rejects: non-finite, outside the sensor's range of motion, a jump larger than
-        ``max_jump_deg`` from the last valid sample, velocity above the plausible maximum.
+        Rejects (R8): non-finite, outside the sensor's range of motion, a jump larger than
+        ``max_jump_deg`` from the last valid sample, velocity above the plausible maximum,
+        an angle change that disagrees with the sensor's own velocity by more than
+        ``max_step_mismatch_deg``.
         Faults: ``max_rejects`` consecutive rejects, no fresh sample for ``stale_s``,
         an unchanged angle for ``stuck_s`` while stimulating above threshold, and a valid
         angle outside the trial's angle limits (R9, within the same tick).
@@ -461,4 +464,12 @@ def _reject_reason(s: AngleSample, last: AngleSample | None, lim) -> str:
         dt = s.t - last.t
         if dt > 0 and abs(s.q - last.q) / dt > lim.max_velocity_deg_s * DEG:
             return "implausible velocity"
+        # R8: the angle moved as the sensor's own velocity says. The velocity estimate
+        # above depends on how far apart the samples are (8 deg in 10 ms is a plausible
+        # 800 deg/s); this does not, so a sign or scale change of the angle is rejected
+        # deterministically (safety.md fault matrix: sensor sign or scale wrong).
+        if dt > 0:
+            moved = 0.5 * (s.dq + last.dq) * dt
+            if abs((s.q - last.q) - moved) > lim.max_step_mismatch_deg * DEG:
+                return "inconsistent velocity"
     return ""
