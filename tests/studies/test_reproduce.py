@@ -76,6 +76,6 @@ def test_bad_jobs_value_exits_2():
 def test_every_listed_table_and_figure_has_a_study():
     mirrors = " ".join(s["mirrors"] for s in list_studies())
     for item in ("Table 3-1", "Table 3-2", "Table 3-3", "Fig. 3-6", "Table 3-4",
-                 "Table 3-5", "Table 3-6", "Table 3-7", "Figs. 4-2", "Table 5-1",
+                 "Table 3-5", "Table 3-6", "Table 3-7", "Fig. 3-13", "Figs. 4-2", "Table 5-1",
                  "Table 5-2", "Table 5-3", "Table 5-4", "Table 5-5", "Figs. 6-1"):
         assert item in mirrors, item

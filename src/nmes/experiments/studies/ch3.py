@@ -161,6 +161,23 @@ def _t33_analyze(res):
                             mean_sd(sse[k])[0]))
     m = {k: float(np.mean(v)) for k, v in rms.items()}
     others = [k for k in T33 if k != "6s"]
+    # Where the error comes from: the error while the leg is low vs the time spent high.
+    low, high = {}, {}
+    for k in T33:
+        r = res[f"ch3/t33/{k}"]
+        qd = r["q_des"][:, 0] * DEG
+        e = (r["q_des"][None, :, 0] - r["q"][:, :, 0]) * DEG
+        sel = (r["t"] >= 4.0) & (qd <= 40.0)
+        low[k] = float(np.mean(np.sqrt(np.mean(e[:, sel] ** 2, axis=1))))
+        high[k] = float(np.mean(qd[r["t"] >= 4.0] > 45.0))
+        out.rows.append(Row(f"{T33[k][0]}: RMS error while q_d <= 40 deg (not published)",
+                            "deg", None, low[k]))
+        out.rows.append(Row(f"{T33[k][0]}: fraction of time with q_d > 45 deg", "1", None,
+                            high[k]))
+    why = (f"in the model the error is largest high in the range: the 6 s sinusoid spends "
+           f"{100 * high['6s']:.0f} % of the time above 45 deg, the triple period "
+           f"{100 * high['triple']:.0f} %; below 40 deg the 6 s error is "
+           f"{low['6s']:.2f} deg against {low['triple']:.2f} deg for the triple period")
     tests = [paired_t(rms["6s"], rms[k], alternative="less") for k in others]
     p = max(t.p_value for t in tests)
     ok = bool(all(m["6s"] < m[k] for k in others) and p < 0.05)
@@ -168,7 +185,7 @@ def _t33_analyze(res):
         "the constant 6 s period gives the lowest RMS error", "Table 3-3, ch. 3.3.2", ok,
         "mean RMS: " + ", ".join(f"{k} {m[k]:.2f}" for k in T33)
         + f" deg; paired one-tailed 6 s < each other, largest p = {p:.3g}", p,
-        reason="" if ok else "a slower trajectory is not the easiest in this model"))
+        reason="" if ok else why))
     hi = min(m["2s"], m["triple65"])
     ok = bool(hi > max(m["6s"], m["triple"]))
     out.claims.append(Claim(
@@ -466,3 +483,48 @@ def _t36_analyze(res):
 register(Study("table-3-6", "Table 3-6, Fig. 3-11", "NN+RISE: steps and a load change",
                _t36_trials, _t36_analyze, chapter=3,
                description="Two legs, step inputs with a further 4.5 kg added at 13-15 s."))
+
+# ----------------------------------------------------------------------------- Fig. 3-13
+F313 = {"rms_error_deg": 2.92, "rms_input": 26.88, "final_error_deg": -0.5,
+        "max_transient_deg": 8.23, "max_input": 35.1}  # [seed]
+F313_SECTIONS = {"controller": NNR, **STIM_400,
+                 "sim": {"duration_s": 15.0, "settle_s": 10.0},
+                 "reference": {"kind": "steps", "start": "rest", "steps_deg": [90.0],
+                               "times_s": [1.0], "rise_s": 4.0},
+                 "sensor": {"kind": "encoder", "noise_deg": 0.05}}
+
+
+def _f313_trials():
+    return [Trial("ch3/f313", "nmes.experiments.studies.sit_to_stand:sit_to_stand_trial",
+                  {"sections": F313_SECTIONS, "seed": 313})]
+
+
+def _f313_analyze(res):
+    out = StudyOutput()
+    r = res["ch3/f313"]
+    m = r["metrics"][0]
+    t = r["t"]
+    e = (r["q_des"][:, 0] - r["q"][0, :, 0]) * DEG
+    final = float(np.max(np.abs(e[t >= 12.0])))
+    out.rows += [Row("RMS error", "deg", F313["rms_error_deg"], m["rms_error_deg"]),
+                 Row("RMS voltage", "V", F313["rms_input"], m["rms_input"]),
+                 Row("final steady-state |error| (12-15 s)", "deg", 0.5, final),
+                 Row("max transient |error|", "deg", F313["max_transient_deg"],
+                     float(np.max(np.abs(e)))),
+                 Row("max voltage", "V", F313["max_input"], m["max_abs_input"])]
+    ok = bool(final <= 0.5 and r["status"][0] == "completed")
+    out.claims.append(Claim("NN+RISE raises the knee to 90 deg with the final error within "
+                            "0.5 deg", "Fig. 3-13, ch. 3.4.4", ok,
+                            f"max |e| over 12-15 s = {final:.2f} deg (simplified plant)",
+                            reason="" if ok else "the final error is larger on this plant"))
+    out.figures["fig_3-13_sit_to_stand"] = fig([column(r, 0, "Fig. 3-13: NN+RISE, "
+                                                       "simplified sit-to-stand plant")])
+    out.notes.append("A simplified plant (studies/sit_to_stand.py): knee extension against a "
+                     "load moment that is largest seated; not a model of rising from a chair.")
+    return out
+
+
+register(Study("fig-3-13", "Fig. 3-13", "NN+RISE: sit-to-stand on a simplified plant",
+               _f313_trials, _f313_analyze, chapter=3,
+               description="Knee extension from 0 (seated) to 90 deg (standing) over 4 s, "
+                           "15 s trial."))

@@ -48,11 +48,24 @@ def _run_one(trial: Trial) -> tuple[str, dict, float]:
     return trial.key, res, time.perf_counter() - t0
 
 
+# Rough relative cost of a trial by its function (for heaviest-first scheduling only).
+_COST = {"ch5_robot:robot_trial": 10.0, "ch6:dcal_trial": 8.0, "trials:knee_trial": 1.0}
+
+
+def _cost(t: Trial) -> float:
+    c = _COST.get(t.fn.rsplit(".", 1)[-1], 1.0)
+    if t.fn.endswith("knee_trial") and "nn_backstepping" in str(t.kwargs) or \
+            "nn-backstepping" in str(t.kwargs):
+        c = 8.0
+    return c
+
+
 def run_trials(trials: dict[str, Trial], *, jobs: int = 1, progress: bool = True) -> dict:
-    """Results by trial key. Heaviest-first scheduling is irrelevant to the numbers."""
+    """Results by trial key. The heaviest trials start first so that parallel workers
+    finish together; the order is irrelevant to the numbers."""
     from tqdm import tqdm
 
-    todo = list(trials.values())
+    todo = sorted(trials.values(), key=lambda t: (-_cost(t), t.key))
     out: dict[str, dict] = {}
     bar = tqdm(total=len(todo), desc="trials", unit="trial", disable=not progress or None,
                leave=False)
