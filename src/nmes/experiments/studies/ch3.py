@@ -76,7 +76,9 @@ def _t31_analyze(res):
         "RMS errors of four successive trials are relatively equal (no trajectory learning)",
         "Table 3-1", bool(cv < 0.05),
         f"SD {sd:.3f} deg = {100 * cv:.1f} % of the mean {m:.2f} deg (criterion < 5 %); trend "
-        f"{slope:+.3f} deg/trial", reason="" if cv < 0.05 else "trial-to-trial spread too large"))
+        f"{slope:+.3f} deg/trial", reason="" if cv < 0.05 else
+        "the virtual trials differ by their spasticity-like disturbance draws, which vary "
+        "more than the published trials did; there is no learning trend to detect"))
     out.tables["table_3_1"] = _frame([f"trial {i}" for i in range(1, 5)], {"rms_error_deg": rms})
     out.notes.append("A virtual subject cannot learn: the trials differ only by the "
                      "disturbance and sensor noise drawn from each trial's seed.")
@@ -225,9 +227,14 @@ register(Study("table-3-3", "Table 3-3, Figs. 3-2 to 3-5",
 # ----------------------------------------------------------------------------- Fig. 3-6
 
 
+C36_LEG = {"n_subjects": 1, "seed": 36, "legs": "left"}
+QUIET = {"disturbance": {"kind": "none"}, "sensor": {"kind": "encoder"}}
+
+
 def _f36_trials():
-    return [knee("ch3/f36/rise", "rise-steps-load", cohort={"n_subjects": 1, "seed": 36,
-                                                            "legs": "left"}, seed=360)]
+    return [knee("ch3/f36/rise", "rise-steps-load", cohort=C36_LEG, seed=360),
+            knee("ch3/f36/rise-quiet", "rise-steps-load", cohort=C36_LEG, seed=360,
+                 sections=QUIET)]
 
 
 def _window_max(r, leg, t0, t1):
@@ -239,19 +246,29 @@ def _window_max(r, leg, t0, t1):
 
 def _f36_analyze(res):
     out = StudyOutput()
-    r = res["ch3/f36/rise"]
-    ss = max(_window_max(r, 0, 6.0, 12.0), _window_max(r, 0, 17.0, 23.0),
-             _window_max(r, 0, 35.0, 40.0))
-    dist = _window_max(r, 0, 23.0, 30.0)
+    r, rq = res["ch3/f36/rise"], res["ch3/f36/rise-quiet"]
+
+    def windows(r):
+        return (max(_window_max(r, 0, 6.0, 12.0), _window_max(r, 0, 17.0, 23.0),
+                    _window_max(r, 0, 35.0, 40.0)), _window_max(r, 0, 23.0, 30.0))
+
+    ss, dist = windows(r)
+    ssq, distq = windows(rq)
+    why = (f"the trial's spasticity-like disturbance torque moves the held leg; the same leg "
+           f"without it: steady state {ssq:.2f} deg, load addition {distq:.2f} deg")
+    out.rows += [Row("steady-state |error|, same leg without the disturbance", "deg",
+                     "within 1", ssq),
+                 Row("max |error| at the load, same leg without the disturbance", "deg", 3.0,
+                     distq)]
     out.rows += [Row("steady-state |error| after the steps", "deg", "within 1", ss),
                  Row("max |error| when the load is added (23-30 s)", "deg", 3.0, dist)]
     out.claims.append(Claim("steady-state error within +-1 deg after each step", "Fig. 3-6",
                             bool(ss <= 1.0), f"max |e| in the settled windows = {ss:.2f} deg",
-                            reason="" if ss <= 1.0 else "steady-state error exceeds 1 deg"))
+                            reason="" if ss <= 1.0 else why))
     out.claims.append(Claim("adding the 4.5 kg load causes at most about 3 deg error",
                             "Fig. 3-6, ch. 3.3.2", bool(dist <= 3.0),
                             f"max |e| during 23-30 s = {dist:.2f} deg",
-                            reason="" if dist <= 3.0 else "the load disturbs more here"))
+                            reason="" if dist <= 3.0 else why))
     out.figures["fig_3-6_steps_load"] = fig([column(r, 0, "Fig. 3-6: steps, load added "
                                                     "between 23 and 24 s")])
     out.notes.append("Settled windows: 6-12 s, 17-23 s and 35-40 s (5 s after each step).")
@@ -440,7 +457,15 @@ T36_SECTIONS = {**STIM_400, "controller": NNR,
 
 def _t36_trials():
     return [knee("ch3/t36/nnrise", "rise-steps-load", cohort=C36, seed=361,
-                 sections=T36_SECTIONS)]
+                 sections=T36_SECTIONS),
+            knee("ch3/t36/nnrise-quiet", "rise-steps-load", cohort=C36, seed=361,
+                 sections={**T36_SECTIONS, **QUIET})]
+
+
+def _t36_windows(r, i):
+    sse = max(_window_max(r, i, 4.5, 6.0), _window_max(r, i, 10.0, 13.0),
+              _window_max(r, i, 25.0, 30.0))
+    return sse, _window_max(r, i, 13.0, 20.0)
 
 
 def _t36_analyze(res):
@@ -466,13 +491,21 @@ def _t36_analyze(res):
                      "max_disturbance_error_deg": dist, "max_ssv_v": ssv})
     df = pd.DataFrame(rows)
     worst_sse, worst_dist = float(df.max_sse_deg.max()), float(df.max_disturbance_error_deg.max())
+    rq = res["ch3/t36/nnrise-quiet"]
+    q = [_t36_windows(rq, i) for i in range(len(rq["labels"]))]
+    qs, qd = max(a for a, _ in q), max(b for _, b in q)
+    out.rows += [Row("largest max SSE, same legs without the disturbance", "deg", 0.7, qs),
+                 Row("largest error during the load change, without the disturbance", "deg",
+                     2.8, qd)]
+    why = (f"the trial's spasticity-like disturbance torque moves the held leg; without it "
+           f"the same legs reach {qs:.2f} deg (steady state) and {qd:.2f} deg (load change)")
     out.claims.append(Claim("NN+RISE settles within 1 deg after the step inputs", "Table 3-6",
                             bool(worst_sse <= 1.0), f"largest max SSE {worst_sse:.2f} deg",
-                            reason="" if worst_sse <= 1.0 else "steady-state error larger"))
+                            reason="" if worst_sse <= 1.0 else why))
     out.claims.append(Claim("NN+RISE keeps the error below 3 deg while the load is added",
                             "Table 3-6", bool(worst_dist <= 3.0),
                             f"largest max error during 13-20 s {worst_dist:.2f} deg",
-                            reason="" if worst_dist <= 3.0 else "the load disturbs more"))
+                            reason="" if worst_dist <= 3.0 else why))
     out.tables["table_3_6"] = df
     out.figures["fig_3-11_nnrise_steps_load"] = fig([column(r, 0, f"Fig. 3-11: NN+RISE, steps "
                                                             f"and load, {r['labels'][0]}")])
