@@ -47,7 +47,7 @@ def bench_single(repeats=5):
     t0 = time.perf_counter()
     batch.run(spec, threads=False)
     compile_s = time.perf_counter() - t0
-    hits = sum(d.stats.cache_hits and 1 or 0 for d in (K.run_ticks_serial,) if hasattr(
+    hits = sum(d.stats.cache_hits and 1 or 0 for d in (K.run_ticks_one,) if hasattr(
         d, "stats"))
     best = np.inf
     for _ in range(repeats):

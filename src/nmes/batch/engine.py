@@ -24,6 +24,7 @@ from nmes.plants import knee_kernel
 from nmes.signals.sensors import EncoderSensor
 
 BACKENDS = ("auto", "numba", "numpy")
+LANES = 16  # batches run padded to a multiple of this (>= any vector width x interleave)
 METRIC_NAMES = (
     "rms_error_deg", "max_steady_state_error_deg", "rms_steady_state_error_deg", "rms_input",
     "max_steady_state_input", "max_abs_input", "rms_applied_input", "rms_error_extension_deg",
@@ -142,7 +143,21 @@ def run(
 
         return run_numpy(spec, time_block=time_block, trace_every=trace_every,
                          trace_sink=trace_sink)
-    return _run_numba(spec, time_block, trace_every, trace_sink, threads)
+    B = spec.batch
+    if B == 1 or B % LANES == 0:
+        return _run_numba(spec, time_block, trace_every, trace_sink, threads)
+    # Pad with copies of the last subject so that every subject runs through the
+    # vectorised loop bodies, never a scalar remainder loop (whose fused multiply-adds
+    # may round differently): a subject's numbers then do not depend on its position or
+    # on how a cohort is chunked. The copies are dropped from the result.
+    idx = np.concatenate([np.arange(B), np.full(LANES - B % LANES, B - 1)])
+    sink = None
+    if trace_sink is not None:
+        def sink(k, t, q_des, traces):
+            trace_sink(k, t, q_des, traces[:, :, :B])
+    r = _run_numba(spec.subset(idx), time_block, trace_every, sink, threads)
+    return BatchResult(metrics={k: v[:B] for k, v in r.metrics.items()}, status=r.status[:B],
+                       end_index=r.end_index[:B], x_final=r.x_final[:B], backend=r.backend)
 
 
 def _run_numba(spec, time_block, trace_every, trace_sink, threads):
@@ -215,7 +230,7 @@ def _run_numba(spec, time_block, trace_every, trace_sink, threads):
         d_a = ctrl.delay_samples
         pd_B = float(np.asarray(ctrl._B())[0, 0])
         pd_hist = np.ascontiguousarray(np.asarray(c0.history, float)[:, ::-1, 0].T)
-    run_ticks = K.run_ticks_parallel if (threads and B > K.BLOCK) else K.run_ticks_serial
+    run_ticks = K.entry(B, threads)
     h, nsub = spec.integration_step_s, spec.nsub
     widx = pd_idx = 0
     k0 = 0

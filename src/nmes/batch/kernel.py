@@ -14,7 +14,9 @@ for a block of subjects at a time (blocks run in parallel threads), in the order
 
 Layout is structure-of-arrays: every per-subject quantity is a row of a C-contiguous
 ``(n, B)`` array, so the innermost loops run over contiguous subjects and LLVM
-vectorises them. The plant right-hand side is the single source of
+vectorises them (the four RK4 stages run in one loop over subjects with the stage
+states in registers; :func:`entry` gives LLVM the alias-check budget that loop needs;
+a single subject has its own scalar build). The plant right-hand side is the single source of
 :mod:`nmes.plants.knee_kernel`, compiled here with the branch-free transcendental
 functions of :mod:`nmes.batch.vmath` bound in place of numpy's (what lets those loops
 vectorise). The reference trajectory, the pulse schedule and the steady-state /
@@ -51,6 +53,7 @@ TR_Q, TR_DQ, TR_QM, TR_UCMD, TR_UA = range(5)
 N_TRACE = 5
 DEG = 180.0 / np.pi
 BLOCK = 64  # subjects per block: a block's state and scratch stay in the L1/L2 caches
+NMAX = BLOCK  # most subjects a tick block handles (1 in the single-subject build)
 
 
 def prange(n):  # replaced by numba.prange when compiled
@@ -119,11 +122,12 @@ def _tick_block(k, b0, n, t, cfg, arr, scr, tick):
     scalar settings, ``arr`` the per-subject arrays, ``scr`` the block's scratch,
     ``tick`` this tick's shared inputs.
     """
+    n = min(n, NMAX)  # NMAX = 1 in the single-subject build: LLVM then keeps loops scalar
     (dt, h, nsub, calcium, fatigue, nx, has_stim, lower, upper, sensor, res, a_vel, noise_rad,
      n_dist, ctrl, N2, gamma1, gamma2, W_B, U_B, d_a, pd_B, has_noise) = cfg
     (X, P, ls, acc, end, alive, status, dbuf, dsamp, dist_a, dist_w, dist_p, wk, ev, gains,
      cs, nn_U, nn_W, pd_hist, tr_out) = arr
-    XS, K1, K2, K3, K4, EM, sc = scr
+    EM, sc = scr
     ref, pulse, ss, ext, flx, noise_row, widx, pd_idx, tr_on, tr_m = tick
     qd = ref[0]
     dqd = ref[1]
@@ -209,39 +213,41 @@ def _tick_block(k, b0, n, t, cfg, arr, scr, tick):
             tr_out[TR_UCMD, tr_m, b] = ls[S_UCMD, b]
             tr_out[TR_UA, tr_m, b] = ls[S_UA, b]
     # ---- RK4 over the substeps, input and disturbance held (as knee_kernel._advance).
-    # One call site of the right-hand side per stage keeps the inlined code small; the
-    # states are scalars and the parameters a tuple, so the subject loop vectorises.
+    # Per substep, one loop over the block's subjects runs the four stages in scalars
+    # (the stage states never touch memory) and writes the new state once. Indices are
+    # unsigned (no negative-index wraparound) and the state rows are 1-D views, so the
+    # loop's addresses are affine in the subject and LLVM vectorises it.
     hh = 0.5 * h
     h6 = h / 6.0
+    X0 = X[0]
+    X1 = X[1]
+    X2 = X[2]
+    X3 = X[3]
+    UA = ls[S_UA]
     for j in range(nsub):
         s0 = t + j * h
-        for st in range(4):
-            ts = s0 if st == 0 else (s0 + h if st == 3 else s0 + hh)
-            KK = K1 if st == 0 else (K2 if st == 1 else (K3 if st == 2 else K4))
-            cst = hh if st < 2 else h
-            for i in range(n):
-                b = b0 + i
-                pb = param_tuple(P, b)
-                q = X[0, b] if st == 0 else XS[0, i]
-                dq = X[1, b] if st == 0 else XS[1, i]
-                xa = X[2, b] if st == 0 else XS[2, i]
-                ph = X[3, b] if st == 0 else XS[3, i]
-                k0_, k1_, k2_, k3_ = derivative(ts, q, dq, xa, ph, ls[S_UA, b], wk[b], pb,
-                                                calcium, fatigue)
-                KK[0, i] = k0_
-                KK[1, i] = k1_
-                KK[2, i] = k2_
-                KK[3, i] = k3_
-                if st < 3:
-                    XS[0, i] = X[0, b] + cst * k0_
-                    XS[1, i] = X[1, b] + cst * k1_
-                    XS[2, i] = X[2, b] + cst * k2_
-                    XS[3, i] = X[3, b] + cst * k3_
-                else:
-                    X[0, b] = X[0, b] + h6 * (K1[0, i] + 2.0 * (K2[0, i] + K3[0, i]) + k0_)
-                    X[1, b] = X[1, b] + h6 * (K1[1, i] + 2.0 * (K2[1, i] + K3[1, i]) + k1_)
-                    X[2, b] = X[2, b] + h6 * (K1[2, i] + 2.0 * (K2[2, i] + K3[2, i]) + k2_)
-                    X[3, b] = X[3, b] + h6 * (K1[3, i] + 2.0 * (K2[3, i] + K3[3, i]) + k3_)
+        s1 = s0 + hh
+        s2 = s0 + h
+        for ii in range(n):
+            b = np.uint64(b0 + ii)
+            pb = param_tuple(P, b)
+            ua = UA[b]
+            w = wk[b]
+            q = X0[b]
+            dq = X1[b]
+            xa = X2[b]
+            ph = X3[b]
+            a0, a1, a2, a3 = derivative(s0, q, dq, xa, ph, ua, w, pb, calcium, fatigue)
+            c0, c1, c2, c3 = derivative(s1, q + hh * a0, dq + hh * a1, xa + hh * a2,
+                                        ph + hh * a3, ua, w, pb, calcium, fatigue)
+            d0, d1, d2, d3 = derivative(s1, q + hh * c0, dq + hh * c1, xa + hh * c2,
+                                        ph + hh * c3, ua, w, pb, calcium, fatigue)
+            e0, e1, e2, e3 = derivative(s2, q + h * d0, dq + h * d1, xa + h * d2,
+                                        ph + h * d3, ua, w, pb, calcium, fatigue)
+            X0[b] = q + h6 * (a0 + 2.0 * (c0 + d0) + e0)
+            X1[b] = dq + h6 * (a1 + 2.0 * (c1 + d1) + e1)
+            X2[b] = xa + h6 * (a2 + 2.0 * (c2 + d2) + e2)
+            X3[b] = ph + h6 * (a3 + 2.0 * (c3 + d3) + e3)
     # ---- blown-up states, then the metrics of sample k
     x2 = nx > 2
     x3 = nx > 3
@@ -416,14 +422,9 @@ def run_ticks(
     for blk in prange(nblocks):
         b0 = blk * BLOCK
         n = min(BLOCK, B - b0)
-        XS = np.empty((4, BLOCK))
-        K1 = np.empty((4, BLOCK))
-        K2 = np.empty((4, BLOCK))
-        K3 = np.empty((4, BLOCK))
-        K4 = np.empty((4, BLOCK))
         EM = np.empty(BLOCK)
         sc = np.empty((3 * N2 + 7, BLOCK))
-        scr = (XS, K1, K2, K3, K4, EM, sc)
+        scr = (EM, sc)
         widx = widx0
         pd_idx = pd_idx0
         for k in range(k0, k1):
@@ -493,7 +494,7 @@ def _compile():
     fake_np.arctan = rebind(vmath.arctan, gv)
     fake_np.tanh = rebind(vmath.tanh, gv)
     fake_np.sqrt = inline(lambda x: llvm_sqrt(x))
-    for name in ("minimum", "maximum", "rint", "pi", "empty", "floor", "int64"):
+    for name in ("minimum", "maximum", "rint", "pi", "empty", "floor", "int64", "uint64"):
         setattr(fake_np, name, getattr(np, name))
 
     gk = dict(vars(knee_kernel))
@@ -523,12 +524,18 @@ def _compile():
     ser = _nb.njit(error_model="numpy", cache=True, nogil=True)
     g_ser = dict(g)
     g_ser["prange"] = range
+    # One subject (a single trial): the same source with NMAX = 1, so no loop is
+    # vectorised and no run-time alias check is paid on every tick.
+    g_one = dict(g_ser)
+    g_one["NMAX"] = 1
+    g_one["_tick_block"] = rebind(_tick_block, g_one, plain)
     # numba's cache keys on the function's name and file, not on the inlined sources of
     # other modules: name the entry points after a hash of all the sources they inline.
     tag = _source_tag()
     _COMPILED.update(g)
     return (rebind(run_ticks, g, par, f"run_ticks_par_{tag}"),
-            rebind(run_ticks, g_ser, ser, f"run_ticks_ser_{tag}"))
+            rebind(run_ticks, g_ser, ser, f"run_ticks_ser_{tag}"),
+            rebind(run_ticks, g_one, ser, f"run_ticks_one_{tag}"))
 
 
 def _source_tag() -> str:
@@ -542,7 +549,25 @@ def _source_tag() -> str:
     return h.hexdigest()[:10]
 
 
+def entry(batch: int, threads: bool):
+    """The compiled entry point for ``batch`` subjects (numba compiles it on first call).
+
+    The subject loop of the RK4 stages reads ~40 parameter rows and writes the state
+    rows: LLVM needs more run-time alias checks to vectorise it than its default allows
+    (the checks run once per loop, not per subject). That LLVM setting is process-wide
+    and only matters while compiling; the single-subject build compiles with LLVM's
+    default, which keeps its scalar code lean.
+    """
+    import llvmlite.binding as llvm
+
+    wide = batch > 1
+    llvm.set_option("nmes", f"-vectorize-memory-check-threshold={1024 if wide else 128}")
+    if not wide:
+        return run_ticks_one
+    return run_ticks_parallel if (threads and batch > BLOCK) else run_ticks_serial
+
+
 _COMPILED: dict = {}  # the compiled helpers, for inspection (asm, LLVM IR)
-run_ticks_parallel = run_ticks_serial = None
+run_ticks_parallel = run_ticks_serial = run_ticks_one = None
 if HAVE_NUMBA:
-    run_ticks_parallel, run_ticks_serial = _compile()
+    run_ticks_parallel, run_ticks_serial, run_ticks_one = _compile()
