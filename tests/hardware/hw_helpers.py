@@ -83,13 +83,17 @@ def machine_stall_at_fault(tr: Trial) -> str:
     if tr.rc != 3 or not ff or ff["kind"] not in TIMING_FAULTS:
         return ""
     t_fault = next(r["t"] for r in tr.log if r["k"] == "fault")
+    stalls = []
     for t_end, kind, detail in tr.record.events:
         if kind != "stall":
             continue
         t_start = t_end - float(detail.split()[0]) / 1e3
         if t_end >= t_fault - STALL_LOOKBACK_S and t_start <= t_fault + 0.01:
-            return f"{ff['kind']} at {ff['t_s']:.3f} s; the emulated device stalled {detail}"
-    return ""
+            stalls.append(detail)
+    if not stalls:
+        return ""
+    return (f"{ff['kind']} at {ff['t_s']:.3f} s ({ff['message']}); the emulated device "
+            f"stalled around it: {', '.join(stalls)}")
 
 
 def _run_once(tmp_path: Path, out: Path, args, duration: float, defaults: bool) -> Trial:

@@ -114,14 +114,15 @@ def test_driver_refuses_bad_currents(bad):
 def test_no_stimulation_before_arming():
     cfg = load_config(None)
     with EmulatedRehastim2(SubjectModel(calibration=cfg.calibration_map())) as emu:
-        d = Rehastim2(emu.port, cfg)
+        # (a long acknowledgement bound: the refusal is tested here, not the 150 ms of R6)
+        d = Rehastim2(emu.port, cfg, ack_timeout_s=5.0)
         with pytest.raises(DeviceError):
             d.set_intensity((20,))  # the driver refuses before InitChannelListMode
         # and the device itself refuses an update sent before InitChannelListMode
         frame = sm.start_channel_list_mode(7, [sm.ChannelSetting(20, 100)])
         d._send_command(sm.Command.START_CHANNEL_LIST_MODE, sm.decode_frame(frame).data)
         with pytest.raises(DeviceError, match="wrong-mode"):
-            for _ in range(200):
+            while True:  # poll() raises the refusal, or no-ack after 5 s
                 d.poll()
                 time.sleep(0.001)
         d.close()

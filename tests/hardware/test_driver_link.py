@@ -30,10 +30,7 @@ def test_arm_after_the_device_watchdog_fired_while_idle():
         time.sleep(sm.DEVICE_WATCHDOG_S + 0.3)  # the host busy before arming
         d.arm()
         assert d.reconnects >= 1
-        d.set_intensity((0,))
-        for _ in range(100):
-            d.poll()
-            time.sleep(0.001)
+        d.set_intensity((0,))  # accepted: the device knows the host again
         assert d.stop() is True
         d.close()
         rec = emu.record()

@@ -366,8 +366,9 @@ class Rehastim2:
         with self._lock:
             if self._closed:
                 raise DeviceError("link", self.last_error or "the link is closed")
-            for p in self._read_packets():
-                self._handle(p)
+            self._rx.extend(self._read_packets())
+            while self._rx:  # one at a time: an error leaves the later packets queued
+                self._handle(self._rx.popleft())
             now = self._clock()
             if self._outstanding and now > self._outstanding[0].deadline:
                 o = self._outstanding[0]
