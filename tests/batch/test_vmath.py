@@ -59,3 +59,18 @@ def test_scalar_derivative_equals_knee_kernel_rhs():
             kk._rhs(t, x, u, w, P, calcium, fatigue, out)
             got = d(t, x[0], x[1], x[2], x[3], u, w, tuple(P), calcium, fatigue)
             np.testing.assert_allclose(got, out, rtol=1e-13, atol=1e-13)
+
+
+def test_calcium_and_fatigue_helpers_equal_rhs():
+    from nmes.plants import knee_kernel as kk
+    from nmes.plants.knee import KneePlant
+
+    rng = np.random.default_rng(2)
+    P = KneePlant(calcium=True, fatigue=True).packed(1)[:, 0]
+    for _ in range(20):
+        x = np.array([0.5, 0.1, rng.uniform(0, 1), rng.uniform(0.2, 1)])
+        u = rng.uniform(0, 90)
+        out = np.zeros(4)
+        kk._rhs(0.0, x, u, 0.0, P, True, True, out)
+        assert kk.calcium_rate(x[2], u, P) == out[2]
+        assert kk.fatigue_rate(x[2], x[3], P) == out[3]

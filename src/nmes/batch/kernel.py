@@ -86,16 +86,15 @@ def derivative(t, q, dq, xa, ph, u, w, p, calcium, fatigue):
     """(q', q'', x', phi') of one subject: :func:`nmes.plants.knee_kernel._rhs` with
     scalar states (x, phi are 0 when the ch. 4 states are off) and ``p`` a tuple.
 
-    The model terms are knee_kernel's :func:`~nmes.plants.knee_kernel.acceleration` and
-    :func:`~nmes.plants.knee_kernel.recruitment`; the two lines below are _rhs's
-    calcium (4-5) and fatigue (4-7) rates, restated for scalars (a unit test keeps them
-    equal to _rhs).
+    Every model term is knee_kernel's: :func:`~nmes.plants.knee_kernel.acceleration`,
+    :func:`~nmes.plants.knee_kernel.recruitment` and the calcium (4-5) and fatigue (4-7)
+    rates :func:`~nmes.plants.knee_kernel.calcium_rate`,
+    :func:`~nmes.plants.knee_kernel.fatigue_rate` (a unit test keeps this equal to _rhs).
     """
     if calcium:
         act = xa * ph if fatigue else xa
-        dx = 0.5 * p[knee_kernel.W_CA] * (knee_kernel.recruitment(u, p) - xa)  # (4-5)
-        dph = ((p[knee_kernel.PHI_MIN] - ph) * xa / p[knee_kernel.T_F]
-               + (1.0 - ph) * (1.0 - xa) / p[knee_kernel.T_R]) if fatigue else 0.0  # (4-7)
+        dx = knee_kernel.calcium_rate(xa, u, p)  # (4-5)
+        dph = knee_kernel.fatigue_rate(xa, ph, p) if fatigue else 0.0  # (4-7)
     else:
         act = knee_kernel.recruitment(u, p)
         dx = 0.0
@@ -502,11 +501,11 @@ def _compile():
     gk["load_and_inertia"] = rebind(knee_kernel.load_and_inertia, gk)
     gk["recruitment"] = rebind(knee_kernel.recruitment, gk)
     gk["acceleration"] = rebind(knee_kernel.acceleration, gk)
+    gk["calcium_rate"] = rebind(knee_kernel.calcium_rate, gk)
+    gk["fatigue_rate"] = rebind(knee_kernel.fatigue_rate, gk)
     kk_ns = types.ModuleType("nmes_batch_kk")
-    for name in ("acceleration", "recruitment"):
+    for name in ("acceleration", "recruitment", "calcium_rate", "fatigue_rate"):
         setattr(kk_ns, name, gk[name])
-    for name in ("W_CA", "PHI_MIN", "T_F", "T_R"):
-        setattr(kk_ns, name, getattr(knee_kernel, name))
 
     g = dict(globals())
     g["np"] = fake_np

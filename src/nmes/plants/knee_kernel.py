@@ -73,6 +73,16 @@ def acceleration(t, q, dq, act, w, p):
     return (tau + m_e + m_g + m_v + m_stop + w) / J
 
 
+def calcium_rate(x, u, p):
+    """x' of the calcium dynamics (4-5) for one subject (scalars): _rhs's out[2]."""
+    return 0.5 * p[W_CA] * (recruitment(u, p) - x)
+
+
+def fatigue_rate(x, phi, p):
+    """phi' of the fatigue dynamics (4-7) for one subject (scalars): _rhs's out[3]."""
+    return (p[PHI_MIN] - phi) * x / p[T_F] + (1.0 - phi) * (1.0 - x) / p[T_R]
+
+
 def _rhs(t, x, u, w, p, calcium, fatigue, out):
     """Per-subject state derivative (numba path); same terms as KneePlant.derivative."""
     out[0] = x[1]
