@@ -220,6 +220,8 @@ def reference_q(duration_s):
 def bench_baselines(duration_s, our_rtf):
     out = {}
     q_ref = reference_q(duration_s)
+    # the trajectories compared must move: the range of q over the baseline trial
+    out["baseline_q_range_deg"] = float(np.ptp(q_ref) * 180 / np.pi)
     t0 = time.perf_counter()
     q = solve_ivp_trial(duration_s)
     wall = time.perf_counter() - t0
@@ -304,7 +306,8 @@ def main(argv=None) -> int:
         ts = f"{tgt:,}" if tgt is not None else ""
         print(f"{name:<30} {v:>12,.2f} {unit:<12} {ts:>8}  {ok:<6} {note}")
     ok_base = r["solve_ivp_same"] and r["python_control_same"]
-    print(f"baselines reproduce our trajectory: {'yes' if ok_base else 'NO'}")
+    print(f"baselines reproduce our trajectory: {'yes' if ok_base else 'NO'} (over a range of "
+          f"{r['baseline_q_range_deg']:.1f} deg of knee motion)")
     r["targets"] = TARGETS
     print(json.dumps(r, indent=1, default=float))
     if args.json:
