@@ -43,18 +43,24 @@ class Trial:
         return self.metrics["injected"][name] + self.t0
 
 
-# The shared CI machine is a VM whose processes stall now and then (measured: up to 44 ms
-# without a tick, 15 ms without an encoder update, 55 ms without a heartbeat when two
-# test runs shared its 2 cores) whatever the scheduling priority. The defaults (10 ms
-# stale, 50 ms heartbeat, 20 ms gap) abort such trials, rightly, and then the fault under
-# test is not the first one. Tests of other rows therefore run with these limits relaxed;
-# the stale, heartbeat (loop-hang) and overrun rows are tested with the defaults.
+# The shared CI machine is a VM that stalls as a whole now and then, whatever the
+# scheduling priority: a SCHED_FIFO probe that does nothing but sleep 0.7 ms saw gaps of
+# 30-160 ms, and inside trials the host loop and the emulated device (a separate process
+# at a higher priority) stopped together for 50-220 ms, one to a few times a minute under
+# load. After such a stall the loop has had no tick, no heartbeat, and the encoder sample
+# it reads first is as old as the stall (the emulated encoder stalled too). The defaults
+# (10 ms stale, 50 ms heartbeat, 20 ms gap) abort such trials, rightly, and then the
+# fault under test is not the first one. Tests of other rows therefore run with these
+# three limits relaxed to 250-300 ms, above the stalls seen; the stale, heartbeat
+# (loop-hang) and overrun rows are tested with the defaults. No other limit is relaxed,
+# and the bounds the tests check (150 ms to stop after a detected fault, the 1200 ms
+# device watchdog) are measured from the detection and are not affected.
 CI_CONFIG = """
 [limits]
-stale_s = 0.04
-heartbeat_timeout_s = 0.2
+stale_s = 0.25
+heartbeat_timeout_s = 0.3
 [loop]
-overrun_max_gap_s = 0.08
+overrun_max_gap_s = 0.25
 """
 
 
@@ -94,6 +100,22 @@ def machine_stall_at_fault(tr: Trial) -> str:
         return ""
     return (f"{ff['kind']} at {ff['t_s']:.3f} s ({ff['message']}); the emulated device "
             f"stalled around it: {', '.join(stalls)}")
+
+
+def device_stalled_s(tr: Trial, t0: float, t1: float) -> float:
+    """How long within [t0, t1] (monotonic s) the emulated device was not running.
+
+    Detection latencies in the tests are checked net of this time: while the device
+    process (higher priority than the host loop) did not run, the whole machine stood
+    still, and neither the device's reply nor the host's reaction could happen. A host
+    that is slow on its own, the device running, gets no allowance.
+    """
+    total = 0.0
+    for t_end, kind, detail in tr.record.events:
+        if kind == "stall":
+            t_start = t_end - float(detail.split()[0]) / 1e3
+            total += max(0.0, min(t_end, t1) - max(t_start, t0))
+    return total
 
 
 def _run_once(tmp_path: Path, out: Path, args, duration: float, defaults: bool) -> Trial:

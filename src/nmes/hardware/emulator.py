@@ -169,6 +169,10 @@ class _Device:
         if self.csv:
             self.csv.write("kind,t,a,b\n")
         self.mode = sm.StimulationMode.START
+        # True after the device stopped on its own (stimulation error, watchdog): an
+        # update already on its way from the host then meets a stopped device; that is
+        # refused ("wrong mode") but is no protocol violation by the host.
+        self.stopped_by_device = False
         self.connected = False
         self.channels: tuple[int, ...] = ()
         self.interval_s = 0.0
@@ -285,6 +289,7 @@ class _Device:
         elif c == sm.Command.STOP_CHANNEL_LIST_MODE:
             was = self.mode
             self._halt("stop command")
+            self.stopped_by_device = False
             self.mode = sm.StimulationMode.START
             self.reply(p, ack, sm.Result.OK)
             if was is sm.StimulationMode.STARTED:
@@ -306,12 +311,16 @@ class _Device:
         self.interval_s = cfg.interval_ms / 1000.0
         self.rec.interval_ms = cfg.interval_ms
         self.mode = sm.StimulationMode.INITIALIZED
+        self.stopped_by_device = False
         self.event("initialised", f"channels {cfg.channels} interval {cfg.interval_ms} ms")
         self.reply(p, ack, sm.Result.OK)
 
     def _start_clm(self, p: sm.Packet, ack: sm.Command) -> None:
         if self.mode not in (sm.StimulationMode.INITIALIZED, sm.StimulationMode.STARTED):
-            self.violation("StartChannelListMode before InitChannelListMode")
+            if self.stopped_by_device:
+                self.event("refused", "update after the device stopped on its own")
+            else:
+                self.violation("StartChannelListMode before InitChannelListMode")
             self.reply(p, ack, sm.Result.WRONG_MODE)
             return
         try:
@@ -353,6 +362,7 @@ class _Device:
     def stim_error(self, code: sm.StimulationErrorCode) -> None:
         self._halt(code.name)
         self.mode = sm.StimulationMode.START
+        self.stopped_by_device = True
         self.event("stimulation-error", code.name)
         self.send(sm.stimulation_error(self._next_number(), int(code)))
 
@@ -376,6 +386,8 @@ class _Device:
                 else:  # connected but idle: forget the host, announce ourselves again
                     self.event("disconnected", "no valid packet for 1200 ms")
                 self._halt("watchdog")
+                if self.mode is sm.StimulationMode.STARTED:
+                    self.stopped_by_device = True
                 self.mode = sm.StimulationMode.START
                 self.connected = False
                 self.last_valid_rx = now
@@ -535,22 +547,15 @@ def _serve(dev: _Device, conn) -> None:
                 ready, _, _ = select.select([dev.fd], [], [], timeout)
             except (OSError, ValueError):
                 ready = []
-        if ready:
-            try:
-                chunk = os.read(dev.fd, 4096)
-            except OSError:
-                chunk = b""
-            if chunk:
-                before = dev.reader.errors
-                for p in dev.reader.feed(chunk):
-                    dev.handle(p)
-                if dev.reader.errors != before:
-                    dev.rec.rx_errors = dev.reader.errors
-                    dev.violation(f"rejected frame: {dev.reader.last_error}")
-            else:
-                time.sleep(0.0005)  # EIO/empty: no host on the slave side for now
+        if ready and not _receive(dev):
+            time.sleep(0.0005)  # EIO/empty: no host on the slave side for now
         now = time.monotonic()
         if now >= next_tick:
+            # A real device handles its UART continuously: what arrived before a pulse
+            # (a Stop, say) is handled before it, even if this process was descheduled
+            # between the select() above and now.
+            if dev.fd is not None and _readable(dev.fd) and _receive(dev):
+                now = time.monotonic()
             dev.tick(now)
             next_tick += period
             if next_tick < now:
@@ -578,6 +583,30 @@ def _serve(dev: _Device, conn) -> None:
             return
         elif now - orphan_since > 30.0:
             return
+
+
+def _readable(fd: int) -> bool:
+    try:
+        return bool(select.select([fd], [], [], 0)[0])
+    except (OSError, ValueError):
+        return False
+
+
+def _receive(dev: _Device) -> bool:
+    """Read and handle what the host sent; False if nothing could be read."""
+    try:
+        chunk = os.read(dev.fd, 4096)
+    except OSError:
+        chunk = b""
+    if not chunk:
+        return False
+    before = dev.reader.errors
+    for p in dev.reader.feed(chunk):
+        dev.handle(p)
+    if dev.reader.errors != before:
+        dev.rec.rx_errors = dev.reader.errors
+        dev.violation(f"rejected frame: {dev.reader.last_error}")
+    return True
 
 
 def _control(dev: _Device, conn, msg) -> bool:

@@ -192,16 +192,24 @@ class RealTimeLoop:
             if sup.state is not State.ARMED:
                 return self._result("fault", T, QD, Q, U, MA, LAT, 0, 0, 0.0, "")
             v0 = None
-            t_give_up = self.clock() + 0.1  # bounded wait for a first fresh valid sample
-            while v0 is None and self.clock() < t_give_up:
+            fresh = False
+            # Bounded wait (R8) for a first fresh valid sample. The deadline is checked
+            # after a read, so a stall of this process cannot end the wait unread.
+            t_give_up = self.clock() + 0.1
+            while True:
                 s0 = self.sensor.read()
                 if _plausible_first(s0, self.clock(), sup.cfg.limits.stale_s):
+                    fresh = True
                     v0 = sup.check_sample(s0, self.clock())
-                else:
-                    self.sleep(0.001)
                 sup.heartbeat(self.clock())
+                if v0 is not None or sup.state is State.FAULT or self.clock() > t_give_up:
+                    break
+                self.sleep(0.001)
             if v0 is None or sup.state is State.FAULT:
-                sup.fail("sensor-rejects", "no valid first sample within 100 ms", self.clock())
+                if fresh:
+                    sup.fail("sensor-rejects", "no valid first sample within 100 ms", self.clock())
+                else:
+                    sup.fail("sensor-stale", "no fresh first sample within 100 ms", self.clock())
                 return self._result("fault", T, QD, Q, U, MA, LAT, 0, 0, 0.0, "")
             last = v0
             ref = self.reference.sample(0.0)
