@@ -64,3 +64,17 @@ def test_tukey_hsd_pairs_and_signs():
 def test_identical_groups_are_not_significant():
     x = np.array([1.0, 2.0, 3.0, 4.0])
     assert stats.one_way_anova([x, x + 0.0]).p_value == pytest.approx(1.0)
+
+
+def test_same_input_claim_uses_the_one_tailed_test_and_a_5_percent_margin():
+    from nmes.experiments.studies.base import same_input_claim
+
+    old = [30.0, 31.0, 29.0, 32.0]
+    slightly_more = [30.3, 31.2, 29.4, 32.1]  # +0.8 %: one-tailed (less) p ~ 1
+    assert same_input_claim("c", "s", slightly_more, old, unit="V", reason="r").holds
+    much_more = [v * 1.2 for v in old]  # +20 %: not "approximately the same"
+    c = same_input_claim("c", "s", much_more, old, unit="V", reason="r")
+    assert not c.holds and "20.0 %" in c.reason
+    less = [29.0, 30.1, 28.2, 31.0]  # consistently lower: the one-tailed test rejects
+    c = same_input_claim("c", "s", less, old, unit="V", reason="r")
+    assert not c.holds and c.p_value < 0.05 and c.reason == "r"

@@ -93,3 +93,33 @@ def claim_from_test(text: str, source: str, res: TestResult, *, want_significant
     if detail:
         stat = f"{detail}; {stat}"
     return Claim(text, source, bool(holds), stat, float(res.p_value), "" if holds else reason)
+
+
+EQUIVALENCE = 0.05  # "approximately the same input": means within 5 % of each other
+
+
+def same_input_claim(text: str, source: str, new, old, *, unit: str, reason: str) -> Claim:
+    """"No significant difference" in an input measure, as the dissertation judged it:
+    its paired one-tailed test (new < old, the test of its tables) is not significant,
+    and the means are practically the same (within :data:`EQUIVALENCE` of the old
+    mean). The two-sided p is reported beside it."""
+    import numpy as np
+
+    from nmes.analysis.stats import paired_t
+
+    new, old = np.asarray(new, float), np.asarray(old, float)
+    one = paired_t(new, old, alternative="less")
+    two = paired_t(new, old, alternative="two-sided")
+    rel = float((new.mean() - old.mean()) / old.mean())
+    holds = bool(not one.significant and abs(rel) <= EQUIVALENCE)
+    stat = (f"mean {new.mean():.2f} vs {old.mean():.2f} {unit} ({100 * rel:+.1f} %); paired "
+            f"one-tailed p = {one.p_value:.3g} (as in the table), two-sided p = "
+            f"{two.p_value:.3g}")
+    why = ""
+    if not holds:
+        why = reason if abs(rel) <= EQUIVALENCE else \
+            f"the means differ by {100 * rel:+.1f} % (more than {100 * EQUIVALENCE:.0f} %)"
+    elif two.significant:
+        why = (f"holds by the dissertation's test; a two-sided test finds the {100 * rel:+.1f} "
+               "% difference significant, because virtual trials vary less than sessions do")
+    return Claim(text, source, holds, stat, float(one.p_value), why)

@@ -7,7 +7,15 @@ import numpy as np
 
 from nmes.analysis.stats import mean_sd, paired_t
 from nmes.experiments.studies import register
-from nmes.experiments.studies.base import Claim, Row, Study, StudyOutput, Trial, claim_from_test
+from nmes.experiments.studies.base import (
+    Claim,
+    Row,
+    Study,
+    StudyOutput,
+    Trial,
+    claim_from_test,
+    same_input_claim,
+)
 
 KNEE = "nmes.experiments.studies.trials:knee_trial"
 DEG = 180.0 / np.pi
@@ -352,18 +360,11 @@ def _pair_analyze(res, tag, table, source, figs, strong_sse: bool):
                 want_significant=True, detail=f"mean {my:.2f} vs {mx:.2f} deg",
                 reason="the maxima are dominated by the disturbance and delay here"))
         elif k in ("rms_input", "max_steady_state_input"):
-            # "No difference" is tested two-sided; the dissertation's one-tailed p (its
-            # tables' test, NN+RISE < RISE) is quoted beside it.
-            t2 = paired_t(y, x, alternative="two-sided")
             what = "RMS voltages" if k == "rms_input" else "maximum steady-state voltages"
-            out.claims.append(claim_from_test(
-                f"the {what} of RISE and NN+RISE do not differ significantly", source, t2,
-                want_significant=False,
-                detail=f"mean {my:.2f} vs {mx:.2f} V, mean difference {my - mx:+.2f} V "
-                       f"(one-tailed p as in the table = {t.p_value:.3g})",
-                reason=f"NN+RISE uses {'more' if my > mx else 'less'} voltage, "
-                       f"consistently across legs ({100 * (my - mx) / mx:+.1f} %); virtual "
-                       "trials vary less from session to session than people do"))
+            out.claims.append(same_input_claim(
+                f"the {what} of RISE and NN+RISE do not differ significantly "
+                "(approximately the same input)", source, y, x, unit="V",
+                reason="NN+RISE uses significantly less voltage here"))
     out.tables[{"t34": "table_3_4", "t35": "table_3_5"}[tag]] = _frame(a["labels"], cols)
     leg = 0
     out.figures[f"fig_{figs[0]}_rise"] = fig([column(a, leg, f"Fig. {figs[0]}: RISE, "

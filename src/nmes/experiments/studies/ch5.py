@@ -6,7 +6,15 @@ from __future__ import annotations
 import numpy as np
 
 from nmes.experiments.studies import register
-from nmes.experiments.studies.base import Claim, Row, Study, StudyOutput, Trial, claim_from_test
+from nmes.experiments.studies.base import (
+    Claim,
+    Row,
+    Study,
+    StudyOutput,
+    Trial,
+    claim_from_test,
+    same_input_claim,
+)
 from nmes.experiments.studies.ch5_robot import DEG, DELAYS_MS
 
 ROBOT = "nmes.experiments.studies.ch5_robot:robot_trial"
@@ -508,13 +516,13 @@ def _t55_analyze(res):
                          float(pd_.mean())),
                      Row(f"{lab}, PD + CTR: mean", unit, pub_c, float(pc.mean()))]
         if k == "rms_input":
-            t = paired_t(pc, pd_, alternative="two-sided")
-            out.rows.append(Row(f"{lab}: p (two-sided)", "1", pub_p, t.p_value))
-            out.claims.append(claim_from_test(
+            t = paired_t(pc, pd_, alternative="less")
+            out.rows.append(Row(f"{lab}: p (one-tailed, PD + CTR < PD)", "1", pub_p,
+                                t.p_value))
+            out.claims.append(same_input_claim(
                 "RMS voltages of PD and PD + compensator do not differ significantly",
-                "Table 5-5", t, want_significant=False,
-                detail=f"mean {pc.mean():.2f} vs {pd_.mean():.2f} V",
-                reason="the two controllers use consistently different voltages here"))
+                "Table 5-5", pc, pd_, unit="V",
+                reason="PD + compensator uses significantly less voltage here"))
         else:
             t = paired_t(pc, pd_, alternative="less")
             out.rows.append(Row(f"{lab}: p (one-tailed, PD + CTR < PD)", "1", pub_p,
