@@ -274,10 +274,11 @@ class Rehastim2:
             raise DeviceError("protocol", f"GetStimulationModeAck carries {p.data!r}") from None
 
     def _reconnect(self, refused: DeviceError, since: int) -> None:
-        """Before arming only (module doc): a command was answered "wrong mode" because
-        the device had forgotten the connection. Its Init (received after the count
-        ``since``, now or within CONFIG_TIMEOUT_S) is answered by ``_handle``; without
-        one, or after RECONNECTS_BEFORE_ARM of them, the refusal stands."""
+        """Before arming only (module doc; R10 applies from arming on): a command was
+        answered "wrong mode" because the device had forgotten the connection. Its Init
+        (received after the count ``since``, now or within CONFIG_TIMEOUT_S, R6) is
+        answered by ``_handle``; without one, or after RECONNECTS_BEFORE_ARM of them, the
+        refusal stands."""
         if self.reconnects >= RECONNECTS_BEFORE_ARM or not self._await_init(
             CONFIG_TIMEOUT_S, since
         ):
@@ -288,7 +289,8 @@ class Rehastim2:
             self._log("device", self._clock(), event="reconnect", why=str(refused))
 
     def _connected_mode(self) -> sm.StimulationMode:
-        """The device's mode, after a new handshake if it forgot the connection."""
+        """The device's mode, after a new handshake if it forgot the connection (R6:
+        every wait bounded; at most RECONNECTS_BEFORE_ARM handshakes)."""
         for _ in range(RECONNECTS_BEFORE_ARM + 1):
             inits = self._inits_seen
             try:

@@ -305,7 +305,9 @@ class RealTimeLoop:
     def _warm_up(self) -> None:
         """First calls of the controller and the reference, before arming and outside
         the timed loop (they may compile or allocate); results are discarded, the
-        controller being pure. Injectors have not started: nothing is faulted here."""
+        controller being pure. Injectors have not started: nothing is faulted here.
+        Done before arming so that the ARMED phase is short: the heartbeat watchdog (R5)
+        runs from arming on, and no slow first call delays the first tick (R7)."""
         s = self.sensor.read()
         q = s.q if math.isfinite(s.q) else 0.0
         dq = s.dq if math.isfinite(s.dq) else 0.0
