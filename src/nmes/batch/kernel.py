@@ -548,6 +548,9 @@ def _source_tag() -> str:
     return h.hexdigest()[:10]
 
 
+_LLVM_WIDE = [None]  # the alias-check budget last given to LLVM (None: LLVM's default)
+
+
 def entry(batch: int, threads: bool):
     """The compiled entry point for ``batch`` subjects (numba compiles it on first call).
 
@@ -557,10 +560,12 @@ def entry(batch: int, threads: bool):
     and only matters while compiling; the single-subject build compiles with LLVM's
     default, which keeps its scalar code lean.
     """
-    import llvmlite.binding as llvm
-
     wide = batch > 1
-    llvm.set_option("nmes", f"-vectorize-memory-check-threshold={1024 if wide else 128}")
+    if _LLVM_WIDE[0] is not wide:  # setting it costs ~0.5 ms: only on a change
+        import llvmlite.binding as llvm
+
+        llvm.set_option("nmes", f"-vectorize-memory-check-threshold={1024 if wide else 128}")
+        _LLVM_WIDE[0] = wide
     if not wide:
         return run_ticks_one
     return run_ticks_parallel if (threads and batch > BLOCK) else run_ticks_serial
