@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import threading
 import time
@@ -271,12 +272,14 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if not K.HAVE_NUMBA:
         print("numba is not installed: measuring the numpy path", file=sys.stderr)
-    r = {"quick": args.quick, "numba": K.HAVE_NUMBA}
+    r = {"quick": args.quick, "numba": K.HAVE_NUMBA, "cpus": os.cpu_count(),
+         "load_average_before": list(os.getloadavg())}
     single, _ = bench_single()
     r.update(single)
     r.update(bench_cohort(1000 if args.quick else 10000))
     r.update(bench_baselines(2.0 if args.quick else 3.0, r["single_trial_rtf"]))
     r.update(bench_controller_step(5000 if args.quick else 20000))
+    r["load_average_after"] = list(os.getloadavg())
     rows = [
         ("single_trial_rtf", r["single_trial_rtf"], "x real time",
          f"30 s trial in {r['single_trial_ms']:.1f} ms"),
@@ -296,6 +299,9 @@ def main(argv=None) -> int:
         ("nn_rise_step_median_us", r["nn_rise_step_median_us"], "us",
          f"p99 {r['nn_rise_step_p99_us']:.1f} us"),
     ]
+    la0, la1 = r["load_average_before"], r["load_average_after"]
+    print(f"{r['cpus']} CPUs; load average (1, 5, 15 min) before "
+          f"{la0[0]:.2f} {la0[1]:.2f} {la0[2]:.2f}, after {la1[0]:.2f} {la1[1]:.2f} {la1[2]:.2f}")
     print(f"{'measure':<30} {'value':>12} {'unit':<12} {'target':>8}  notes")
     for name, v, unit, note in rows:
         tgt = TARGETS.get(name)
