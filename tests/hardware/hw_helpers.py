@@ -51,16 +51,21 @@ class Trial:
 # it reads first is as old as the stall (the emulated encoder stalled too). The defaults
 # (10 ms stale, 50 ms heartbeat, 20 ms gap) abort such trials, rightly, and then the
 # fault under test is not the first one. Tests of other rows therefore run with these
-# three limits relaxed to 250-300 ms, above the stalls seen; the stale, heartbeat
+# three limits relaxed (40 ms stale, 200 ms heartbeat, 80 ms gap); the stale, heartbeat
 # (loop-hang) and overrun rows are tested with the defaults. No other limit is relaxed,
 # and the bounds the tests check (150 ms to stop after a detected fault, the 1200 ms
-# device watchdog) are measured from the detection and are not affected.
+# device watchdog) are measured from the detection and are not affected. Not more: a
+# whole-machine stall made by stopping the host and the device together (SIGSTOP,
+# SIGCONT) left a trial's tracking unharmed at 60 ms, but after 90 ms its RMS error was
+# 9 deg instead of 3, and after a 160-200 ms stall under load the RISE loop oscillated
+# and hit the angle limit 3 s later. Longer stalls must end the trial as timing faults,
+# which are re-run (below).
 CI_CONFIG = """
 [limits]
-stale_s = 0.25
-heartbeat_timeout_s = 0.3
+stale_s = 0.04
+heartbeat_timeout_s = 0.2
 [loop]
-overrun_max_gap_s = 0.25
+overrun_max_gap_s = 0.08
 """
 
 
@@ -68,15 +73,17 @@ overrun_max_gap_s = 0.25
 # The emulator is a separate process at a higher real-time priority than the host loop,
 # playing a device that has its own processor; when it, too, was not running ("stall"
 # events, emulator.py) around the time a timing fault (stale sample, silent loop, control
-# gap) was detected, the machine stalled as a whole, which is not the behaviour under
-# test: the host was right to stop, and a real device and encoder would not have stalled
-# with it. Such a trial, and only such a trial, is run again, at most MAX_ATTEMPTS times
-# in all; each re-run is reported as a warning. A fault the host detects while the device
+# gap, an acknowledgement not received in time) was detected, the machine stalled as a
+# whole, which is not the behaviour under test: the host was right to stop, and a real
+# device and encoder would not have stalled with it. Such a trial, and only such a
+# trial, is run again, at most MAX_ATTEMPTS times in all; each re-run is reported as a
+# warning. A fault the host detects while the device
 # kept running is never re-run, so every injected fault (all of them act on the host or
 # on the device's replies, never on its scheduling) is judged on the first trial.
-TIMING_FAULTS = frozenset({"sensor-stale", "heartbeat", "loop-overrun"})
+# (device-no-ack: an update's acknowledgement was due while the device was stopped)
+TIMING_FAULTS = frozenset({"sensor-stale", "heartbeat", "loop-overrun", "device-no-ack"})
 STALL_LOOKBACK_S = 0.25  # a stall that ended this long before the fault can explain it
-MAX_ATTEMPTS = 3
+MAX_ATTEMPTS = 4
 
 
 class MachineStallWarning(UserWarning):

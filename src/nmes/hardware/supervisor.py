@@ -46,6 +46,12 @@ from .config import HardwareConfig
 from .interfaces import AngleSample, DeviceError, Stimulator
 
 DEG = math.pi / 180.0
+# The angle change is checked against the sensor's velocity (R8) over at most this
+# spacing of two valid samples: over longer spacings the trapezoid of a filtered
+# velocity no longer predicts the angle to within a few degrees (measured: 180 ms
+# without a sample gave 5 rejects on a healthy encoder). With the default limits two
+# valid samples are never this far apart while running (stale_s 10 ms, gap 20 ms).
+STEP_CHECK_MAX_DT_S = 0.05
 
 
 class State(enum.Enum):
@@ -468,7 +474,7 @@ def _reject_reason(s: AngleSample, last: AngleSample | None, lim) -> str:
         # above depends on how far apart the samples are (8 deg in 10 ms is a plausible
         # 800 deg/s); this does not, so a sign or scale change of the angle is rejected
         # deterministically (safety.md fault matrix: sensor sign or scale wrong).
-        if dt > 0:
+        if 0 < dt <= STEP_CHECK_MAX_DT_S:
             moved = 0.5 * (s.dq + last.dq) * dt
             if abs((s.q - last.q) - moved) > lim.max_step_mismatch_deg * DEG:
                 return "inconsistent velocity"
