@@ -526,6 +526,10 @@ def _child_main() -> None:
                     os.close(f)
                 except OSError:
                     pass
+    # Powered off: the record was sent and the files are closed. Skip the interpreter's
+    # teardown (20-40 ms measured, more under load): the host waits for this process to
+    # end, within the 1 s it has to exit after SIGINT/SIGTERM (R11).
+    os._exit(0)
 
 
 def _serve(dev: _Device, conn) -> None:
