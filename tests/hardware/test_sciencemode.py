@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from nmes.hardware import sciencemode as sm
@@ -115,6 +115,7 @@ def test_fuzz_decode_frame_raises_only_protocol_error(data):
     st.binary(max_size=40),
     st.integers(0, 60),
 )
+@example(63, 206, b"\x08", b"", 4)  # its stuffed checksum is 0xF0: a START value
 def test_round_trip_through_noise(number, command, data, noise, cut):
     frame = sm.encode_packet(number, command, data)
     r = sm.FrameReader()

@@ -312,10 +312,13 @@ class FrameReader:
                 if b != STUFFING_BYTE:
                     self._resync(todo, "checksum/length fields are not stuffed")
             elif b == START_BYTE:
-                # Never legal inside a payload (escapes XOR it): a new frame starts here.
-                self._reject("frame interrupted by a new start byte")
-                self._buf = bytearray((b,))
-                self._escaped = False
+                # Never legal inside a payload (escapes XOR it), so this frame is broken.
+                # The checksum and length fields may hold a START value, so the real
+                # frame may have begun earlier: rescan everything after this frame's
+                # start byte, this byte included (a truncated copy followed by a good
+                # frame must not cost the good one).
+                todo.appendleft(b)
+                self._resync(todo, "frame interrupted by a new start byte")
             elif self._escaped:
                 self._escaped = False
                 self._buf.append(b)
