@@ -255,8 +255,11 @@ def test_sign_or_scale_switch_rejected_whatever_the_sample_spacing(spacing_s, fa
         now[0] += spacing_s
         q += v * spacing_s
         assert sup.check_sample(AngleSample(now[0], g * q, g * v), now[0]) is None
+        if sup.state is State.FAULT:
+            break
     assert sup.state is State.FAULT
-    # max_rejects samples 5 ms or more apart take longer than stale_s (10 ms)
+    # max_rejects samples 5 ms or more apart take longer than stale_s (10 ms): then the
+    # rejected samples latch sensor-stale first
     assert sup.fault.kind in ({"sensor-rejects"} if spacing_s < 0.002 else
                               {"sensor-rejects", "sensor-stale"})
 

@@ -31,7 +31,7 @@ from nmes.errors import ConfigError, NmesError
 from .config import HardwareConfig, dose, load_config
 from .faults import describe_faults, make_injectors, parse_inject
 from .interfaces import DeviceError
-from .rtloop import Interrupted, RealTimeLoop
+from .rtloop import Interrupted, RealTimeLoop, set_realtime_priority
 from .supervisor import Supervisor
 from .triallog import TrialLog
 
@@ -212,7 +212,10 @@ def _run_trial(args, cfg, built, device, port, sensor, injects, duration, out, t
                     for inj in injectors:
                         inj.restore()
                 status = res.status
+                if status == "interrupted":
+                    _hurry(cfg)
             except Interrupted as e:
+                _hurry(cfg)
                 status = "interrupted"
                 log.event("interrupt", time.monotonic(), signal=e.signame)
                 if sup is not None:
@@ -246,6 +249,16 @@ def _run_trial(args, cfg, built, device, port, sensor, injects, duration, out, t
         f"{metrics['first_fault']['t_s']:.3f} s)" if metrics.get("first_fault") else ""
     ))
     return EXIT_OK if metrics["status"] == "completed" else EXIT_SAFE_FAULT
+
+
+def _hurry(cfg: HardwareConfig) -> None:
+    """After SIGINT/SIGTERM the process must be gone within 1 s (R11, issue acceptance).
+
+    Stop has been sent by then; what remains (closing the device, metrics, files, the
+    interpreter's exit) is bounded work, but at normal priority the whole exit once took
+    1.15 s on a 2-core machine at a load average of 9. It runs at the loop's real-time
+    priority (where permitted)."""
+    set_realtime_priority(cfg.loop.realtime_priority)
 
 
 def _finite(x):
