@@ -64,6 +64,11 @@ def bench_cohort(n):
 
     from nmes.cohort.study import run_study
 
+    # compile (or load) the multi-threaded kernel first: 80 legs > one block of 64
+    t0 = time.perf_counter()
+    run_study(SCENARIO, subjects=40, seed=0, chunk=40, progress=False, variation=False,
+              overrides=["sim.duration_s=0.05"])
+    warm_s = time.perf_counter() - t0
     proc = psutil.Process()
     peak = [proc.memory_info().rss]
     stop = threading.Event()
@@ -85,7 +90,8 @@ def bench_cohort(n):
     legs = summary["legs"]
     return {"cohort_trials": legs, "cohort_wall_s": wall,
             "cohort_subject_seconds_per_s": legs * 30.0 / wall,
-            "cohort_peak_rss_mb": peak[0] / 2**20, "cohort_rss_before_mb": base / 2**20}
+            "cohort_peak_rss_mb": peak[0] / 2**20, "cohort_rss_before_mb": base / 2**20,
+            "cohort_compile_s": warm_s}
 
 
 # ----------------------------------------------------------------------- baselines
@@ -286,7 +292,8 @@ def main(argv=None) -> int:
         ("compile_s", r["compile_s"], "s", "from cache" if r["compile_from_cache"] else
          "compiled"),
         ("cohort_subject_seconds_per_s", r["cohort_subject_seconds_per_s"], "subj-s/s",
-         f"{r['cohort_trials']} trials x 30 s in {r['cohort_wall_s']:.1f} s"),
+         f"{r['cohort_trials']} trials x 30 s in {r['cohort_wall_s']:.1f} s (compile/load "
+         f"{r['cohort_compile_s']:.1f} s before)"),
         ("cohort_peak_rss_mb", r["cohort_peak_rss_mb"], "MB",
          f"{r['cohort_rss_before_mb']:.0f} MB before"),
         ("vs_solve_ivp", r["vs_solve_ivp"], "x", f"solve_ivp rtf {r['solve_ivp_rtf']:.2f}, "
