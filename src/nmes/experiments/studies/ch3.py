@@ -151,8 +151,8 @@ register(Study("table-3-2", "Table 3-2, Fig. 3-1",
 T33 = {"6s": ("Constant 6 sec.", 2.88, 6.13), "2s": ("Constant 2 sec.", 4.11, 10.67),
        "triple": ("Triple periodic (6, 4, 2) sec.", 3.27, 7.82),
        "triple65": ("Triple periodic, higher range of motion", 5.46, 12.48)}
-T33_SCEN = {"6s": "rise-single-6s", "2s": "rise-single-2s", "triple": "study-table33-triple",
-            "triple65": "study-table33-triple-65deg"}
+T33_SCEN = {"6s": "rise-single-6s", "2s": "rise-single-2s", "triple": "rise-triple-period",
+            "triple65": "rise-triple-period-65deg"}
 C33 = {"n_subjects": 5, "seed": 33, "legs": "both"}
 
 
