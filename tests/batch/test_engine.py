@@ -117,3 +117,18 @@ def test_unsupported_components_are_refused_in_one_line():
     built = dataclasses.replace(built, controller=Constant(value=1.0, dt=0.001))
     with pytest.raises(ConfigError, match="controller.kind"):
         batch.from_built(built)
+
+
+@pytest.mark.skipif(not K.HAVE_NUMBA, reason="numba not installed")
+def test_single_subject_build_first_then_a_batch():
+    # The single-subject build runs first here: the batch builds loaded after it (from
+    # numba's cache, in a later process) must still compute every subject of a block.
+    spec, _ = chunk_spec(ChunkTask(scenario="rise-dual-period", seed=5, n=40,
+                                   overrides=("sim.duration_s=0.3",), variation=False))
+    alone = [batch.run(spec.subset([b]), backend="numba") for b in (0, 70, 79)]
+    whole = batch.run(spec, backend="numba")
+    ref = batch.run(spec, backend="numpy")
+    for k in KEYS:
+        _close(whole.metrics[k], ref.metrics[k])
+    for a, b in zip(alone, (0, 70, 79)):
+        np.testing.assert_allclose(a.x_final[0], whole.x_final[b], rtol=1e-9, atol=1e-12)

@@ -527,7 +527,9 @@ def _compile():
     # vectorised and no run-time alias check is paid on every tick.
     g_one = dict(g_ser)
     g_one["NMAX"] = 1
-    g_one["_tick_block"] = rebind(_tick_block, g_one, plain)
+    # Its own name: compiled functions are linked by name, and cached libraries loaded
+    # in a later process must not resolve one build's _tick_block to the other's.
+    g_one["_tick_block"] = rebind(_tick_block, g_one, plain, "_tick_block_one")
     # numba's cache keys on the function's name and file, not on the inlined sources of
     # other modules: name the entry points after a hash of all the sources they inline.
     tag = _source_tag()
