@@ -102,5 +102,12 @@ class TwoLinkPlant:
         """(5-1) solved for q'': q'' = M^-1 (u + w - V_m q' - F)."""
         q, dq = x[:, :2], x[:, 2:4]
         rhs = u + w - self.coriolis(q, dq) - self.friction(dq)
-        ddq = np.linalg.solve(self.inertia(q), rhs[..., None])[..., 0]
-        return np.concatenate([dq, ddq], axis=1)
+        # M is symmetric positive definite 2 x 2: Cramer's rule, no LAPACK call per stage.
+        M = self.inertia(q)
+        m11, m12, m22 = M[:, 0, 0], M[:, 0, 1], M[:, 1, 1]
+        det = m11 * m22 - m12 * m12
+        out = np.empty_like(x)
+        out[:, :2] = dq
+        out[:, 2] = (m22 * rhs[:, 0] - m12 * rhs[:, 1]) / det
+        out[:, 3] = (m11 * rhs[:, 1] - m12 * rhs[:, 0]) / det
+        return out
