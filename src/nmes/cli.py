@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+from nmes.argtypes import nonneg_int
 from nmes.errors import NmesError
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_ABORTED = 0, 2, 3
@@ -127,7 +128,7 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("scenario", help="a built-in scenario name (nmes list) or a .toml file")
     s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value, e.g. controller.ks=20 (repeatable)")
-    s.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
+    s.add_argument("--seed", type=nonneg_int, default=0, help="random seed (default 0)")
     s.add_argument("--out", help="output directory (default runs/<scenario>-seed<N>-<time>)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_cmd_run)
@@ -153,16 +154,6 @@ def _missing(command: str, extra: str | None, module: str | None):
         raise NmesError(f"{command}: needs the Python package {module!r}; install it with {hint}")
 
     return func
-
-
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer (got {text!r})") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer (got {v})")
-    return v
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,53 +2,24 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from pathlib import Path
 
-
-def _pos_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive integer (got {text!r})") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer (got {v})")
-    return v
-
-
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer (got {text!r})") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer (got {v})")
-    return v
-
-
-def _pos_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number of ms (got {text!r})") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0 ms (got {v})")
-    return v
+from nmes.argtypes import nonneg_int, pos_float, pos_int
 
 
 def _common(s):
     s.add_argument("scenario", help="a built-in scenario name (nmes list) or a .toml file")
-    s.add_argument("--subjects", type=_pos_int, required=True,
+    s.add_argument("--subjects", type=pos_int, required=True,
                    help="number of virtual subjects (two legs each)")
-    s.add_argument("--seed", type=_nonneg_int, default=0, help="cohort seed (default 0)")
+    s.add_argument("--seed", type=nonneg_int, default=0, help="cohort seed (default 0)")
     s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value (repeatable)")
     s.add_argument("--backend", choices=("local", "dask"), default="local")
     s.add_argument("--scheduler", metavar="ADDRESS",
                    help="dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a LocalCluster)")
-    s.add_argument("--chunk", type=_pos_int, default=500, help="subjects per chunk (500)")
+    s.add_argument("--chunk", type=pos_int, default=500, help="subjects per chunk (500)")
     s.add_argument("--engine", choices=("auto", "numba", "numpy"), default="auto",
                    help="simulation engine (auto: numba when installed)")
     s.add_argument("--no-variation", action="store_true",
@@ -120,7 +91,7 @@ def _cmd_tune(args) -> int:
 def register(subparsers) -> None:
     s = subparsers.add_parser("cohort", help="run a scenario over a virtual cohort")
     _common(s)
-    s.add_argument("--traces", type=_pos_float, metavar="EVERY_MS",
+    s.add_argument("--traces", type=pos_float("ms"), metavar="EVERY_MS",
                    help="also stream traces every EVERY_MS to DIR/traces.parquet")
     s.add_argument("--out", metavar="DIR", help="output directory (default runs/cohort-...)")
     s.set_defaults(func=_cmd_cohort)
@@ -133,8 +104,8 @@ def register(subparsers) -> None:
     s.add_argument("--constraint", action="append", default=[],
                    metavar="[AGG(]METRIC[)]<=VALUE",
                    help="e.g. max(max_input)<=50; AGG is mean (default), max, p95, median")
-    s.add_argument("--holdout", type=_pos_int, help="held-out subjects (default --subjects)")
-    s.add_argument("--maxiter", type=_pos_int, default=8, help="generations (8)")
-    s.add_argument("--popsize", type=_pos_int, default=6, help="population per gain (6)")
+    s.add_argument("--holdout", type=pos_int, help="held-out subjects (default --subjects)")
+    s.add_argument("--maxiter", type=pos_int, default=8, help="generations (8)")
+    s.add_argument("--popsize", type=pos_int, default=6, help="population per gain (6)")
     s.add_argument("--out", metavar="DIR", help="write DIR/tune.json")
     s.set_defaults(func=_cmd_tune)
