@@ -14,4 +14,10 @@ class ConfigError(NmesError, ValueError):
 
     def __init__(self, field: str, message: str):
         self.field = field
+        self.message = message
         super().__init__(f"{field}: {message}" if field else message)
+
+    def __reduce__(self):
+        # Picklable with both arguments, so an error raised in a worker process (nmes
+        # reproduce --jobs N, dask) reaches the user as the same one-line error.
+        return (type(self), (self.field, self.message))

@@ -55,3 +55,37 @@ def test_sample_many_matches_sample():
     many = ref.sample_many(ts)
     for i, t in enumerate(ts):
         np.testing.assert_allclose(many[i], ref.sample(t))
+
+
+def test_cycle_sequence_runs_each_period_in_turn_over_the_full_range():
+    from nmes.signals.references import CycleSequence
+
+    ref = CycleSequence(offset=30 * DEG, amplitude=25 * DEG, periods=(6.0, 4.0, 2.0),
+                        blend_s=0.5, start=4 * DEG, window_c=1 / 8)
+    _check_derivatives(ref, [0.4, 5.8, 6.0, 6.2, 9.9, 10.05, 11.9, 12.2, 19.0])
+    t = np.arange(0.0, 36.0, 0.001)
+    y = ref.sample_many(t)[:, :, 0]
+    q = y[:, 0] / DEG
+    assert q[0] == pytest.approx(4.0)
+    late = t > 8.0
+    assert q[late].max() == pytest.approx(55.0, abs=1e-6)
+    assert q[late].min() == pytest.approx(5.0, abs=1e-3)
+    # One cycle of each period per 12 s: the tops (q_d' changes sign from + to -) fall
+    # at the middle of each cycle, 3 s, 2 s and 1 s after its start.
+    dq = y[:, 1]
+    tops = t[1:][(dq[:-1] > 0) & (dq[1:] <= 0)]
+    np.testing.assert_allclose(tops[(tops > 12) & (tops < 24)], [15.0, 20.0, 23.0], atol=0.02)
+    # The phase advances 2 pi per cycle: 6 pi per 12 s supercycle.
+    ph = ref._phase(np.array([13.0, 25.0]))[0]
+    assert ph[1] - ph[0] == pytest.approx(6 * np.pi, rel=1e-12)
+    # The blends keep the acceleration within that of the fastest cycle.
+    assert np.abs(y[late, 2]).max() <= 25 * DEG * np.pi**2 * 1.01
+
+
+def test_cycle_sequence_refuses_bad_blend():
+    from nmes.signals.references import CycleSequence
+
+    with pytest.raises(ValueError, match="blend_s"):
+        CycleSequence(offset=0.5, amplitude=0.4, periods=(2.0, 4.0), blend_s=3.0)
+    with pytest.raises(ValueError, match="periods"):
+        CycleSequence(offset=0.5, amplitude=0.4, periods=(2.0, -1.0))

@@ -27,3 +27,14 @@ def test_extends_inherits_the_base_and_replaces_sections_of_another_kind():
     sc = get_scenario("rise-steps-load")
     assert sc.controller.kind == "rise" and sc.reference.kind == "steps"
     assert sc.plant.load_change_kg == 4.5 and sc.sim.duration_s == 40.0
+
+
+def test_config_error_survives_a_process_boundary():
+    # Worker processes (reproduce --jobs, dask) send errors back pickled.
+    import pickle
+
+    from nmes.errors import ConfigError
+
+    e = pickle.loads(pickle.dumps(ConfigError("reference.blend_s", "must be > 0")))
+    assert isinstance(e, ConfigError)
+    assert (e.field, str(e)) == ("reference.blend_s", "reference.blend_s: must be > 0")

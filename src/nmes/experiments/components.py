@@ -18,7 +18,12 @@ from nmes.experiments.registry import Strict, register_component
 from nmes.plants.knee import KneeParams, KneePlant
 from nmes.plants.muscle import MuscleParams
 from nmes.signals.disturbances import NoDisturbance, spasticity
-from nmes.signals.references import SmoothSteps, SumOfSines, periods_to_omegas
+from nmes.signals.references import (
+    CycleSequence,
+    SmoothSteps,
+    SumOfSines,
+    periods_to_omegas,
+)
 from nmes.signals.sensors import EncoderSensor, IdealSensor
 
 DEG = np.pi / 180.0
@@ -195,6 +200,42 @@ def _sines(cfg: SinesConfig, ctx):
     )
 
 
+class CyclesConfig(Strict):
+    """Successive full cycles of the given periods, each offset +- amplitude, from the
+    bottom: q_d = start + w(t)(offset - amplitude cos phi(t) - start), phi' stepping
+    between 2 pi / T_k through C^4 blends of ``blend_s`` (the triple period of Table 3-3)."""
+
+    kind: Literal["cycles"] = "cycles"
+    offset_deg: float = Field(ge=-90, le=180)
+    amplitude_deg: float = Field(gt=0, le=90)
+    periods_s: list[float] = Field(min_length=1)
+    blend_s: float = Field(default=0.5, gt=0)
+    ramp_s: float = Field(default=2.0, ge=0)
+    start: float | Literal["rest"] = "rest"
+    joints: int = Field(default=1, ge=1, le=16)
+
+    @model_validator(mode="after")
+    def _check(self):
+        if any(p <= 0 for p in self.periods_s):
+            raise ValueError("periods_s must all be > 0")
+        if self.blend_s > min(self.periods_s):
+            raise ValueError(f"blend_s must be at most the shortest period "
+                             f"({min(self.periods_s):g} s)")
+        return self
+
+
+def _cycles(cfg: CyclesConfig, ctx):
+    return CycleSequence(
+        offset=cfg.offset_deg * DEG,
+        amplitude=cfg.amplitude_deg * DEG,
+        periods=tuple(float(p) for p in cfg.periods_s),
+        blend_s=cfg.blend_s,
+        start=_start_angle(cfg.start, ctx),
+        window_c=0.0 if cfg.ramp_s == 0 else 1.0 / cfg.ramp_s**3,
+        n=cfg.joints,
+    )
+
+
 class StepsConfig(Strict):
     """Smoothed steps (degree-9 smoothstep, C^4) of the given heights at the given times."""
 
@@ -224,6 +265,7 @@ def _steps(cfg: StepsConfig, ctx):
 
 register_component("reference", "sines", SinesConfig, _sines)
 register_component("reference", "steps", StepsConfig, _steps)
+register_component("reference", "cycles", CyclesConfig, _cycles)
 
 # --------------------------------------------------------------------------- sensors
 

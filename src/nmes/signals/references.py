@@ -137,5 +137,87 @@ class SmoothSteps:
         return self.sample_many(np.array([t]))[0]
 
 
+# Antiderivative of the smoothstep, I(x) = int_0^x S9; I(1) = 1/2 (S9 is point-symmetric).
+_S9_INT = _S9.integ()
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class CycleSequence:
+    """Successive full cycles of different periods: q_d = q0 + w(t)(offset - A cos phi(t) - q0).
+
+    Read from ch. 3.3.2's "triple periodic trajectory with cycles of 2, 4, and 6 seconds"
+    (Table 3-3: "Triple periodic (6, 4, 2) sec."): one cycle of each period in turn,
+    each spanning the whole range offset +- A and starting at its bottom, repeating
+    every sum(periods). The angular rate phi' steps from 2 pi / T_k to 2 pi / T_k+1 at
+    each cycle boundary through a degree-9 smoothstep of width ``blend_s`` centred on
+    the boundary, so q_d is C^4 (3-16); the blend is point-symmetric, so the phase
+    still advances by exactly 2 pi per cycle on average and the extremes stay at
+    offset +- A. w(t) is the smooth start of :class:`SumOfSines`.
+    """
+
+    offset: float  # rad
+    amplitude: float  # rad
+    periods: tuple[float, ...]  # s, in the order they are run
+    blend_s: float = 0.5
+    start: float = 0.0  # rad, q0
+    window_c: float = 0.0  # 1/s^3
+    n: int = 1
+
+    def __post_init__(self):
+        if not self.periods or any(not p > 0 for p in self.periods):
+            raise ValueError("reference: periods must be a non-empty list of values > 0")
+        if not 0 < self.blend_s <= min(self.periods):
+            raise ValueError(f"reference.blend_s: must be in (0, {min(self.periods):g}] s, "
+                             f"the shortest cycle (got {self.blend_s:g})")
+
+    def _phase(self, t: np.ndarray) -> np.ndarray:
+        """phi and its derivatives 1..4, shape (5, T)."""
+        om = [2.0 * np.pi / p for p in self.periods]
+        ph = np.zeros((N_DERIV, t.size))
+        ph[0] = om[0] * t
+        ph[1] = om[0]
+        n_super = int(np.ceil(max(float(t.max(initial=0.0)), 0.0) / sum(self.periods))) + 1
+        w, tb, k = self.blend_s, 0.0, 0
+        for _ in range(n_super):
+            for i in range(len(om)):
+                tb += self.periods[i]
+                jump = om[(i + 1) % len(om)] - om[i]
+                k += 1
+                if jump == 0.0:
+                    continue
+                x = (t - (tb - w / 2)) / w
+                xc = np.clip(x, 0.0, 1.0)
+                inside = (x > 0.0) & (x < 1.0)
+                # int of the rate step: w I(x) inside, w/2 + (t - tb - w/2) after.
+                ph[0] += jump * np.where(x >= 1.0, (x - 1.0) * w + 0.5 * w, w * _S9_INT(xc))
+                ph[1] += jump * _S9(xc)
+                for d in range(2, N_DERIV):
+                    ph[d] += np.where(inside, jump * _S9_DERIVS[d - 1](xc) / w ** (d - 1), 0.0)
+        return ph
+
+    def _f(self, t: np.ndarray) -> np.ndarray:
+        p = self._phase(t)
+        a = self.amplitude
+        s, c = np.sin(p[0]), np.cos(p[0])
+        g1, g2, g3, g4 = a * s, a * c, -a * s, -a * c  # derivatives of -A cos(phi)
+        f = np.zeros((N_DERIV, t.size))
+        f[0] = self.offset - self.start - a * c
+        f[1] = g1 * p[1]
+        f[2] = g2 * p[1] ** 2 + g1 * p[2]
+        f[3] = g3 * p[1] ** 3 + 3 * g2 * p[1] * p[2] + g1 * p[3]
+        f[4] = (g4 * p[1] ** 4 + 6 * g3 * p[1] ** 2 * p[2]
+                + g2 * (3 * p[2] ** 2 + 4 * p[1] * p[3]) + g1 * p[4])
+        return f
+
+    def sample_many(self, ts) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(ts, dtype=float))
+        y = _leibniz(_window_derivs(t, self.window_c), self._f(t))
+        y[0] += self.start
+        return np.repeat(y.T[:, :, None], self.n, axis=2)
+
+    def sample(self, t: float) -> np.ndarray:
+        return self.sample_many(np.array([t]))[0]
+
+
 def periods_to_omegas(periods_s) -> tuple[float, ...]:
     return tuple(2.0 * np.pi / float(p) for p in periods_s)

@@ -153,12 +153,15 @@ T33 = {"6s": ("Constant 6 sec.", 2.88, 6.13), "2s": ("Constant 2 sec.", 4.11, 10
        "triple65": ("Triple periodic, higher range of motion", 5.46, 12.48)}
 T33_SCEN = {"6s": "rise-single-6s", "2s": "rise-single-2s", "triple": "rise-triple-period",
             "triple65": "rise-triple-period-65deg"}
+# The second reading of "triple periodic" (a sum of three sines), run beside it.
+T33_ALT = ("triple_sines", "rise-triple-sines", "Triple period read as a sum of 2, 4, 6 s sines")
 C33 = {"n_subjects": 5, "seed": 33, "legs": "both"}
 
 
 def _t33_trials():
     return [knee(f"ch3/t33/{k}", T33_SCEN[k], cohort=C33, seed=330 + i)
-            for i, k in enumerate(T33)]
+            for i, k in enumerate(T33)] + \
+        [knee(f"ch3/t33/{T33_ALT[0]}", T33_ALT[1], cohort=C33, seed=330 + len(T33))]
 
 
 def _t33_analyze(res):
@@ -169,33 +172,26 @@ def _t33_analyze(res):
         out.rows.append(Row(f"{lab}: RMS error (mean of legs)", "deg", a, mean_sd(rms[k])[0]))
         out.rows.append(Row(f"{lab}: max steady-state error (mean of legs)", "deg", b,
                             mean_sd(sse[k])[0]))
+    alt = res[f"ch3/t33/{T33_ALT[0]}"]
+    alt_rms = metric(alt, "rms_error_deg")
+    out.rows.append(Row(f"{T33_ALT[2]} (sensitivity): RMS error (mean of legs)", "deg",
+                        T33["triple"][1], mean_sd(alt_rms)[0]))
+    out.rows.append(Row(f"{T33_ALT[2]} (sensitivity): max steady-state error (mean of legs)",
+                        "deg", T33["triple"][2],
+                        mean_sd(metric(alt, "max_steady_state_error_deg"))[0]))
     m = {k: float(np.mean(v)) for k, v in rms.items()}
     others = [k for k in T33 if k != "6s"]
-    # Where the error comes from: the error while the leg is low vs the time spent high.
-    low, high = {}, {}
-    for k in T33:
-        r = res[f"ch3/t33/{k}"]
-        qd = r["q_des"][:, 0] * DEG
-        e = (r["q_des"][None, :, 0] - r["q"][:, :, 0]) * DEG
-        sel = (r["t"] >= 4.0) & (qd <= 40.0)
-        low[k] = float(np.mean(np.sqrt(np.mean(e[:, sel] ** 2, axis=1))))
-        high[k] = float(np.mean(qd[r["t"] >= 4.0] > 45.0))
-        out.rows.append(Row(f"{T33[k][0]}: RMS error while q_d <= 40 deg (not published)",
-                            "deg", None, low[k]))
-        out.rows.append(Row(f"{T33[k][0]}: fraction of time with q_d > 45 deg", "1", None,
-                            high[k]))
-    why = (f"in the model the error is largest high in the range: the 6 s sinusoid spends "
-           f"{100 * high['6s']:.0f} % of the time above 45 deg, the triple period "
-           f"{100 * high['triple']:.0f} %; below 40 deg the 6 s error is "
-           f"{low['6s']:.2f} deg against {low['triple']:.2f} deg for the triple period")
     tests = [paired_t(rms["6s"], rms[k], alternative="less") for k in others]
     p = max(t.p_value for t in tests)
     ok = bool(all(m["6s"] < m[k] for k in others) and p < 0.05)
+    t_alt = paired_t(rms["6s"], alt_rms, alternative="less")
     out.claims.append(Claim(
         "the constant 6 s period gives the lowest RMS error", "Table 3-3, ch. 3.3.2", ok,
         "mean RMS: " + ", ".join(f"{k} {m[k]:.2f}" for k in T33)
-        + f" deg; paired one-tailed 6 s < each other, largest p = {p:.3g}", p,
-        reason="" if ok else why))
+        + f" deg; paired one-tailed 6 s < each other, largest p = {p:.3g} (triple read as "
+        f"a sum of sines: {float(np.mean(alt_rms)):.2f} deg, 6 s lower: p = "
+        f"{t_alt.p_value:.3g})", p,
+        reason="" if ok else "the 6 s error is not the lowest in this model"))
     hi = min(m["2s"], m["triple65"])
     ok = bool(hi > max(m["6s"], m["triple"]))
     out.claims.append(Claim(
@@ -222,7 +218,11 @@ def _t33_analyze(res):
     out.notes.append("The dissertation ran these on one leg; here every trajectory runs on "
                      "the same ten virtual legs and the claims use the mean with paired "
                      "tests. The 6 s, 2 s and triple trajectories share a 50 deg "
-                     "peak-to-peak range (5-55 deg); the larger one spans 65 deg.")
+                     "peak-to-peak range (5-55 deg); the larger one spans 65 deg. The "
+                     "triple period is read as successive 6, 4 and 2 s cycles (\"cycles of "
+                     "2, 4, and 6 seconds\"); the sensitivity rows run the other reading, a "
+                     "sum of three sines over the same span, which has less signal power "
+                     "for its span and so a lower RMS error on this model.")
     return out
 
 
@@ -230,7 +230,8 @@ register(Study("table-3-3", "Table 3-3, Figs. 3-2 to 3-5",
                "RISE: 6 s, 2 s, triple period and triple period with a 65 deg range",
                _t33_trials, _t33_analyze, chapter=3,
                description="Four trajectories on ten virtual legs, 30 s each, maximum "
-                           "steady-state error after 4 s."))
+                           "steady-state error after 4 s; the triple period as successive "
+                           "6, 4, 2 s cycles, and as a sum of sines for comparison."))
 
 # ----------------------------------------------------------------------------- Fig. 3-6
 
