@@ -144,3 +144,51 @@ def test_conformance():
         PID(kp=1.0, ki=1.0, kd=1.0, n_out=2),
     ):
         assert check_controller(c)
+
+
+def _run(ctrl, batch, q, dq, qd, dqd):
+    """Drive a controller through given (T, B, n) measurement and reference sequences."""
+    n = q.shape[2]
+    ref0 = np.zeros((5, n))
+    st = ctrl.init(batch, 0.0, Measurement(q[0], dq[0], np.full_like(q[0], np.nan)), ref0)
+    out = []
+    for k in range(q.shape[0]):
+        ref = np.zeros((5, n))
+        ref[0], ref[1] = qd[k], dqd[k]
+        u, st = ctrl.step(st, k * ctrl.dt, ctrl.dt,
+                          Measurement(q[k], dq[k], np.full_like(q[k], np.nan)), ref)
+        out.append(np.array(u, copy=True))
+    return np.array(out)  # (T, B, n)
+
+
+@pytest.mark.parametrize("kind", ["pd", "pid"])
+def test_per_member_assumed_delay_and_B_equal_members_alone(kind):
+    # Tables 5-2 / 5-3 run their mismatch settings as one batch: member b with its own
+    # assumed delay (and, for the PD, its own B) must give exactly what it gives alone.
+    rng = np.random.default_rng(3)
+    T, n = 60, 2
+    delays = np.array([0.0, 0.004, 0.01, 0.007])
+    Bs = np.array([np.eye(2) * s + 0.1 for s in (0.5, 1.0, 2.0, 0.25)])
+    q, dq = rng.normal(size=(T, 4, n)), rng.normal(size=(T, 4, n))
+    qd, dqd = rng.normal(size=(T, n)), rng.normal(size=(T, n))
+    minv = lambda qq: np.broadcast_to([[1.5, 0.2], [0.2, 0.8]], (qq.shape[0], 2, 2))  # noqa: E731
+
+    def make(d, B):
+        if kind == "pd":
+            return PDCompensated(k_b=np.array([3.0, 2.0]), alpha=4.0, B=B, delay_s=d, dt=1e-3)
+        return PIDCompensated(k_a=np.array([3.0, 2.0]), alpha1=4.0, alpha2=1.5, delay_s=d,
+                              inverse_inertia=minv, dt=1e-3)
+
+    together = _run(make(delays, Bs), 4, q, dq, qd, dqd)
+    for b in range(4):
+        alone = _run(make(float(delays[b]), Bs[b]), 1, q[:, b:b + 1], dq[:, b:b + 1], qd, dqd)
+        np.testing.assert_allclose(together[:, b], alone[:, 0], rtol=1e-12, atol=1e-12)
+    # and the members do differ, so the comparison is not vacuous
+    assert np.abs(together[:, 1] - together[:, 2]).max() > 1e-3
+
+
+def test_per_member_delay_shape_is_checked():
+    c = PDCompensated(k_b=1.0, alpha=1.0, B=1.0, delay_s=np.array([0.01, 0.02]), dt=1e-3)
+    with pytest.raises(ValueError, match=r"controller.delay_s.*shape \(3,\)"):
+        c.init(3, 0.0, Measurement(np.zeros((3, 2)), np.zeros((3, 2)), np.zeros((3, 2))),
+               np.zeros((5, 2)))

@@ -13,7 +13,10 @@ as on the hardware.
 
 Gains broadcast against the ``(B, n)`` error arrays (float, ``(n,)`` per channel, or
 ``(B, 1)`` for a batch of gain settings). The proofs take k_a and k_b scalar; a
-per-channel gain is a diagonal gain matrix.
+per-channel gain is a diagonal gain matrix. The assumed delay may also be one per batch
+member (``(B,)``), and PDCompensated's B one matrix per member (``(B, n, n)``), so a
+whole mismatch study (Tables 5-2, 5-3) runs as one batch; the history is then as long
+as the longest assumed delay and each member reads its own part of it.
 """
 
 from __future__ import annotations
@@ -33,6 +36,23 @@ def delay_samples(delay_s: float, dt: float) -> int:
     if delay_s < 0:
         raise ConfigError("controller.delay_s", f"must be >= 0 (got {delay_s})")
     return int(round(delay_s / dt))
+
+
+def member_delays(delay_s, dt: float) -> np.ndarray | int:
+    """d = round(tau / dt): an int for one assumed delay, an int array for one per member."""
+    d = np.asarray(delay_s, dtype=float)
+    if d.ndim == 0:
+        return delay_samples(float(d), dt)
+    if d.ndim != 1 or not np.all(np.isfinite(d)) or np.any(d < 0):
+        raise ConfigError("controller.delay_s", "must be a number >= 0 or one per batch "
+                          f"member, shape (B,) (got {delay_s!r})")
+    return np.rint(d / dt).astype(np.int64)
+
+
+def _check_batch(d, batch: int):
+    if np.ndim(d) == 1 and d.shape[0] != batch:
+        raise ConfigError("controller.delay_s", f"one assumed delay per batch member needs "
+                          f"shape ({batch},) (got {d.shape})")
 
 
 class PIDCompState(NamedTuple):
@@ -60,7 +80,7 @@ class PIDCompensated:
     k_a: float | np.ndarray  # N m s/rad (command per e2), k_a = k_a1 + k_a2 + 1 (5-9)
     alpha1: float | np.ndarray  # 1/s, (5-5)
     alpha2: float | np.ndarray  # 1/s, (5-6)
-    delay_s: float  # s, the delay the predictor assumes (not the plant's)
+    delay_s: float | np.ndarray  # s, the delay the predictor assumes (not the plant's)
     inverse_inertia: Callable[[np.ndarray], np.ndarray]  # q (B, n) -> M^-1(q) (B, n, n)
     dt: float = 1e-3  # s
     n_out: int = 2
@@ -69,7 +89,8 @@ class PIDCompensated:
 
     @property
     def delay_samples(self) -> int:
-        return delay_samples(self.delay_s, self.dt)
+        """The longest assumed delay in samples (the history length is this + 1)."""
+        return int(np.max(member_delays(self.delay_s, self.dt)))
 
     def _e2(self, y: Measurement, ref: np.ndarray):
         e1 = ref[0] - y.q
@@ -77,6 +98,7 @@ class PIDCompensated:
 
     def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> PIDCompState:
         n = self.n_out
+        _check_batch(member_delays(self.delay_s, self.dt), batch)
         e2_0 = np.broadcast_to(self._e2(y0, ref0), (batch, n)).copy()
         return PIDCompState(
             e2_0=e2_0,
@@ -87,7 +109,12 @@ class PIDCompensated:
     def step(self, state: PIDCompState, t: float, dt: float, y: Measurement, ref: np.ndarray):
         e2 = self._e2(y, ref)
         minv = self.inverse_inertia(y.q)
-        du = state.history[:, -1, :] - state.history[:, 0, :]  # u_{k-1-d} - u_{k-1}
+        d = member_delays(self.delay_s, self.dt)
+        if np.ndim(d) == 0:
+            u_tau = state.history[:, -1, :]
+        else:  # each member's own u_{k-1-d_b}
+            u_tau = state.history[np.arange(d.shape[0]), d, :]
+        du = u_tau - state.history[:, 0, :]  # u_{k-1-d} - u_{k-1}
         comp = np.einsum("bij,bj->bi", minv, du)
         integral = state.integral + dt * (np.asarray(self.alpha2) * e2 + comp)
         k_a = np.asarray(self.k_a)
@@ -131,8 +158,8 @@ class PDCompensated:
 
     k_b: float | np.ndarray  # command per rad/s, k_b = k_b1 + k_b2 + k_b3 (5-43)
     alpha: float | np.ndarray  # 1/s
-    B: float | np.ndarray  # (n, n) or scalar, rad/s^2 per command unit (approximates M^-1)
-    delay_s: float  # s, the delay the predictor assumes
+    B: float | np.ndarray  # scalar, (n, n) or (B, n, n); rad/s^2 per command unit (~ M^-1)
+    delay_s: float | np.ndarray  # s, the delay the predictor assumes; scalar or (B,)
     bias: float | np.ndarray = 0.0  # command unit, constant u_0 added to (5-42)
     u_min: float = -np.inf  # command unit, lower limit of the delivered input
     u_max: float = np.inf  # command unit, upper limit of the delivered input
@@ -143,13 +170,26 @@ class PDCompensated:
 
     @property
     def delay_samples(self) -> int:
-        return delay_samples(self.delay_s, self.dt)
+        """The longest assumed delay in samples (the history length)."""
+        return int(np.max(member_delays(self.delay_s, self.dt)))
 
     def _B(self) -> np.ndarray:
         B = np.asarray(self.B, dtype=float)
         return B * np.eye(self.n_out) if B.ndim == 0 else B
 
+    def _mask(self):
+        """(B, D, 1) weights selecting each member's own d_b most recent commands, or 1."""
+        d = member_delays(self.delay_s, self.dt)
+        if np.ndim(d) == 0:
+            return 1.0
+        return (np.arange(int(d.max()))[None, :] < d[:, None])[:, :, None].astype(float)
+
     def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> PDCompState:
+        _check_batch(member_delays(self.delay_s, self.dt), batch)
+        B = self._B()
+        if B.ndim == 3 and B.shape[0] != batch:
+            raise ConfigError("controller.B", f"one B per batch member needs shape "
+                              f"({batch}, {self.n_out}, {self.n_out}) (got {B.shape})")
         # The finite integral starts empty: the history holds u_0 (zero deviation).
         shape = (batch, self.delay_samples, self.n_out)
         u0 = np.asarray(self.bias, dtype=float)
@@ -161,10 +201,12 @@ class PDCompensated:
 
         u is the delivered input: the stored commands clamped to [u_min, u_max].
         """
-        delivered = np.clip(state.history, self.u_min, self.u_max)
-        n_hist = delivered.shape[1]
-        ez = self.dt * (delivered.sum(axis=1) - n_hist * np.asarray(self.bias, dtype=float))
-        return ez @ self._B().T
+        u0 = np.asarray(self.bias, dtype=float)
+        u0 = u0[:, :, None] if u0.ndim == 2 else u0  # a (B, 1) bias is one per member
+        dev = np.clip(state.history, self.u_min, self.u_max) - u0
+        ez = self.dt * (dev * self._mask()).sum(axis=1)
+        B = self._B()
+        return np.einsum("bij,bj->bi", B, ez) if B.ndim == 3 else ez @ B.T
 
     def step(self, state: PDCompState, t: float, dt: float, y: Measurement, ref: np.ndarray):
         e1 = ref[0] - y.q

@@ -48,7 +48,8 @@ def study_record(study, output, folder: Path) -> dict:
     return rec
 
 
-def write_all(out: Path, studies, outputs: dict, *, wall_s: float, jobs: int) -> dict:
+def write_all(out: Path, studies, outputs: dict, *, wall_s: float, jobs: int,
+              timings: dict | None = None) -> dict:
     from nmes.report.html import write_html
     from nmes.report.md import write_markdown
 
@@ -61,7 +62,11 @@ def write_all(out: Path, studies, outputs: dict, *, wall_s: float, jobs: int) ->
             "claims_holding": sum(bool(c["holds"]) for r in recs for c in r["claims"]),
             "wall_time_s": round(wall_s, 1),
             "jobs": jobs,
+            "trial_time_s": round(sum((timings or {}).values()), 1),
         },
+        # Where the time goes: each trial's wall time in its worker, slowest first.
+        "trial_seconds": {k: round(v, 2) for k, v in
+                          sorted((timings or {}).items(), key=lambda kv: -kv[1])},
         "versions": versions(),
     }
     write_json(out / "reproduction.json", doc)

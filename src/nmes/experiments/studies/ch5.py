@@ -16,8 +16,9 @@ from nmes.experiments.studies.base import (
     same_input_claim,
 )
 from nmes.experiments.studies.ch5_robot import DEG, DELAYS_MS
+from nmes.experiments.studies.ch5_robot import result_key as _key
 
-ROBOT = "nmes.experiments.studies.ch5_robot:robot_trial"
+ROBOT = "nmes.experiments.studies.ch5_robot:robot_family"
 CTRLS = ("pid", "pid_comp", "pd", "pd_comp")
 LABEL = {"pid": "PID", "pid_comp": "PID + CPTR", "pd": "PD", "pd_comp": "PD + CPTR"}
 
@@ -68,32 +69,31 @@ T53 = {0: (1.159, 0.730, 1.078, 0.726), 10: (1.234, 0.966, 0.937, 0.910),
        -100: (3.182, 5.595, 3.137, 6.605)}
 
 
-def _key(kind, d_ms, assumed_pct=0, b_pct=0):
-    return f"ch5/robot/{kind}/{d_ms}ms/delay{assumed_pct:+d}/B{b_pct:+d}"
+def _family_trial(family: str) -> Trial:
+    """All robot runs of one controller family (Tables 5-1...5-3) in one trial."""
+    kw = {"family": family, "delays_ms": list(DELAYS_MS), "assumed_pcts": list(T53),
+          "b_changes_pct": list(T52) if family == "pd" else [], "series_at_ms": 50,
+          "every": 10}
+    return Trial(f"ch5/robot/{family}-family", ROBOT, kw)
 
 
-def _robot_trial(kind, d_ms, assumed_pct=0, b_pct=0, every=0, components=False):
-    d = d_ms / 1000.0
-    kw = {"kind": kind, "delay_s": d, "every": every}
-    if assumed_pct:
-        kw["assumed_delay_s"] = round(d * (1 + assumed_pct / 100.0), 9)
-    if b_pct:
-        kw["B_change"] = b_pct / 100.0
-    if components:
-        kw["components"] = True
-    return Trial(_key(kind, d_ms, assumed_pct, b_pct), ROBOT, kw)
+def _robot_trials():
+    return [_family_trial("pd"), _family_trial("pid")]
+
+
+def _flat(results) -> dict:
+    """Robot results by :func:`result_key`, from the family trials."""
+    out = {}
+    for r in results.values():
+        out.update(r)
+    return out
 
 
 # ----------------------------------------------------------------------------- Table 5-1
 
 
 def _t51_trials():
-    out = []
-    for d in DELAYS_MS:
-        for k in CTRLS:
-            out.append(_robot_trial(k, d, every=10 if d == 50 else 0,
-                                    components=(d == 50 and k == "pd_comp")))
-    return out
+    return _robot_trials()
 
 
 def _status_note(r):
@@ -102,6 +102,8 @@ def _status_note(r):
 
 def _t51_analyze(results):
     import pandas as pd
+
+    results = _flat(results)
 
     out = StudyOutput()
     table = []
@@ -225,11 +227,13 @@ register(Study(name="table-5-1", mirrors="Table 5-1, Figs. 5-2, 5-3, 5-4", chapt
 
 
 def _t52_trials():
-    return [_robot_trial("pd_comp", 100, b_pct=p) for p in T52]
+    return _robot_trials()[:1]
 
 
 def _t52_analyze(results):
     import pandas as pd
+
+    results = _flat(results)
 
     out = StudyOutput()
     rms = {p: results[_key("pd_comp", 100, 0, p)]["rms_deg"] for p in T52}
@@ -268,11 +272,13 @@ register(Study(name="table-5-2", mirrors="Table 5-2", chapter=5,
 
 
 def _t53_trials():
-    return [_robot_trial(k, 100, assumed_pct=p) for p in T53 for k in ("pd_comp", "pid_comp")]
+    return _robot_trials()
 
 
 def _t53_analyze(results):
     import pandas as pd
+
+    results = _flat(results)
 
     out = StudyOutput()
     g = {(k, p): results[_key(k, 100, p)] for p in T53 for k in ("pd_comp", "pid_comp")}

@@ -4,13 +4,14 @@ Gain protocol (ch. 5.4): the compensated controllers keep one set of gains (thos
 the scenarios robot-pd-comp-50ms and robot-pid-comp-100ms, tuned in simulation); a
 traditional controller starts from the same gains and, when a torque limit would abort
 the trial, its gains are lowered - here by powers of two, the largest reduction
-(1, 1/2, ..., 1/128) that completes is kept. All eight reductions run as one batch.
+(1, 1/2, ..., 1/128) that completes is kept. Each controller family runs as a few
+batches (:func:`robot_family`): the simulator takes one input delay per batch member and
+the compensated controllers one assumed delay (and B) per member.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
 
 import numpy as np
 
@@ -44,102 +45,155 @@ def _comp_controller(kind, c, scale, assumed, B=None):
     return dataclasses.replace(c, k_a=sc * np.asarray(c.k_a), delay_s=assumed)
 
 
-@functools.lru_cache(maxsize=64)
-def tuned_scale(kind: str, delay_s: float) -> tuple[float, float]:
-    """Per-link gain scale of the compensated controller at this delay: the setting of
-    :data:`GRID` with the lowest summed RMS error of the two links among trials that
-    complete (ch. 5.4: gains were tuned for the compensated controllers first)."""
-    sc, build = _base(kind, delay_s)
-    built = build(sc, batch=len(GRID), seed=0)
-    scales = np.array([[a, a * b] for a, b in GRID])
-    ctrl = _comp_controller(kind, built.controller, scales, delay_s)
-    with np.errstate(over="ignore", invalid="ignore"):
-        res = dataclasses.replace(built, controller=ctrl).simulate()
-    best, best_cost = 0, np.inf
-    for i, st in enumerate(res.status):
-        if st != "completed":
-            continue
-        cost = float(np.sum(np.sqrt(np.mean(res.error[i] ** 2, axis=0))))
-        if cost < best_cost:
-            best, best_cost = i, cost
-    return float(scales[best, 0]), float(scales[best, 1])
+def result_key(kind: str, d_ms: int, assumed_pct: int = 0, b_pct: int = 0) -> str:
+    """The name of one robot result (controller, true delay, delay and B mismatch)."""
+    return f"ch5/robot/{kind}/{d_ms}ms/delay{assumed_pct:+d}/B{b_pct:+d}"
 
 
-def robot_trial(*, kind: str, delay_s: float, assumed_delay_s: float | None = None,
-                B_change: float = 0.0, every: int = 10, components: bool = False) -> dict:
-    """One robot trial. kind: "pd", "pd_comp", "pid", "pid_comp". ``assumed_delay_s``
-    is the predictor's delay (default: the true one); ``B_change`` scales every element
-    of B = M^-1(0) by (1 + B_change) (Table 5-2)."""
-    from nmes.controllers.baseline import PD, pid_like_compensated
-    from nmes.experiments.studies.trials import series
-
-    sc, build = _base(kind, delay_s)
-    assumed = delay_s if assumed_delay_s is None else assumed_delay_s
-    built = build(sc, batch=1, seed=0)
-    c = built.controller
-    if kind not in ("pd", "pd_comp", "pid", "pid_comp"):
-        raise ValueError(f"kind: must be pd, pd_comp, pid or pid_comp (got {kind!r})")
-    scale = np.array(tuned_scale(kind if kind.endswith("_comp") else kind + "_comp", delay_s))
-    if kind == "pd_comp":
-        ctrl = _comp_controller(kind, c, scale, assumed, B=c._B() * (1.0 + B_change))
-        batch = 1
-    elif kind == "pid_comp":
-        ctrl = _comp_controller(kind, c, scale, assumed)
-        batch = 1
-    elif kind == "pd":
-        r = np.array(REDUCTIONS)[:, None]
-        kb = r * (scale * np.asarray(c.k_b))[None, :]
-        ctrl = PD(kp=kb * np.asarray(c.alpha), kd=kb, dt=c.dt, n_out=2, unit=c.unit)
-        batch = len(REDUCTIONS)
-    else:
-        r = np.array(REDUCTIONS)[:, None]
-        ctrl = pid_like_compensated(r * (scale * np.asarray(c.k_a))[None, :], c.alpha1,
-                                    c.alpha2, dt=c.dt, n_out=2, unit=c.unit)
-        batch = len(REDUCTIONS)
-    built = dataclasses.replace(built, controller=ctrl, batch=batch)
-    with np.errstate(over="ignore", invalid="ignore"):  # aborted members keep integrating
-        res = built.simulate()
-    done = [s == "completed" for s in res.status]
-    pick = next((i for i, d in enumerate(done) if d), batch - 1)
-    e = res.error[pick] * DEG  # (T, 2)
-    end = int(res.end_index[pick])
+def _summary(res, i, *, reduction=1.0, scale=None) -> dict:
+    e = res.error[i] * DEG  # (T, 2)
+    end = int(res.end_index[i])
     # An aborted trial's error up to the abort says nothing about tracking (the motion has
     # hardly started): it is reported as infinite RMS / peak error.
-    aborted = res.status[pick] != "completed"
-    out = {
-        "status": res.status[pick],
+    aborted = res.status[i] != "completed"
+    return {
+        "status": res.status[i],
         "aborted": aborted,
-        "reduction": REDUCTIONS[pick] if batch > 1 else 1.0,
+        "reduction": reduction,
         "scale": scale,
         "rms_deg": np.full(2, np.inf) if aborted else np.sqrt(np.mean(e[:end] ** 2, axis=0)),
         "peak_deg": np.full(2, np.inf) if aborted else np.max(np.abs(e[:end]), axis=0),
     }
-    if every:
-        s = series(res, every)
-        out.update(t=s["t"], q_des=s["q_des"], q=s["q"][pick], u=s["u"][pick],
-                   end=int(s["end_index"][pick]))
-    if components and kind == "pd_comp":
-        out.update(_pd_components(ctrl, res, every))
+
+
+def _add_series(out: dict, res, i: int, every: int) -> None:
+    from nmes.experiments.studies.trials import series
+
+    s = series(res, every)
+    out.update(t=s["t"], q_des=s["q_des"], q=s["q"][i], u=s["u"][i], end=int(s["end_index"][i]))
+
+
+def _run(sc, build, ctrl, delays_s):
+    """One batch: member b has the physical input delay delays_s[b]."""
+    d = np.asarray(delays_s, dtype=float)
+    built = build(sc, batch=d.size, seed=0)
+    built = dataclasses.replace(built, controller=ctrl, batch=d.size, input_delay_s=d)
+    with np.errstate(over="ignore", invalid="ignore"):  # aborted members keep integrating
+        return built.simulate()
+
+
+def robot_family(*, family: str, delays_ms=DELAYS_MS, b_changes_pct=(), assumed_pcts=(),
+                 series_at_ms: int = 50, every: int = 10) -> dict:
+    """Every robot trial of one controller family ("pd" or "pid") at once.
+
+    Tables 5-1...5-3 are many short runs of the same robot that differ only in the true
+    delay, the gains, the assumed delay or B; the simulator and the controllers take one
+    of each per batch member, so the family runs as four batches instead of ~40 trials:
+
+    1. the compensated controller with the gain grid :data:`GRID` at every delay; the
+       setting with the lowest summed RMS error among completed members is kept per delay
+       (ch. 5.4: the compensated controllers were tuned first);
+    2. the traditional controller at every delay with those gains scaled by
+       :data:`REDUCTIONS` (the largest reduction that completes is kept);
+    3. (pd) the compensated controller at 100 ms with each element of B = M^-1(0) scaled
+       by (1 + change) (Table 5-2);
+    4. the compensated controller at 100 ms with the assumed delay off by each percentage
+       (Table 5-3).
+
+    Returns results by :func:`result_key`. Every member is independent of its batch mates,
+    so a result equals the same setting run alone.
+    """
+    from nmes.controllers.baseline import PD, pid_like_compensated
+
+    if family not in ("pd", "pid"):
+        raise ValueError(f"family: must be pd or pid (got {family!r})")
+    comp = family + "_comp"
+    sc, build = _base(comp, 0.1)
+    c = build(sc, batch=1, seed=0).controller
+    delays = [d / 1000.0 for d in delays_ms]
+    out: dict[str, dict] = {}
+
+    # 1. gain grid of the compensated controller, all delays in one batch
+    grid = np.array([[a, a * b] for a, b in GRID])
+    ng = len(grid)
+    member_delay = np.repeat(delays, ng)
+    scales = np.tile(grid, (len(delays), 1))
+    res = _run(sc, build, _comp_controller(comp, c, scales, member_delay), member_delay)
+    chosen = {}
+    for j, d_ms in enumerate(delays_ms):
+        best, best_cost = j * ng, np.inf
+        for i in range(j * ng, (j + 1) * ng):
+            if res.status[i] != "completed":
+                continue
+            cost = float(np.sum(np.sqrt(np.mean(res.error[i] ** 2, axis=0))))
+            if cost < best_cost:
+                best, best_cost = i, cost
+        chosen[d_ms] = scales[best]
+        r = _summary(res, best, scale=scales[best])
+        if d_ms == series_at_ms:
+            _add_series(r, res, best, every)
+            if family == "pd":
+                r.update(_pd_components(res, best, c, scales[best], delays[j], every))
+        out[result_key(comp, d_ms)] = r
+
+    # 2. the traditional controller, gains reduced until a trial completes
+    red = np.array(REDUCTIONS)
+    nr = len(red)
+    member_delay = np.repeat(delays, nr)
+    gain = np.concatenate([red[:, None] * chosen[d][None, :] for d in delays_ms])  # (7*8, 2)
+    if family == "pd":
+        kb = gain * np.asarray(c.k_b)
+        ctrl = PD(kp=kb * np.asarray(c.alpha), kd=kb, dt=c.dt, n_out=2, unit=c.unit)
+    else:
+        ctrl = pid_like_compensated(gain * np.asarray(c.k_a), c.alpha1, c.alpha2, dt=c.dt,
+                                    n_out=2, unit=c.unit)
+    res = _run(sc, build, ctrl, member_delay)
+    for j, d_ms in enumerate(delays_ms):
+        idx = range(j * nr, (j + 1) * nr)
+        pick = next((i for i in idx if res.status[i] == "completed"), idx[-1])
+        r = _summary(res, pick, reduction=float(red[pick - j * nr]), scale=chosen[d_ms])
+        if d_ms == series_at_ms:
+            _add_series(r, res, pick, every)
+        out[result_key(family, d_ms)] = r
+
+    # 3., 4. mismatch of B and of the assumed delay at 100 ms, with the 100 ms gains
+    if b_changes_pct or assumed_pcts:
+        if 100 not in chosen:
+            raise ValueError("the mismatch studies run at 100 ms: include it in delays_ms")
+        scale = chosen[100]
+    if b_changes_pct and family == "pd":
+        ch = np.array(b_changes_pct, dtype=float) / 100.0
+        Bs = c._B()[None, :, :] * (1.0 + ch)[:, None, None]
+        ctrl = _comp_controller(comp, c, scale, 0.1, B=Bs)
+        res = _run(sc, build, ctrl, np.full(ch.size, 0.1))
+        for i, p in enumerate(b_changes_pct):
+            out[result_key(comp, 100, 0, int(p))] = _summary(res, i, scale=scale)
+    if assumed_pcts:
+        assumed = np.array([round(0.1 * (1 + p / 100.0), 9) for p in assumed_pcts])
+        ctrl = _comp_controller(comp, c, scale, assumed)
+        res = _run(sc, build, ctrl, np.full(assumed.size, 0.1))
+        for i, p in enumerate(assumed_pcts):
+            out[result_key(comp, 100, int(p))] = _summary(res, i, scale=scale)
     return out
 
 
-def _pd_components(ctrl, res, every):
-    """Replay the PD + compensator on the logged measurements: its PD part
-    k_b (e1' + alpha e1) and its delay-compensating part -k_b B int u (Fig. 5-2)."""
-    from nmes.controllers.base import Measurement
-
-    T = int(res.end_index[0])
-    st = ctrl.init(1, 0.0, None, res.q_des[0])
-    pd = np.empty((T, 2))
-    comp = np.empty((T, 2))
-    nan = np.full((1, 2), np.nan)
-    kb, al = np.asarray(ctrl.k_b), np.asarray(ctrl.alpha)
-    for k in range(T):
-        ref = res.q_des[k]
-        e1 = ref[0] - res.q[0, k]
-        pd[k] = kb * ((ref[1] - res.dq[0, k]) + al * e1)
-        comp[k] = -kb * ctrl.predictor_term(st)[0]
-        _, st = ctrl.step(st, k * ctrl.dt, ctrl.dt, Measurement(res.q[:, k], res.dq[:, k], nan),
-                          ref)
+def _pd_components(res, i, c, scale, delay_s, every):
+    """Member i's PD + compensator split into its PD part k_b (e1' + alpha e1) and its
+    delay-compensating part -k_b B int_{t-tau}^t u (Fig. 5-2), from the logged
+    measurements and commands. Computed directly, not by replaying the controller: the
+    predictor's internal loop z' = k_b B (z(t - tau) - z(t)) has a root at s = 0, so a
+    replay drifts away from the logged run on rounding differences alone."""
+    ctrl = _comp_controller("pd_comp", c, scale, delay_s)
+    T = int(res.end_index[i])
+    d = ctrl.delay_samples
+    kb, al, B = np.asarray(ctrl.k_b), np.asarray(ctrl.alpha), ctrl._B()
+    ref = res.q_des[:T]  # (T, 5, 2)
+    pd = kb * ((ref[:, 1] - res.dq[i, :T]) + al * (ref[:, 0] - res.q[i, :T]))
+    u = res.u_cmd[i, :T]
+    # int_{t_k - tau}^{t_k} u = dt (u_{k-1} + ... + u_{k-d}) for held commands
+    csum = np.concatenate([np.zeros((1, 2)), np.cumsum(u, axis=0)])
+    k = np.arange(T)
+    window = csum[k] - csum[np.maximum(k - d, 0)]
+    comp = -kb * (ctrl.dt * window @ B.T)
     sl = slice(0, None, max(1, every))
     return {"pd_part": pd[sl], "comp_part": comp[sl]}

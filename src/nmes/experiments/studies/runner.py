@@ -49,7 +49,7 @@ def _run_one(trial: Trial) -> tuple[str, dict, float]:
 
 
 # Rough relative cost of a trial by its function (for heaviest-first scheduling only).
-_COST = {"ch5_robot:robot_trial": 10.0, "ch6:dcal_trial": 8.0, "trials:knee_trial": 1.0}
+_COST = {"ch5_robot:robot_family": 60.0, "ch6:dcal_trial": 8.0, "trials:knee_trial": 1.0}
 
 
 def _cost(t: Trial) -> float:
@@ -60,9 +60,11 @@ def _cost(t: Trial) -> float:
     return c
 
 
-def run_trials(trials: dict[str, Trial], *, jobs: int = 1, progress: bool = True) -> dict:
+def run_trials(trials: dict[str, Trial], *, jobs: int = 1, progress: bool = True,
+               timings: dict | None = None) -> dict:
     """Results by trial key. The heaviest trials start first so that parallel workers
-    finish together; the order is irrelevant to the numbers."""
+    finish together; the order is irrelevant to the numbers. ``timings``, when given,
+    receives each trial's wall time (s) by key."""
     from tqdm import tqdm
 
     todo = sorted(trials.values(), key=lambda t: (-_cost(t), t.key))
@@ -71,16 +73,20 @@ def run_trials(trials: dict[str, Trial], *, jobs: int = 1, progress: bool = True
                leave=False)
     if jobs <= 1:
         for t in todo:
-            key, res, _ = _run_one(t)
+            key, res, sec = _run_one(t)
             out[key] = res
+            if timings is not None:
+                timings[key] = sec
             bar.update(1)
     else:
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")  # fresh interpreters: nothing inherited by accident
         with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as ex:
-            for key, res, _ in ex.map(_run_one, todo, chunksize=1):
+            for key, res, sec in ex.map(_run_one, todo, chunksize=1):
                 out[key] = res
+                if timings is not None:
+                    timings[key] = sec
                 bar.update(1)
     bar.close()
     return out
@@ -107,9 +113,11 @@ def reproduce(names: list[str], out: Path, *, jobs: int = 1, progress: bool = Tr
     check_out_dir(out)  # refuse a non-empty directory before spending time
     studies = resolve(names)
     t0 = time.perf_counter()
-    results = run_trials(collect_trials(studies), jobs=jobs, progress=progress)
+    timings: dict[str, float] = {}
+    results = run_trials(collect_trials(studies), jobs=jobs, progress=progress,
+                         timings=timings)
     outputs = analyze(studies, results, progress=progress)
     wall = time.perf_counter() - t0
     with atomic_dir(out) as tmp:
-        doc = write_all(tmp, studies, outputs, wall_s=wall, jobs=jobs)
+        doc = write_all(tmp, studies, outputs, wall_s=wall, jobs=jobs, timings=timings)
     return doc
