@@ -251,7 +251,9 @@ def _t52_analyze(results):
         "no significant degradation when B over-approximates M^-1 by 100 % (RMS within 25 % "
         "of nominal on both links)", "Table 5-2, ch. 5.4", ok,
         f"RMS(+100 %) / RMS(0 %) = {r100[0]:.2f}, {r100[1]:.2f}; trial {st[100]}",
-        reason="" if ok else "the +100 % B degrades tracking in this model"))
+        reason="" if ok else "with these gains the +100 % B drives the robot to its torque "
+        "limit: the compensator's own loop z' = k_b B (z(t - tau) - z(t)) has a root at "
+        "s = 0 that only the exact B and delay cancel (docs/experiments.md)"))
     r75 = rms[-75] / rms[0]
     ok = bool(np.all(r75 > 1.0))
     out.claims.append(Claim(
