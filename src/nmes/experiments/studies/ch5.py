@@ -252,8 +252,9 @@ def _t52_analyze(results):
         "of nominal on both links)", "Table 5-2, ch. 5.4", ok,
         f"RMS(+100 %) / RMS(0 %) = {r100[0]:.2f}, {r100[1]:.2f}; trial {st[100]}",
         reason="" if ok else "with these gains the +100 % B drives the robot to its torque "
-        "limit: the compensator's own loop z' = k_b B (z(t - tau) - z(t)) has a root at "
-        "s = 0 that only the exact B and delay cancel (docs/experiments.md)"))
+        "limit: the compensator's own loop u_k = k_b e2 - k_b B dt (u_k-1 + ... + u_k-d) "
+        "has a root at s = 0 and, with an eigenvalue of k_b B dt of 1.28, an unstable one; "
+        "only the exact B and delay cancel them (docs/experiments.md)"))
     r75 = rms[-75] / rms[0]
     ok = bool(np.all(r75 > 1.0))
     out.claims.append(Claim(

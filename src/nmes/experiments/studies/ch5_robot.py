@@ -181,8 +181,9 @@ def _pd_components(res, i, c, scale, delay_s, every):
     """Member i's PD + compensator split into its PD part k_b (e1' + alpha e1) and its
     delay-compensating part -k_b B int_{t-tau}^t u (Fig. 5-2), from the logged
     measurements and commands. Computed directly, not by replaying the controller: the
-    predictor's internal loop z' = k_b B (z(t - tau) - z(t)) has a root at s = 0, so a
-    replay drifts away from the logged run on rounding differences alone."""
+    predictor's own loop u_k = k_b e2 - k_b B dt (u_k-1 + ... + u_k-d) has a root at
+    s = 0 and, for these gains, an unstable one, so a replay driven by the logged
+    measurements runs away from the logged commands on rounding differences alone."""
     ctrl = _comp_controller("pd_comp", c, scale, delay_s)
     T = int(res.end_index[i])
     d = ctrl.delay_samples
