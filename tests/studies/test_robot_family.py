@@ -46,3 +46,19 @@ def test_fig_5_2_components_add_up_to_the_logged_command(family):
 def test_unknown_family_is_refused():
     with pytest.raises(ValueError, match="family: must be pd or pid"):
         rb.robot_family(family="pdd")
+
+
+def test_compensator_own_loop_is_unstable_for_the_100ms_gains():
+    # docs/experiments.md, "Why Tables 5-2 and 5-3 abort": with the plant's response held
+    # fixed, u_k = k_b e2 - k_b B dt (u_k-1 + ... + u_k-d). Per eigenvalue g of k_b B dt the
+    # characteristic polynomial is x^d + g (x^(d-1) + ... + 1).
+    sc, build = rb._base("pd_comp", 0.1)
+    c = build(sc, batch=1, seed=0).controller
+    g = np.sort(np.linalg.eigvals(np.diag(c.k_b) @ c._B() * c.dt).real)
+    np.testing.assert_allclose(g, [0.343, 1.279], atol=1e-3)
+    d = 100
+    moduli = [np.abs(np.roots(np.r_[1.0, np.full(d, gi)])).max() for gi in g]
+    assert moduli[0] < 1.0 < moduli[1]
+    assert moduli[1] == pytest.approx(1.0057, abs=1e-4)
+    # one eighth of the gains: both eigenvalues well below 1, no root outside the circle
+    assert all(np.abs(np.roots(np.r_[1.0, np.full(d, gi / 8)])).max() < 1.0 for gi in g)
