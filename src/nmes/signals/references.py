@@ -49,8 +49,25 @@ def _leibniz(w: np.ndarray, f: np.ndarray) -> np.ndarray:
     return out
 
 
+class _SmoothStart:
+    """q_d = q0 + w(t) (f(t) - q0) with the window w of :func:`_window_derivs`; a
+    reference gives ``_f(t)`` (f - q0 and its derivatives, (5, T)), ``start`` (q0),
+    ``window_c`` and ``n``."""
+
+    __slots__ = ()
+
+    def sample_many(self, ts) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(ts, dtype=float))
+        y = _leibniz(_window_derivs(t, self.window_c), self._f(t))
+        y[0] += self.start
+        return np.repeat(y.T[:, :, None], self.n, axis=2)
+
+    def sample(self, t: float) -> np.ndarray:
+        return self.sample_many(np.array([t]))[0]
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
-class SumOfSines:
+class SumOfSines(_SmoothStart):
     """q_d = q0 + w(t) (offset + sum_i A_i sin(omega_i t + phase_i) - q0) on n joints.
 
     w(t) = 1 - exp(-c t^3) starts the motion smoothly from q0 (c = 0: no window).
@@ -86,14 +103,6 @@ class SumOfSines:
             f[4] += a * om**4 * s
         return f
 
-    def sample_many(self, ts) -> np.ndarray:
-        t = np.atleast_1d(np.asarray(ts, dtype=float))
-        y = _leibniz(_window_derivs(t, self.window_c), self._f(t))
-        y[0] += self.start
-        return np.repeat(y.T[:, :, None], self.n, axis=2)
-
-    def sample(self, t: float) -> np.ndarray:
-        return self.sample_many(np.array([t]))[0]
 
 
 # Degree-9 smoothstep: S(0)=0, S(1)=1, derivatives 1..4 vanish at both ends.
@@ -142,7 +151,7 @@ _S9_INT = _S9.integ()
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class CycleSequence:
+class CycleSequence(_SmoothStart):
     """Successive full cycles of different periods: q_d = q0 + w(t)(offset - A cos phi(t) - q0).
 
     Read from ch. 3.3.2's "triple periodic trajectory with cycles of 2, 4, and 6 seconds"
@@ -209,14 +218,6 @@ class CycleSequence:
                 + g2 * (3 * p[2] ** 2 + 4 * p[1] * p[3]) + g1 * p[4])
         return f
 
-    def sample_many(self, ts) -> np.ndarray:
-        t = np.atleast_1d(np.asarray(ts, dtype=float))
-        y = _leibniz(_window_derivs(t, self.window_c), self._f(t))
-        y[0] += self.start
-        return np.repeat(y.T[:, :, None], self.n, axis=2)
-
-    def sample(self, t: float) -> np.ndarray:
-        return self.sample_many(np.array([t]))[0]
 
 
 def periods_to_omegas(periods_s) -> tuple[float, ...]:
