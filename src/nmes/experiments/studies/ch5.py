@@ -104,7 +104,6 @@ def _t51_analyze(results):
     import pandas as pd
 
     results = _flat(results)
-
     out = StudyOutput()
     table = []
     get = {(k, d): results[_key(k, d)] for d in DELAYS_MS for k in CTRLS}
@@ -227,14 +226,13 @@ register(Study(name="table-5-1", mirrors="Table 5-1, Figs. 5-2, 5-3, 5-4", chapt
 
 
 def _t52_trials():
-    return _robot_trials()[:1]
+    return [_family_trial("pd")]  # B is PD + compensator's only
 
 
 def _t52_analyze(results):
     import pandas as pd
 
     results = _flat(results)
-
     out = StudyOutput()
     rms = {p: results[_key("pd_comp", 100, 0, p)]["rms_deg"] for p in T52}
     st = {p: results[_key("pd_comp", 100, 0, p)]["status"] for p in T52}
@@ -282,7 +280,6 @@ def _t53_analyze(results):
     import pandas as pd
 
     results = _flat(results)
-
     out = StudyOutput()
     g = {(k, p): results[_key(k, 100, p)] for p in T53 for k in ("pd_comp", "pid_comp")}
     rows = []
