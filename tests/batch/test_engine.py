@@ -117,6 +117,13 @@ def test_unsupported_components_are_refused_in_one_line():
     built = dataclasses.replace(built, controller=Constant(value=1.0, dt=0.001))
     with pytest.raises(ConfigError, match="controller.kind"):
         batch.from_built(built)
+    # per-member assumed delays are for the numpy simulator only
+    built = build(get_scenario("knee-pd-comp-2s", ["sim.duration_s=1.0"]), batch=2)
+    c = built.controller
+    built = dataclasses.replace(built, controller=dataclasses.replace(
+        c, delay_s=np.array([c.delay_s, 2 * c.delay_s])))
+    with pytest.raises(ConfigError, match="one assumed delay and one B"):
+        batch.from_built(built)
 
 
 @pytest.mark.skipif(not K.HAVE_NUMBA, reason="numba not installed")

@@ -127,6 +127,11 @@ def check_supported(spec: BatchSpec) -> None:
         )
     if spec.controller.n_out != 1:
         raise ConfigError("controller.n_out", "the knee has one input")
+    if isinstance(spec.controller, PDCompensated) and (
+            np.ndim(spec.controller.delay_s) or np.ndim(spec.controller.B) > 2):
+        raise ConfigError("controller.delay_s", "the batch engine takes one assumed delay and "
+                          "one B for the whole batch; run per-member settings with "
+                          "nmes.sim.loop.simulate")
     if not isinstance(spec.sensor, IdealSensor | EncoderSensor):
         raise ConfigError("sensor.kind", "the batch engine models the ideal and encoder sensors")
     if isinstance(spec.sensor, EncoderSensor) and spec.sensor.acceleration:
