@@ -130,7 +130,8 @@ class Scenario(Strict):
 
 # ----------------------------------------------------------------------------- loading
 
-_CATALOGS = ("nmes.experiments.components", "nmes.experiments.catalog_ch3_6")
+_CATALOGS = ("nmes.experiments.components", "nmes.experiments.catalog_ch3_6",
+             "nmes.experiments.catalog_hybrid")
 _loaded = False
 
 
@@ -255,7 +256,7 @@ def _fmt_validation(prefix: str, exc: ValidationError) -> ConfigError:
     parts = [str(x) for x in err.get("loc", ())]
     parts = [x for x in parts if x not in ("float", "int", "str", "bool") and "[" not in x]
     loc = ".".join(parts)
-    field = f"{prefix}.{loc}" if loc else prefix
+    field = ".".join(x for x in (prefix, loc) if x)
     msg = err.get("msg", "invalid").removeprefix("Value error, ")
     if err.get("type") == "extra_forbidden":
         msg = "unknown key"
@@ -273,6 +274,25 @@ def _validate(model: type[BaseModel], data: Any, prefix: str):
     except ValidationError as exc:
         exc._allowed = list(model.model_fields)  # type: ignore[attr-defined]
         raise _fmt_validation(prefix, exc) from None
+
+
+def validate_component(section: str, data: Any, prefix: str, *, exclude=()):
+    """Validate one component table (a ``kind`` and its fields), e.g. a controller nested
+    in another's configuration; raises ConfigError naming ``prefix``."""
+    _load_catalogs()
+    if not isinstance(data, dict):
+        raise ConfigError(prefix, "must be a table with a 'kind'")
+    kinds = {k: v for k, v in _COMPONENTS[section].items() if k not in exclude}
+    kind = data.get("kind")
+    if kind not in kinds:
+        raise ConfigError(".".join(x for x in (prefix, "kind") if x),
+                          f"unknown kind {kind!r}; allowed: {', '.join(sorted(kinds))}")
+    return _validate(kinds[kind][0], data, prefix)
+
+
+def build_component(section: str, cfg, ctx):
+    """Build a validated component configuration (see :func:`validate_component`)."""
+    return _COMPONENTS[section][cfg.kind][1](cfg, ctx)
 
 
 def validate_scenario(raw: dict) -> Scenario:
