@@ -26,9 +26,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from nmes.controllers.base import Measurement
-
-# Degree-9 smoothstep: S(0) = 0, S(1) = 1, derivatives 1..4 vanish at both ends.
-_S9 = np.polynomial.Polynomial([0, 0, 0, 0, 0, 126, -420, 540, -315, 70])
+from nmes.signals.references import SMOOTHSTEP9 as _S9  # C^4: S(0)=0, S(1)=1
 
 
 class PhaseSwitchedState(NamedTuple):

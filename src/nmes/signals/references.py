@@ -106,7 +106,8 @@ class SumOfSines(_SmoothStart):
 
 
 # Degree-9 smoothstep: S(0)=0, S(1)=1, derivatives 1..4 vanish at both ends.
-_S9 = np.polynomial.Polynomial([0, 0, 0, 0, 0, 126, -420, 540, -315, 70])
+SMOOTHSTEP9 = np.polynomial.Polynomial([0, 0, 0, 0, 0, 126, -420, 540, -315, 70])
+_S9 = SMOOTHSTEP9
 _S9_DERIVS = [_S9.deriv(k) if k else _S9 for k in range(N_DERIV)]
 
 
