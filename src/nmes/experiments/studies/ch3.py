@@ -212,6 +212,8 @@ def _t33_analyze(res):
         r = res[f"ch3/t33/{k}"]
         out.figures[f"fig_{f}_{k}"] = fig([column(r, 0, f"Fig. {f}: {T33[k][0]}, "
                                                   f"{r['labels'][0]}")], order=("angle", "error"))
+    rms[T33_ALT[0]] = alt_rms
+    sse[T33_ALT[0]] = metric(alt, "max_steady_state_error_deg")
     out.tables["table_3_3"] = _frame(res["ch3/t33/6s"]["labels"],
                                      {**{f"rms_{k}_deg": v for k, v in rms.items()},
                                       **{f"max_sse_{k}_deg": v for k, v in sse.items()}})
