@@ -46,9 +46,16 @@ class Stimulation:
         Pulses fire at k / f; the amplitude latched for a pulse is the latest command
         computed at or before it.
         """
-        i = np.arange(n_steps)
+        return self.pulse_ticks_range(0, n_steps, dt)
+
+    def pulse_ticks_range(self, k0: int, k1: int, dt: float) -> np.ndarray:
+        """:meth:`pulse_ticks` for the ticks [k0, k1) only (a block of a long trial)."""
+        i = np.arange(max(k0 - 1, 0), k1)
         k = np.floor(i * dt * self.frequency_hz + 1e-9)
-        out = np.empty(n_steps, dtype=bool)
-        out[0] = True
-        out[1:] = k[1:] > k[:-1]
+        out = np.empty(k1 - k0, dtype=bool)
+        if k0 == 0:
+            out[0] = True
+            out[1:] = k[1:] > k[:-1]
+        else:
+            out[:] = k[1:] > k[:-1]
         return out

@@ -11,24 +11,16 @@ by every member of the batch.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-N_DERIV = 5  # rows of a reference sample: q_d, q_d', q_d'', q_d''', q_d''''
+from nmes.engine import jit
+from nmes.engine.layout import flatten, leaves, unflatten
+from nmes.measurement import N_DERIV, Measurement
 
-
-class Measurement(NamedTuple):
-    """What a controller may see at a sample time.
-
-    q, dq: measured joint angle (rad) and velocity (rad/s), each ``(B, n)``.
-    ddq: measured acceleration (rad/s^2), ``(B, n)``; NaN unless the sensor model is
-    asked for it (only the fatigue backstepping controller of ch. 4 needs it).
-    """
-
-    q: np.ndarray
-    dq: np.ndarray
-    ddq: np.ndarray
+__all__ = ["N_DERIV", "Measurement", "Controller", "law_step", "reference_row",
+           "no_features", "tracking_errors", "check_controller", "sgn"]
 
 
 @runtime_checkable
@@ -40,12 +32,30 @@ class Controller(Protocol):
         n_out: number of command channels.
         unit: unit of the command ("V", "N m", "us").
         needs_acceleration: True when ``Measurement.ddq`` must be finite.
+        law: the control law, ``law(b0, n, t, dt, Y, ref, G, S, U, scr)``: one pure
+            function over packed rows for subjects [b0, b0 + n) (``Y`` the measurement
+            rows of :meth:`Measurement.rows`, ``ref`` :func:`reference_row`, ``G``
+            :meth:`gains`, ``S`` the packed state, updated in place, ``U`` the command
+            rows, ``scr`` scratch of ``scratch_rows`` rows). The engine compiles it into
+            its tick; ``step`` runs it through :func:`law_step`.
+        scratch_rows: rows of scratch the law needs.
     """
 
     dt: float
     n_out: int
     unit: str
     needs_acceleration: bool
+    scratch_rows: int
+
+    def gains(self, batch: int) -> np.ndarray:
+        """The law's parameters as ``(rows, B)`` (gains, settings, per subject)."""
+        ...
+
+    def features(self, refs: np.ndarray) -> np.ndarray:
+        """Extra reference-derived inputs ``(T, k)`` for reference samples ``refs``
+        ``(T, N_DERIV, n)`` (regressors along the desired trajectory); ``(T, 0)`` when
+        the law needs none (:func:`no_features`)."""
+        ...
 
     def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> Any:
         """State at the first sample (t0), before the first ``step``."""
@@ -60,6 +70,39 @@ class Controller(Protocol):
         simulation, the measured one (monotonic clock) in the real-time loop.
         """
         ...
+
+
+def sgn(x):
+    """numpy.sign for one value (0 at 0, NaN for NaN), for the compiled laws."""
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else x * 0.0)
+
+
+def no_features(refs: np.ndarray) -> np.ndarray:
+    """No reference-derived inputs: ``(T, 0)``."""
+    return np.zeros((refs.shape[0], 0))
+
+
+def reference_row(ctrl, ref: np.ndarray) -> np.ndarray:
+    """The law's reference input: the ``(N_DERIV, n)`` sample flattened (entry i n + j is
+    the i-th derivative for joint j), then the controller's features."""
+    ref = np.asarray(ref, dtype=float)
+    f = ctrl.features(ref[None])[0]
+    return np.ascontiguousarray(np.concatenate([ref.reshape(-1), f]))
+
+
+def law_step(ctrl, state, t: float, dt: float, y: Measurement, ref: np.ndarray):
+    """``step`` of any controller: its compiled law on the batch, from Python.
+
+    Pure: the state is packed into new rows, the law updates those, and a new state of
+    the same structure is returned.
+    """
+    B = np.shape(y.q)[0]
+    S = flatten(state, B)
+    U = np.empty((ctrl.n_out, B))
+    scr = np.empty((max(ctrl.scratch_rows, 1), B))
+    jit.compiled(ctrl.law)(0, B, float(t), float(dt), y.rows(), reference_row(ctrl, ref),
+                           ctrl.gains(B), S, U, scr)
+    return U.T.copy(), unflatten(S, state)
 
 
 def tracking_errors(y: Measurement, ref: np.ndarray, alpha1):
@@ -83,7 +126,7 @@ def check_controller(ctrl: Controller, *, batch: int = 3, n: int | None = None, 
     y_copy = Measurement(*(a.copy() for a in y))
     ref_copy = ref.copy()
     s0 = ctrl.init(batch, 0.0, y, ref)
-    s0_leaves = [np.array(a, copy=True) for a in _leaves(s0)]
+    s0_leaves = [np.array(a, copy=True) for a in leaves(s0)]
     u1, s1 = ctrl.step(s0, ctrl.dt, ctrl.dt, y, ref)
     assert isinstance(u1, np.ndarray), "command must be an ndarray"
     assert u1.shape == (batch, ctrl.n_out), f"command shape {u1.shape} != {(batch, ctrl.n_out)}"
@@ -91,7 +134,7 @@ def check_controller(ctrl: Controller, *, batch: int = 3, n: int | None = None, 
     for a, b in zip(y, y_copy, strict=True):
         assert np.array_equal(a, b, equal_nan=True), "step mutated the measurement"
     assert np.array_equal(ref, ref_copy), "step mutated the reference"
-    for a, b in zip(_leaves(s0), s0_leaves, strict=True):
+    for a, b in zip(leaves(s0), s0_leaves, strict=True):
         assert np.array_equal(np.asarray(a), b, equal_nan=True), "step mutated its input state"
     u1b, _ = ctrl.step(s0, ctrl.dt, ctrl.dt, y, ref)
     assert np.array_equal(u1, u1b), "step is not a pure function of its arguments"
@@ -100,12 +143,3 @@ def check_controller(ctrl: Controller, *, batch: int = 3, n: int | None = None, 
         u, s = ctrl.step(s, k * ctrl.dt, ctrl.dt, y, ref)
         assert u.shape == (batch, ctrl.n_out)
     return True
-
-
-def _leaves(state) -> list:
-    if isinstance(state, tuple):
-        out = []
-        for s in state:
-            out.extend(_leaves(s))
-        return out
-    return [state]

@@ -11,11 +11,41 @@ from typing import NamedTuple
 
 import numpy as np
 
-from nmes.controllers.base import Measurement
+from nmes.controllers.base import Measurement, law_step, no_features
+from nmes.engine.layout import rows, stack_rows
 
 
 def _g(x):
     return np.asarray(x, dtype=float)
+
+
+def pd_law(b0, n, t, dt, Y, ref, G, S, U, scr):
+    """u = Kp e1 + Kd e1' + bias per channel (5-4); G rows: kp, kd, bias (m each);
+    S: the sample counter (one row)."""
+    m = U.shape[0]
+    for j in range(m):
+        for i in range(n):
+            b = b0 + i
+            e1 = ref[j] - Y[j, b]
+            de1 = ref[m + j] - Y[m + j, b]
+            U[j, b] = (G[j, b] * e1 + G[m + j, b] * de1) + G[2 * m + j, b]
+    for i in range(n):
+        S[0, b0 + i] += 1.0
+
+
+def pid_law(b0, n, t, dt, Y, ref, G, S, U, scr):
+    """u = Kp e1 + Ki int e1 + Kd e1' + bias; the rectangle rule, updated before the
+    command is formed. G rows: kp, ki, kd, bias (m each); S rows: the integral (m)."""
+    m = U.shape[0]
+    for j in range(m):
+        for i in range(n):
+            b = b0 + i
+            e1 = ref[j] - Y[j, b]
+            de1 = ref[m + j] - Y[m + j, b]
+            integral = S[j, b] + dt * e1
+            S[j, b] = integral
+            U[j, b] = ((G[j, b] * e1 + G[m + j, b] * integral) + G[2 * m + j, b] * de1
+                       ) + G[3 * m + j, b]
 
 
 class PDState(NamedTuple):
@@ -38,15 +68,20 @@ class PD:
     n_out: int = 1
     unit: str = "N m"
     needs_acceleration: bool = False
+    scratch_rows = 0
+    law = staticmethod(pd_law)
+    features = staticmethod(no_features)
+
+    def gains(self, batch: int) -> np.ndarray:
+        m = self.n_out
+        return stack_rows(*(rows(getattr(self, k), batch, m, f"controller.{k}")
+                            for k in ("kp", "kd", "bias")))
 
     def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> PDState:
         return PDState(k=np.zeros(batch))
 
     def step(self, state: PDState, t: float, dt: float, y: Measurement, ref: np.ndarray):
-        e1 = ref[0] - y.q
-        de1 = ref[1] - y.dq
-        u = _g(self.kp) * e1 + _g(self.kd) * de1 + _g(self.bias)
-        return np.broadcast_to(u, e1.shape).astype(float), PDState(k=state.k + 1)
+        return law_step(self, state, t, dt, y, ref)
 
 
 class PIDState(NamedTuple):
@@ -69,16 +104,20 @@ class PID:
     n_out: int = 1
     unit: str = "N m"
     needs_acceleration: bool = False
+    scratch_rows = 0
+    law = staticmethod(pid_law)
+    features = staticmethod(no_features)
+
+    def gains(self, batch: int) -> np.ndarray:
+        m = self.n_out
+        return stack_rows(*(rows(getattr(self, k), batch, m, f"controller.{k}")
+                            for k in ("kp", "ki", "kd", "bias")))
 
     def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> PIDState:
         return PIDState(integral=np.zeros((batch, self.n_out)))
 
     def step(self, state: PIDState, t: float, dt: float, y: Measurement, ref: np.ndarray):
-        e1 = ref[0] - y.q
-        de1 = ref[1] - y.dq
-        integral = state.integral + dt * e1
-        u = _g(self.kp) * e1 + _g(self.ki) * integral + _g(self.kd) * de1 + _g(self.bias)
-        return np.broadcast_to(u, e1.shape).astype(float), PIDState(integral=integral)
+        return law_step(self, state, t, dt, y, ref)
 
 
 def pd_like_compensated(k_b, alpha, **kw) -> PD:

@@ -6,6 +6,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nmes.controllers.base import law_step, no_features
+
+
+def constant_law(b0, n, t, dt, Y, ref, G, S, U, scr):
+    """U = the value of G's row 0 on every channel (no feedback)."""
+    for j in range(U.shape[0]):
+        for i in range(n):
+            U[j, b0 + i] = G[0, b0 + i]
+
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Constant:
@@ -16,9 +25,15 @@ class Constant:
     n_out: int = 1
     unit: str = "V"
     needs_acceleration: bool = False
+    scratch_rows = 0
+    law = staticmethod(constant_law)
+    features = staticmethod(no_features)
+
+    def gains(self, batch: int) -> np.ndarray:
+        return np.full((1, batch), float(self.value))
 
     def init(self, batch, t0, y0, ref0):
-        return np.zeros((batch, self.n_out))
+        return np.zeros((batch, 0))
 
     def step(self, state, t, dt, y, ref):
-        return np.full((y.q.shape[0], self.n_out), float(self.value)), state
+        return law_step(self, state, t, dt, y, ref)

@@ -44,7 +44,8 @@ from typing import NamedTuple
 import numpy as np
 
 from nmes.controllers import nn
-from nmes.controllers.base import Measurement
+from nmes.controllers.base import Measurement, law_step, no_features
+from nmes.engine.layout import rows, stack_rows
 
 N_IN = 6  # y has 7 entries with the leading 1
 
@@ -93,6 +94,145 @@ def step_fatigue(phi, x, phi_min, T_f, T_r, dt):
     return phi_star + (phi - phi_star) * np.exp(-c * dt)
 
 
+# Gain rows (one each): alpha, ks, k, gamma1, gamma2, W_B, U_B (per member), then
+# w_hat, T_f_hat, T_r_hat, phi_min, V_min, V_max, N2. State rows: x^, phi^, W (N2 + 1),
+# U (7 N2, row i N2 + j is U[i, j]). Scratch: sigma (N2), sigma' (N2), the projected
+# W rate (N2 + 1), the projected U rate (7 N2), y and y' (7 each).
+(G_ALPHA, G_KS, G_K, G_GAMMA1, G_GAMMA2, G_WB, G_UB, G_WHAT, G_TF, G_TR, G_PHIMIN, G_VMIN,
+ G_VMAX, G_N2) = range(14)  # fmt: skip
+S_XH, S_PH, S_W = range(3)
+
+
+def _project(S, s0, size, scr, r0, bound, i, b):
+    """proj of the rate in scr[r0: r0 + size, i] for theta = S[s0: s0 + size, b], in
+    place: the operator of :func:`nmes.controllers.nn.projection` (3-46), (3-47)."""
+    n2 = 0.0
+    inner = 0.0
+    for j in range(size):
+        th = S[s0 + j, b]
+        n2 += th * th
+        inner += th * scr[r0 + j, i]
+    corr = inner / (n2 if n2 > 0.0 else 1.0) if (n2 >= bound and inner > 0.0) else 0.0
+    for j in range(size):
+        scr[r0 + j, i] = scr[r0 + j, i] - corr * S[s0 + j, b]
+
+
+def _projected_step(S, s0, size, scr, r0, bound, dt, i, b):
+    """:func:`nmes.controllers.nn.projected_step` of theta = S[s0: s0 + size, b] with the
+    rate in scr[r0:, i]: projected Euler step, then the pull-back onto the ball."""
+    _project(S, s0, size, scr, r0, bound, i, b)
+    n2 = 0.0
+    for j in range(size):
+        v = S[s0 + j, b] + dt * scr[r0 + j, i]
+        S[s0 + j, b] = v
+        n2 += v * v
+    sc = np.sqrt(bound / (n2 if n2 > 0.0 else 1.0)) if n2 > bound else 1.0
+    for j in range(size):
+        S[s0 + j, b] = S[s0 + j, b] * sc
+
+
+def nn_backstepping_law(b0, n, t, dt, Y, ref, G, S, U, scr):
+    """(4-8), (4-9), (4-15), (4-16), (4-25), (4-28)...(4-30), (4-41) for one joint.
+
+    x_d' is formed analytically from the rates of every signal in (4-28); it depends on
+    x^' (the last NN input) affinely, x_d' = a + (g / phi^) x^', and with (4-41) in the
+    linear region of sat, x^' = x_d' + phi^ r - k e_x, so the pair is solved exactly:
+    x^' = (a + phi^ r - k e_x) / (1 - g / phi^) (|1 - g / phi^| kept >= 1e-3).
+    """
+    N2 = int(G[G_N2, b0])
+    NI = N_IN + 1
+    SU = S_W + N2 + 1
+    RS, RD, RW, RU = 0, N2, 2 * N2, 3 * N2 + 1
+    RY = RU + NI * N2
+    RDY = RY + NI
+    for i in range(n):
+        b = b0 + i
+        a = G[G_ALPHA, b]
+        ks = G[G_KS, b]
+        kk = G[G_K, b]
+        e = ref[0] - Y[0, b]  # (4-8)
+        de = ref[1] - Y[1, b]
+        r = de + a * e  # (4-9)
+        dr = (ref[2] - Y[2, b]) + a * de
+        xh = S[S_XH, b]
+        ph = S[S_PH, b]
+        scr[RY, i] = 1.0  # y of (4-25) and its rate
+        scr[RY + 1, i] = Y[0, b]
+        scr[RY + 2, i] = Y[1, b]
+        scr[RY + 3, i] = ref[2]
+        scr[RY + 4, i] = e
+        scr[RY + 5, i] = r
+        scr[RY + 6, i] = xh
+        scr[RDY, i] = 0.0
+        scr[RDY + 1, i] = Y[1, b]
+        scr[RDY + 2, i] = Y[2, b]
+        scr[RDY + 3, i] = ref[3]
+        scr[RDY + 4, i] = de
+        scr[RDY + 5, i] = dr
+        scr[RDY + 6, i] = 0.0  # x^' enters linearly (g below)
+        S_hat = S[S_W, b]  # W^T sigma with sigma_0 = 1 (4-29)
+        g1 = G[G_GAMMA1, b]
+        g2 = G[G_GAMMA2, b]
+        scr[RW, i] = (g1 * 1.0) * r
+        for j in range(N2):
+            z = 0.0
+            for k in range(NI):
+                z += S[SU + k * N2 + j, b] * scr[RY + k, i]
+            az = z if z >= 0.0 else -z
+            ez = np.exp(-az)
+            s = 1.0 / (1.0 + ez) if z >= 0.0 else ez / (1.0 + ez)
+            scr[RS + j, i] = s
+            scr[RD + j, i] = s * (1.0 - s)
+            S_hat += S[S_W + 1 + j, b] * s
+            scr[RW + 1 + j, i] = (g1 * s) * r  # Gamma1 sigma r (4-30)
+        for j in range(N2):
+            swr = (scr[RD + j, i] * S[S_W + 1 + j, b]) * r  # sigma'^T W r
+            for k in range(NI):
+                scr[RU + k * N2 + j, i] = (g2 * scr[RY + k, i]) * swr  # Gamma2 y (.)^T
+        _project(S, S_W, N2 + 1, scr, RW, G[G_WB, b], i, b)
+        _project(S, SU, NI * N2, scr, RU, G[G_UB, b], i, b)
+        x_d = (S_hat + ks * r) / ph  # (4-28)
+        e_x = xh - x_d  # (4-33)
+        dph = (G[G_PHIMIN, b] - ph) * xh / G[G_TF, b] + (1.0 - ph) * (1.0 - xh) / G[G_TR, b]
+        dS = 0.0
+        gx = 0.0
+        for j in range(N2 + 1):
+            dS += scr[RW + j, i] * (1.0 if j == 0 else scr[RS + j - 1, i])
+        for j in range(N2):
+            duy = 0.0
+            for k in range(NI):
+                duy += scr[RU + k * N2 + j, i] * scr[RY + k, i]
+            for k in range(NI):
+                duy += S[SU + k * N2 + j, b] * scr[RDY + k, i]
+            wd = S[S_W + 1 + j, b] * scr[RD + j, i]
+            dS += wd * duy
+            gx += wd * S[SU + N_IN * N2 + j, b]
+        a0 = (dS + ks * dr) / ph - dph * (S_hat + ks * r) / (ph * ph)
+        den = 1.0 - gx / ph
+        small = (den if den >= 0.0 else -den) < 1e-3
+        den = (-1e-3 if den < 0 else 1e-3) if small else den
+        dxh = (a0 + ph * r - kk * e_x) / den
+        dxd = a0 + (gx / ph) * dxh
+        hw = 0.5 * G[G_WHAT, b]
+        vmin = G[G_VMIN, b]
+        vmax = G[G_VMAX, b]
+        V = (vmax - vmin) * (dxd + hw * xh + ph * r - kk * e_x) / hw + vmin  # (4-41)
+        U[0, b] = V
+        sat = (V - vmin) / (vmax - vmin)  # (4-6), the controller's estimate
+        sat = 0.0 if sat < 0.0 else (1.0 if sat > 1.0 else sat)
+        S[S_XH, b] = sat + (xh - sat) * np.exp(-0.5 * G[G_WHAT, b] * dt)  # exact (4-16)
+        tf = G[G_TF, b]
+        tr = G[G_TR, b]
+        c = xh / tf + (1.0 - xh) / tr  # exact (4-15) with x^ held
+        phs = (G[G_PHIMIN, b] * xh / tf + (1.0 - xh) / tr) / c
+        S[S_PH, b] = phs + (ph - phs) * np.exp(-c * dt)
+        _projected_step(S, S_W, N2 + 1, scr, RW, G[G_WB, b], dt, i, b)
+        _projected_step(S, SU, NI * N2, scr, RU, G[G_UB, b], dt, i, b)
+
+
+__inline__ = ("_project", "_projected_step")
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class NNBackstepping:
     """NN backstepping fatigue controller (4-15), (4-16), (4-28)...(4-30), (4-41)."""
@@ -122,6 +262,18 @@ class NNBackstepping:
     n_out: int = 1
     unit: str = "V"
     needs_acceleration: bool = True
+    law = staticmethod(nn_backstepping_law)
+    features = staticmethod(no_features)
+
+    @property
+    def scratch_rows(self) -> int:
+        return 10 * self.n_hidden + 1 + 2 * (N_IN + 1)
+
+    def gains(self, batch: int) -> np.ndarray:
+        names = ("alpha", "ks", "k", "gamma1", "gamma2", "W_B", "U_B", "w_hat", "T_f_hat",
+                 "T_r_hat", "phi_min", "V_min", "V_max")
+        return stack_rows(*(rows(getattr(self, k), batch, 1, f"controller.{k}") for k in names),
+                          np.full((1, batch), float(self.n_hidden)))
 
     def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> NNBackState:
         U0, W0 = nn.initial_weights(
@@ -199,25 +351,4 @@ class NNBackstepping:
         return (dS + self.ks * s["dr"]) / ph - s["dphi"] * (s["S_hat"] + self.ks * s["r"]) / ph**2
 
     def step(self, state: NNBackState, t: float, dt: float, y: Measurement, ref: np.ndarray):
-        s = self.signals(state, y, ref)
-        xh, ph = state.x_hat, state.phi_hat
-        hw = 0.5 * self.w_hat
-        # (4-41) in the linear region of sat: sat[V] = x^ + (x_d' + phi^ r - k e_x) / (w^/2),
-        # hence x^' = x_d' + phi^ r - k e_x, i.e. (4-42) e_x' = phi^ r - k e_x. x_d' itself
-        # depends on x^' (the last NN input), affinely: x_d' = a + (g / phi^) x^' with
-        # g = W^T sigma' U^T[row of x^]. The pair is solved exactly:
-        # x^' = (a + phi^ r - k e_x) / (1 - g / phi^).
-        a = self._xd_dot(state, s, y, ref, np.zeros_like(xh))
-        g = np.einsum("bij,bik,bk->bj", state.W, s["dsig"], state.U[:, N_IN, :])
-        den = 1.0 - g / ph
-        den = np.where(np.abs(den) < 1e-3, np.where(den < 0, -1e-3, 1e-3), den)
-        dxh = (a + ph * s["r"] - self.k * s["e_x"]) / den
-        dxd = a + (g / ph) * dxh
-        V = (self.V_max - self.V_min) * (dxd + hw * xh + ph * s["r"] - self.k * s["e_x"]) / hw
-        V = V + self.V_min
-        sat = recruitment(V, self.V_min, self.V_max)
-        x_new = step_activation(xh, sat, self.w_hat, dt)
-        phi_new = step_fatigue(ph, xh, self.phi_min, self.T_f_hat, self.T_r_hat, dt)
-        W_new = nn.projected_step(state.W, s["rate_W"], dt, _per_member(self.W_B))
-        U_new = nn.projected_step(state.U, s["rate_U"], dt, _per_member(self.U_B))
-        return V, NNBackState(x_hat=x_new, phi_hat=phi_new, W=W_new, U=U_new)
+        return law_step(self, state, t, dt, y, ref)

@@ -26,8 +26,11 @@ from typing import NamedTuple
 import numpy as np
 
 from nmes.controllers import nn
-from nmes.controllers.base import Measurement, tracking_errors
-from nmes.controllers.rise import Rise, RiseState
+from nmes.controllers.base import Measurement, law_step, no_features
+from nmes.controllers.rise import Rise, RiseState, rise_law
+from nmes.engine.layout import rows, stack_rows
+
+__inline__ = ("rise_law", "sigmoid")
 
 
 class NNRiseState(NamedTuple):
@@ -42,6 +45,126 @@ def desired_input(ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     xd = np.array([1.0, ref[0, 0], ref[1, 0], ref[2, 0]])
     dxd = np.array([0.0, ref[1, 0], ref[2, 0], ref[3, 0]])
     return xd, dxd
+
+
+# Gain rows (one each): the RISE gains of rise.py first, then the network's settings.
+G_KS, G_BETA, G_ALPHA1, G_ALPHA2, G_GAMMA1, G_GAMMA2, G_WB, G_UB, G_N2 = range(9)
+# State rows: nu, e2(0) (RiseState), W (N2 + 1), U (4 N2, row i N2 + j is U[i, j]).
+S_W = 2
+
+
+def sigmoid(z):
+    """:func:`nmes.controllers.nn.sigmoid` for one value (both branches use exp(-|z|))."""
+    az = z if z >= 0.0 else -z
+    e = np.exp(-az)
+    return 1.0 / (1.0 + e) if z >= 0.0 else e / (1.0 + e)
+
+
+def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
+    """(3-54)...(3-58) for one joint, subjects [b0, b0 + n).
+
+    The RISE feedback mu (3-56), (3-58) is :func:`nmes.controllers.rise.rise_law` on the
+    first rows of G and S; then the feedforward f_d^ = W^T sigma(U^T x_d) (3-55) and the
+    projected weight updates (3-57) with the weights at t_k (forward Euler), then the
+    pull-back onto the balls ||W||^2 <= W_B, ||U||^2 <= U_B of
+    :func:`nmes.controllers.nn.projected_step` (3-46), (3-47). ``scr`` has 3 N2 + 7 rows.
+    """
+    rise_law(b0, n, t, dt, Y, ref, G, S, U, scr)  # U[0] = mu
+    N2 = int(G[G_N2, b0])
+    gamma1 = G[G_GAMMA1, b0]
+    gamma2 = G[G_GAMMA2, b0]
+    W_B = G[G_WB, b0]
+    U_B = G[G_UB, b0]
+    SU = S_W + N2 + 1  # first row of U
+    x1 = ref[0]  # x_d = [1, q_d, dq_d, ddq_d] (3-55)
+    x2 = ref[1]
+    x3 = ref[2]
+    d1 = ref[1]  # its time derivative [0, dq_d, ddq_d, dddq_d]
+    d2 = ref[2]
+    d3 = ref[3]
+    SWE = 0
+    R = 2 * N2
+    F = 3 * N2
+    NW, IW, NU, IU, NW2, NU2 = F + 1, F + 2, F + 3, F + 4, F + 5, F + 6
+    for i in range(n):
+        w0 = S[S_W, b0 + i]
+        scr[F, i] = w0
+        scr[NW, i] = w0 * w0
+        scr[IW, i] = 0.0
+        scr[NU, i] = 0.0
+        scr[IU, i] = 0.0
+    for j in range(N2):
+        for i in range(n):
+            b = b0 + i
+            e2 = (ref[1] - Y[1, b]) + G[G_ALPHA1, b] * (ref[0] - Y[0, b])  # (3-2)
+            u0 = S[SU + j, b]
+            u1 = S[SU + N2 + j, b]
+            u2 = S[SU + 2 * N2 + j, b]
+            u3 = S[SU + 3 * N2 + j, b]
+            z = ((u0 + u1 * x1) + u2 * x2) + u3 * x3  # U^T x_d
+            s = sigmoid(z)
+            ds = s * (1.0 - s)  # sigma'
+            utx = (u1 * d1 + u2 * d2) + u3 * d3  # U^T x_d'
+            wj = S[S_W + 1 + j, b]
+            scr[F, i] += wj * s  # f^ = W^T sigma (3-55)
+            rw = (gamma1 * (ds * utx)) * e2  # Gamma1 sigma' U^T x_d' e2 (3-57)
+            scr[R + j, i] = rw
+            scr[NW, i] += wj * wj
+            scr[IW, i] += wj * rw
+            swe = (ds * wj) * e2  # sigma'^T W e2
+            scr[SWE + j, i] = swe
+            scr[NU, i] += ((u0 * u0 + u1 * u1) + u2 * u2) + u3 * u3
+            scr[IU, i] += (u1 * ((gamma2 * d1) * swe) + u2 * ((gamma2 * d2) * swe)) + u3 * (
+                (gamma2 * d3) * swe)
+    for i in range(n):
+        b = b0 + i
+        n2 = scr[NW, i]
+        inner = scr[IW, i]
+        cw = inner / (n2 if n2 > 0.0 else 1.0) if (n2 >= W_B and inner > 0.0) else 0.0
+        n2 = scr[NU, i]
+        inner = scr[IU, i]
+        cu = inner / (n2 if n2 > 0.0 else 1.0) if (n2 >= U_B and inner > 0.0) else 0.0
+        scr[NW, i] = cw
+        scr[NU, i] = cu
+        w0 = S[S_W, b] + dt * (0.0 - cw * S[S_W, b])
+        S[S_W, b] = w0
+        scr[NW2, i] = w0 * w0
+        scr[NU2, i] = 0.0
+        U[0, b] = scr[F, i] + U[0, b]  # V = f^ + mu (3-54)
+    for j in range(N2):
+        for i in range(n):
+            b = b0 + i
+            cw = scr[NW, i]
+            cu = scr[NU, i]
+            wj = S[S_W + 1 + j, b]
+            wn = wj + dt * (scr[R + j, i] - cw * wj)
+            S[S_W + 1 + j, b] = wn
+            scr[NW2, i] += wn * wn
+            swe = scr[SWE + j, i]
+            u0 = S[SU + j, b]
+            u1 = S[SU + N2 + j, b]
+            u2 = S[SU + 2 * N2 + j, b]
+            u3 = S[SU + 3 * N2 + j, b]
+            v0 = u0 + dt * (0.0 - cu * u0)
+            v1 = u1 + dt * ((gamma2 * d1) * swe - cu * u1)
+            v2 = u2 + dt * ((gamma2 * d2) * swe - cu * u2)
+            v3 = u3 + dt * ((gamma2 * d3) * swe - cu * u3)
+            S[SU + j, b] = v0
+            S[SU + N2 + j, b] = v1
+            S[SU + 2 * N2 + j, b] = v2
+            S[SU + 3 * N2 + j, b] = v3
+            scr[NU2, i] += ((v0 * v0 + v1 * v1) + v2 * v2) + v3 * v3
+    for i in range(n):
+        n2 = scr[NW2, i]
+        scr[NW2, i] = np.sqrt(W_B / (n2 if n2 > 0.0 else 1.0)) if n2 > W_B else 1.0
+        n2 = scr[NU2, i]
+        scr[NU2, i] = np.sqrt(U_B / (n2 if n2 > 0.0 else 1.0)) if n2 > U_B else 1.0
+    for j in range(N2 + 1):
+        for i in range(n):
+            S[S_W + j, b0 + i] = S[S_W + j, b0 + i] * scr[NW2, i]
+    for j in range(4 * N2):
+        for i in range(n):
+            S[SU + j, b0 + i] = S[SU + j, b0 + i] * scr[NU2, i]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -63,22 +186,25 @@ class NNRise:
     n_out: int = 1
     unit: str = "V"
     needs_acceleration: bool = False
+    law = staticmethod(nn_rise_law)
+    features = staticmethod(no_features)
+
+    @property
+    def scratch_rows(self) -> int:
+        return 3 * self.n_hidden + 7
 
     def feedback(self) -> Rise:
         """The RISE feedback mu of (3-56), (3-58) with this controller's gains."""
         return Rise(ks=self.ks, beta=self.beta, alpha1=self.alpha1, alpha2=self.alpha2, dt=self.dt)
 
+    def gains(self, batch: int) -> np.ndarray:
+        names = ("ks", "beta", "alpha1", "alpha2", "gamma1", "gamma2", "W_B", "U_B")
+        return stack_rows(*(rows(getattr(self, k), batch, 1, f"controller.{k}") for k in names),
+                          np.full((1, batch), float(self.n_hidden)))
+
     def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> NNRiseState:
-        U0, W0 = nn.initial_weights(
-            3,
-            self.n_hidden,
-            1,
-            seed=self.init_seed,
-            scale=self.init_scale,
-            U_B=self.U_B,
-            W_B=self.W_B,
-        )
-        _compiled_update()  # compile or load now, not in the first step
+        U0, W0 = nn.initial_weights(3, self.n_hidden, 1, seed=self.init_seed,
+                                    scale=self.init_scale, U_B=self.U_B, W_B=self.W_B)
         return NNRiseState(
             rise=self.feedback().init(batch, t0, y0, ref0),
             W=np.broadcast_to(W0, (batch,) + W0.shape).copy(),
@@ -92,141 +218,4 @@ class NNRise:
         return nn.output(state.W, state.U, np.broadcast_to(xd, (B, 4)))
 
     def step(self, state: NNRiseState, t: float, dt: float, y: Measurement, ref: np.ndarray):
-        mu, rise_state = self.feedback().step(state.rise, t, dt, y, ref)
-        _, _, e2 = tracking_errors(y, ref, self.alpha1)
-        fn = _compiled_update() if self._compilable(state) else None
-        if fn is None:
-            f_hat, W, U = update_numpy(
-                state.W, state.U, ref, e2, dt, self.gamma1, self.gamma2, self.W_B, self.U_B
-            )
-        else:
-            B = state.W.shape[0]
-            e2 = np.ascontiguousarray(np.broadcast_to(e2, (B, 1)), dtype=float)
-            f_hat, W, U = fn(
-                state.W,
-                state.U,
-                np.ascontiguousarray(ref, dtype=float),
-                e2,
-                float(dt),
-                float(self.gamma1),
-                float(self.gamma2),
-                float(self.W_B),
-                float(self.U_B),
-            )
-        V = f_hat + mu
-        return V, NNRiseState(rise=rise_state, W=W, U=U)
-
-    def _compilable(self, state: NNRiseState) -> bool:
-        """The compiled update takes float64 weights and scalar learning settings."""
-        return (
-            state.W.dtype == np.float64
-            and state.U.dtype == np.float64
-            and state.W.ndim == 3
-            and state.U.ndim == 3
-            and all(np.ndim(v) == 0 for v in (self.gamma1, self.gamma2, self.W_B, self.U_B))
-        )
-
-
-def update_numpy(W, U, ref, e2, dt, gamma1, gamma2, W_B, U_B):
-    """f_d^ (3-55) and the projected weight updates (3-57), numpy reference.
-
-    Returns ``(f_hat (B, 1), W (B, N2+1, 1), U (B, 4, N2))`` with the weights at t_k
-    used throughout (forward Euler); ``e2`` is e2(t_k), ``(B, 1)`` or broadcastable.
-    """
-    B = W.shape[0]
-    xd, dxd = desired_input(ref)
-    X = np.broadcast_to(xd, (B, 4))
-    dX = np.broadcast_to(dxd, (B, 4))
-    f_hat = nn.output(W, U, X)
-    e2 = np.broadcast_to(e2, (B, 1))
-    dsig = nn.hidden_jacobian(U, X)  # (B, N2+1, N2)
-    Utx = np.einsum("bij,bi->bj", U, dX)  # U^T x_d', (B, N2)
-    sUx = np.einsum("bij,bj->bi", dsig, Utx)  # sigma' U^T x_d', (B, N2+1)
-    rate_W = gamma1 * sUx[:, :, None] * e2[:, None, :]
-    sWe = np.einsum("bij,bik,bk->bj", dsig, W, e2)  # sigma'^T W e2, (B, N2)
-    rate_U = gamma2 * dX[:, :, None] * sWe[:, None, :]
-    W_new = nn.projected_step(W, rate_W, dt, W_B)
-    U_new = nn.projected_step(U, rate_U, dt, U_B)
-    return f_hat, W_new, U_new
-
-
-def update_loops(W, U, ref, e2, dt, gamma1, gamma2, W_B, U_B):
-    """:func:`update_numpy` written as loops over the weights, compiled by numba.
-
-    The same arithmetic term by term (only the summation order of the dot products may
-    differ, in the last bits); the zero first row of sigma' and the zero first entry of
-    x_d' are kept as products so that NaN propagates as in the numpy form. Pure: new
-    arrays are returned, the inputs are not written.
-    """
-    B = W.shape[0]
-    N2 = U.shape[2]
-    x = (1.0, ref[0, 0], ref[1, 0], ref[2, 0])  # x_d (3-55)
-    d = (0.0, ref[1, 0], ref[2, 0], ref[3, 0])  # x_d'
-    f_hat = np.empty((B, 1))
-    W_new = np.empty((B, N2 + 1, 1))
-    U_new = np.empty((B, 4, N2))
-    rate_W = np.empty(N2 + 1)
-    rate_U = np.empty((4, N2))
-    for b in range(B):
-        e = e2[b, 0]
-        f = W[b, 0, 0]  # the bias unit, sigma_0 = 1
-        rate_W[0] = (gamma1 * (0.0 * e)) * e
-        for j in range(N2):
-            z = U[b, 0, j] * x[0] + U[b, 1, j] * x[1] + U[b, 2, j] * x[2] + U[b, 3, j] * x[3]
-            if z >= 0.0:
-                s = 1.0 / (1.0 + np.exp(-z))
-            else:
-                ez = np.exp(z)
-                s = ez / (1.0 + ez)
-            ds = s * (1.0 - s)  # sigma'
-            f += W[b, j + 1, 0] * s  # W^T sigma (3-55)
-            utx = U[b, 0, j] * d[0] + U[b, 1, j] * d[1] + U[b, 2, j] * d[2] + U[b, 3, j] * d[3]
-            rate_W[j + 1] = (gamma1 * (ds * utx)) * e  # Gamma1 sigma' U^T x_d' e2
-            swe = (ds * W[b, j + 1, 0]) * e  # sigma'^T W e2
-            for i in range(4):
-                rate_U[i, j] = (gamma2 * d[i]) * swe  # Gamma2 x_d' (sigma'^T W e2)^T
-        f_hat[b, 0] = f
-        _projected_step(W[b, :, 0], rate_W, dt, W_B, W_new[b, :, 0])
-        _projected_step(U[b].ravel(), rate_U.ravel(), dt, U_B, U_new[b].ravel())
-    return f_hat, W_new, U_new
-
-
-def _projected_step(theta, rate, dt, bound, out):
-    """:func:`nmes.controllers.nn.projected_step` for one flattened weight matrix."""
-    n2 = 0.0
-    inner = 0.0
-    for i in range(theta.size):
-        n2 += theta[i] * theta[i]
-        inner += theta[i] * rate[i]
-    corr = inner / (n2 if n2 > 0.0 else 1.0) if (n2 >= bound and inner > 0.0) else 0.0
-    n2 = 0.0
-    for i in range(theta.size):
-        v = theta[i] + dt * (rate[i] - corr * theta[i])
-        out[i] = v
-        n2 += v * v
-    scale = np.sqrt(bound / (n2 if n2 > 0.0 else 1.0)) if n2 > bound else 1.0
-    for i in range(theta.size):
-        out[i] = out[i] * scale
-
-
-_COMPILED: list = []  # [compiled update_loops or None], filled on first use
-
-
-def _compiled_update():
-    """numba's compilation of :func:`update_loops` (cached on disk), or None without numba.
-
-    Compiled (or loaded from numba's cache) on first use: :meth:`NNRise.init` triggers
-    it, so the first ``step`` of a real-time loop does not pay for it.
-    """
-    if not _COMPILED:
-        try:
-            import numba
-        except ImportError:  # pragma: no cover - exercised where numba is absent
-            _COMPILED.append(None)
-        else:
-            jit = numba.njit(cache=True, nogil=True, error_model="numpy")
-            g = dict(globals())
-            g["_projected_step"] = jit(_projected_step)
-            fn = type(update_loops)(update_loops.__code__, g, "update_loops")
-            _COMPILED.append(jit(fn))
-    return _COMPILED[0]
+        return law_step(self, state, t, dt, y, ref)

@@ -25,7 +25,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from nmes.controllers.base import Measurement
+from nmes.controllers.base import N_DERIV, Measurement, law_step
+from nmes.engine.layout import flatten, stack_rows
 from nmes.signals.references import SMOOTHSTEP9 as _S9  # C^4: S(0)=0, S(1)=1
 
 
@@ -39,6 +40,61 @@ def extension_weight(dq_des: np.ndarray, blend_rad_s: float) -> np.ndarray:
     x = np.clip((np.asarray(dq_des, dtype=float) + blend_rad_s) / (2.0 * blend_rad_s),
                 0.0, 1.0)
     return _S9(x)
+
+
+def ext_law(b0, n, t, dt, Y, ref, G, S, U, scr):  # bound per composition
+    raise NotImplementedError
+
+
+def flx_law(b0, n, t, dt, Y, ref, G, S, U, scr):  # bound per composition
+    raise NotImplementedError
+
+
+def _phase_law(b0, n, t, dt, Y, ref, G, S, U, scr):
+    """u = w u_ext + (1 - w) u_flex with w the extension weight of this sample (a reference
+    feature). G rows 0..3: the rows of the extension controller's gains, of its state and
+    scratch, of the flexion controller's gains; then both gain blocks. S: both states."""
+    m = U.shape[0]
+    nge = int(G[0, b0])
+    nse = int(G[1, b0])
+    ngf = int(G[3, b0])
+    ns = scr.shape[0] - m
+    ext_law(b0, n, t, dt, Y, ref, G[4: 4 + nge], S[:nse], U, scr[:ns])
+    for c in range(m):
+        for i in range(n):
+            scr[ns + c, i] = U[c, b0 + i]
+    flx_law(b0, n, t, dt, Y, ref, G[4 + nge: 4 + nge + ngf], S[nse:], U, scr[:ns])
+    for c in range(m):
+        w = ref[N_DERIV * m + c]
+        for i in range(n):
+            b = b0 + i
+            U[c, b] = w * scr[ns + c, i] + (1.0 - w) * U[c, b]
+
+
+_COMPOSED: dict = {}
+
+
+def composed_law(ext, flx):
+    """:func:`_phase_law` with the two controllers' laws bound (one function per pair)."""
+    key = (ext, flx)
+    fn = _COMPOSED.get(key)
+    if fn is None:
+        import types
+
+        name = f"phase_law_{ext.__name__}_{flx.__name__}"
+        code = _phase_law.__code__.replace(co_name=name, co_qualname=name)
+        fn = types.FunctionType(code, _phase_law.__globals__, name)
+        fn.__module__ = __name__
+        fn.__law_bindings__ = {"ext_law": ext, "flx_law": flx}
+        _COMPOSED[key] = fn
+    return fn
+
+
+def _state_rows(ctrl) -> int:
+    n = ctrl.n_out
+    z = np.zeros((1, n))
+    y = Measurement(z, z, z)
+    return flatten(ctrl.init(1, 0.0, y, np.zeros((N_DERIV, n))), 1).shape[0]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -75,14 +131,31 @@ class PhaseSwitched:
     def needs_acceleration(self) -> bool:
         return bool(self.extension.needs_acceleration or self.flexion.needs_acceleration)
 
+    @property
+    def law(self):
+        return composed_law(self.extension.law, self.flexion.law)
+
+    @property
+    def scratch_rows(self) -> int:
+        return max(self.extension.scratch_rows, self.flexion.scratch_rows, 1) + self.n_out
+
+    def gains(self, batch: int) -> np.ndarray:
+        ge, gf = self.extension.gains(batch), self.flexion.gains(batch)
+        head = np.array([ge.shape[0], _state_rows(self.extension), 0, gf.shape[0]], float)
+        return stack_rows(np.repeat(head[:, None], batch, axis=1), ge, gf)
+
+    def features(self, refs: np.ndarray) -> np.ndarray:
+        """The extension weight w of each sample and joint: the phase of the desired motion."""
+        for c in (self.extension, self.flexion):
+            if c.features(refs[:1]).shape[1]:
+                raise ValueError("controller: the phase-switched controllers take no "
+                                 "reference features")
+        return extension_weight(refs[:, 1, :], self.blend_rad_s)
+
     def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray):
         return PhaseSwitchedState(self.extension.init(batch, t0, y0, ref0),
                                   self.flexion.init(batch, t0, y0, ref0))
 
     def step(self, state: PhaseSwitchedState, t: float, dt: float, y: Measurement,
              ref: np.ndarray):
-        u_e, s_e = self.extension.step(state.extension, t, dt, y, ref)
-        u_f, s_f = self.flexion.step(state.flexion, t, dt, y, ref)
-        w = extension_weight(ref[1], self.blend_rad_s)  # (n,), one phase per joint
-        u = w * np.asarray(u_e, dtype=float) + (1.0 - w) * np.asarray(u_f, dtype=float)
-        return u, PhaseSwitchedState(s_e, s_f)
+        return law_step(self, state, t, dt, y, ref)

@@ -21,13 +21,13 @@ as the longest assumed delay and each member reads its own part of it.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
-from nmes.controllers.base import Measurement
+from nmes.controllers.base import Measurement, law_step, no_features
+from nmes.engine.layout import rows, stack_rows
 from nmes.errors import ConfigError
 
 
@@ -53,6 +53,63 @@ def _check_batch(d, batch: int):
     if np.ndim(d) == 1 and d.shape[0] != batch:
         raise ConfigError("controller.delay_s", f"one assumed delay per batch member needs "
                           f"shape ({batch},) (got {d.shape})")
+
+
+__inline__ = ("known_inverse_inertia",)
+
+
+def _member_rows(d, batch: int) -> np.ndarray:
+    """Each member's assumed delay in samples as one float row (1, B)."""
+    return np.broadcast_to(np.asarray(d, dtype=float).reshape(-1), (batch,))[None, :].copy()
+
+
+def known_inverse_inertia(q1, q2, G, b, g0, m):
+    """Entries (a, b, c, d) of the known M^-1(q) row-major for subject b: the two-link
+    M(q) of (5-1) from the rows g0.. (p1, p2, p3), or 1 / M for one joint."""
+    if m == 1:
+        return 1.0 / G[g0, b], 0.0, 0.0, 0.0
+    c2 = np.cos(q2)
+    m11 = G[g0, b] + 2.0 * G[g0 + 2, b] * c2
+    m12 = G[g0 + 1, b] + G[g0 + 2, b] * c2
+    m22 = G[g0 + 1, b]
+    det = m11 * m22 - m12 * m12
+    return m22 / det, -m12 / det, -m12 / det, m11 / det
+
+
+# PID + compensator: gain rows k_a, alpha1, alpha2 (m each), the known inertia (3 rows),
+# the member's assumed delay d and the history length D + 1; state rows e2(0) (m),
+# integral (m), history u_{k-1}, ..., u_{k-1-D} ((D + 1) m, row j m + c).
+def pid_comp_law(b0, n, t, dt, Y, ref, G, S, U, scr):
+    """(5-5), (5-8): u_k = k_a (e2 + I_k) - k_a e2(0) with
+    I_k = I_{k-1} + dt (alpha2 e2 + M^-1(q) (u_{k-1-d} - u_{k-1}))."""
+    m = U.shape[0]
+    gi = 3 * m
+    gd = gi + 3
+    L = int(G[gd + 1, b0])  # history rows per channel: D + 1
+    SI = m
+    SH = 2 * m
+    for i in range(n):
+        b = b0 + i
+        d = int(G[gd, b])
+        a00, a01, a10, a11 = known_inverse_inertia(Y[0, b], Y[m - 1, b], G, b, gi, m)
+        du0 = S[SH + d * m, b] - S[SH, b]
+        du1 = S[SH + d * m + m - 1, b] - S[SH + m - 1, b]
+        for c in range(m):
+            e1 = ref[c] - Y[c, b]
+            e2 = (ref[m + c] - Y[m + c, b]) + G[m + c, b] * e1  # (5-5)
+            comp = a00 * du0 + a01 * du1 if c == 0 else a10 * du0 + a11 * du1
+            if m == 1:
+                comp = a00 * du0
+            integral = S[SI + c, b] + dt * (G[2 * m + c, b] * e2 + comp)
+            S[SI + c, b] = integral
+            k_a = G[c, b]
+            scr[c, i] = k_a * (e2 + integral) - k_a * S[c, b]  # (5-8)
+        for j in range(L - 1, 0, -1):
+            for c in range(m):
+                S[SH + j * m + c, b] = S[SH + (j - 1) * m + c, b]
+        for c in range(m):
+            S[SH + c, b] = scr[c, i]
+            U[c, b] = scr[c, i]
 
 
 class PIDCompState(NamedTuple):
@@ -81,11 +138,41 @@ class PIDCompensated:
     alpha1: float | np.ndarray  # 1/s, (5-5)
     alpha2: float | np.ndarray  # 1/s, (5-6)
     delay_s: float | np.ndarray  # s, the delay the predictor assumes (not the plant's)
-    inverse_inertia: Callable[[np.ndarray], np.ndarray]  # q (B, n) -> M^-1(q) (B, n, n)
+    # The known inertia: (p1, p2, p3) of the two-link M(q) of (5-1), kg m^2 (an object
+    # with those attributes, e.g. TwoLinkParams), or for one joint the constant M.
+    inertia: object
     dt: float = 1e-3  # s
     n_out: int = 2
     unit: str = "N m"
     needs_acceleration: bool = False
+    scratch_rows = 2
+    law = staticmethod(pid_comp_law)
+    features = staticmethod(no_features)
+
+    def _inertia_rows(self, batch: int) -> np.ndarray:
+        if self.n_out == 1:
+            return stack_rows(rows(self.inertia, batch, 1, "controller.inertia"),
+                              np.zeros((2, batch)))
+        return stack_rows(*(rows(getattr(self.inertia, k), batch, 1, f"controller.{k}")
+                            for k in ("p1", "p2", "p3")))
+
+    def gains(self, batch: int) -> np.ndarray:
+        m = self.n_out
+        d = member_delays(self.delay_s, self.dt)
+        return stack_rows(*(rows(getattr(self, k), batch, m, f"controller.{k}")
+                            for k in ("k_a", "alpha1", "alpha2")), self._inertia_rows(batch),
+                          _member_rows(d, batch), np.full((1, batch),
+                                                          float(self.delay_samples + 1)))
+
+    def inverse_inertia(self, q: np.ndarray) -> np.ndarray:
+        """The known M^-1(q), (B, n, n), for the analysis of the gain conditions."""
+        B = q.shape[0]
+        G = self._inertia_rows(B)
+        out = np.empty((B, self.n_out, self.n_out))
+        for b in range(B):
+            a = known_inverse_inertia(q[b, 0], q[b, -1], G, b, 0, self.n_out)
+            out[b] = np.asarray(a[: self.n_out ** 2]).reshape(self.n_out, self.n_out)
+        return out
 
     @property
     def delay_samples(self) -> int:
@@ -107,20 +194,46 @@ class PIDCompensated:
         )
 
     def step(self, state: PIDCompState, t: float, dt: float, y: Measurement, ref: np.ndarray):
-        e2 = self._e2(y, ref)
-        minv = self.inverse_inertia(y.q)
-        d = member_delays(self.delay_s, self.dt)
-        if np.ndim(d) == 0:
-            u_tau = state.history[:, -1, :]
-        else:  # each member's own u_{k-1-d_b}
-            u_tau = state.history[np.arange(d.shape[0]), d, :]
-        du = u_tau - state.history[:, 0, :]  # u_{k-1-d} - u_{k-1}
-        comp = np.einsum("bij,bj->bi", minv, du)
-        integral = state.integral + dt * (np.asarray(self.alpha2) * e2 + comp)
-        k_a = np.asarray(self.k_a)
-        u = k_a * (e2 + integral) - k_a * state.e2_0
-        history = np.concatenate([u[:, None, :], state.history[:, :-1, :]], axis=1)
-        return u, PIDCompState(e2_0=state.e2_0, integral=integral, history=history)
+        return law_step(self, state, t, dt, y, ref)
+
+
+# PD + compensator: gain rows k_b (m), alpha (m), B (m m, row-major), bias u_0 (m), the
+# member's assumed delay d, u_min, u_max, the history length D; state rows the history
+# u_{k-1}, ..., u_{k-D} (D m, row j m + c).
+def pd_comp_law(b0, n, t, dt, Y, ref, G, S, U, scr):
+    """(5-37), (5-42) with the bias and the delivered-input clamp of :class:`PDCompensated`:
+    e2 = e1' + alpha e1 - B dt sum_{j<d} (clip(u_{k-1-j}) - u_0), u = u_0 + k_b e2."""
+    m = U.shape[0]
+    gB = 2 * m
+    g0 = gB + m * m
+    gd = g0 + m
+    D = int(G[gd + 3, b0])
+    for i in range(n):
+        b = b0 + i
+        d = int(G[gd, b])
+        lo = G[gd + 1, b]
+        hi = G[gd + 2, b]
+        for c in range(m):
+            ez = 0.0
+            for j in range(d):
+                u = S[j * m + c, b]
+                u = lo if u < lo else (hi if u > hi else u)
+                ez += u - G[g0 + c, b]
+            scr[m + c, i] = dt * ez
+        for c in range(m):
+            pred = 0.0
+            for k in range(m):
+                pred += G[gB + c * m + k, b] * scr[m + k, i]
+            e1 = ref[c] - Y[c, b]
+            e2 = ((ref[m + c] - Y[m + c, b]) + G[m + c, b] * e1) - pred  # (5-37)
+            scr[c, i] = G[g0 + c, b] + G[c, b] * e2  # (5-42) with the bias u_0
+        for j in range(D - 1, 0, -1):
+            for c in range(m):
+                S[j * m + c, b] = S[(j - 1) * m + c, b]
+        for c in range(m):
+            if D > 0:
+                S[c, b] = scr[c, i]
+            U[c, b] = scr[c, i]
 
 
 class PDCompState(NamedTuple):
@@ -167,6 +280,25 @@ class PDCompensated:
     n_out: int = 2
     unit: str = "N m"
     needs_acceleration: bool = False
+    law = staticmethod(pd_comp_law)
+    features = staticmethod(no_features)
+
+    @property
+    def scratch_rows(self) -> int:
+        return 2 * self.n_out
+
+    def gains(self, batch: int) -> np.ndarray:
+        m = self.n_out
+        B = self._B()
+        Bm = (np.broadcast_to(B.reshape(-1, m * m), (batch, m * m)).T if B.ndim == 3
+              else np.repeat(B.reshape(m * m, 1), batch, axis=1))
+        d = member_delays(self.delay_s, self.dt)
+        return stack_rows(rows(self.k_b, batch, m, "controller.k_b"),
+                          rows(self.alpha, batch, m, "controller.alpha"), Bm,
+                          rows(self.bias, batch, m, "controller.bias"), _member_rows(d, batch),
+                          np.full((1, batch), float(self.u_min)),
+                          np.full((1, batch), float(self.u_max)),
+                          np.full((1, batch), float(self.delay_samples)))
 
     @property
     def delay_samples(self) -> int:
@@ -209,10 +341,4 @@ class PDCompensated:
         return np.einsum("bij,bj->bi", B, ez) if B.ndim == 3 else ez @ B.T
 
     def step(self, state: PDCompState, t: float, dt: float, y: Measurement, ref: np.ndarray):
-        e1 = ref[0] - y.q
-        e2 = (ref[1] - y.dq) + np.asarray(self.alpha) * e1 - self.predictor_term(state)
-        u = np.asarray(self.bias) + np.asarray(self.k_b) * e2
-        u = np.broadcast_to(u, e1.shape).astype(float)
-        history = np.concatenate([u[:, None, :], state.history[:, :-1, :]], axis=1)
-        history = history[:, : self.delay_samples, :]
-        return u, PDCompState(history=history)
+        return law_step(self, state, t, dt, y, ref)

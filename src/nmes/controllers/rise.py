@@ -7,12 +7,39 @@ from typing import NamedTuple
 
 import numpy as np
 
-from nmes.controllers.base import Measurement, tracking_errors
+from nmes.controllers.base import Measurement, law_step, no_features, sgn, tracking_errors
+from nmes.engine.layout import rows, stack_rows
+
+__inline__ = ("sgn",)
 
 
 class RiseState(NamedTuple):
     nu: np.ndarray  # (B, n) the integral nu of (3-18), nu(0) = 0
     e2_0: np.ndarray  # (B, n) e2(0), subtracted in (3-17) so that V(0) = 0
+
+
+# Gain rows (n each): ks, beta, alpha1, alpha2. State rows (n each): nu, e2(0).
+G_KS, G_BETA, G_ALPHA1, G_ALPHA2 = range(4)
+S_NU, S_E20 = range(2)
+
+
+def rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
+    """(3-1), (3-2), (3-17), (3-18) for subjects [b0, b0 + n), every channel.
+
+    V_k = (ks + 1)(e2_k - e2(0)) + nu_k;  nu_{k+1} = nu_k + dt [(ks + 1) alpha2 e2_k +
+    beta sgn(e2_k)] (forward Euler: V_k uses e2 up to t_k and nu up to t_{k-1}).
+    """
+    m = U.shape[0]
+    for j in range(m):
+        for i in range(n):
+            b = b0 + i
+            e1 = ref[j] - Y[j, b]  # (3-1)
+            e2 = (ref[m + j] - Y[m + j, b]) + G[G_ALPHA1 * m + j, b] * e1  # (3-2)
+            k1 = G[G_KS * m + j, b] + 1.0
+            nu = S[S_NU * m + j, b]
+            U[j, b] = k1 * (e2 - S[S_E20 * m + j, b]) + nu  # (3-17)
+            S[S_NU * m + j, b] = nu + dt * (k1 * G[G_ALPHA2 * m + j, b] * e2
+                                            + G[G_BETA * m + j, b] * sgn(e2))  # (3-18)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -38,14 +65,19 @@ class Rise:
     n_out: int = 1
     unit: str = "V"
     needs_acceleration: bool = False
+    scratch_rows = 0
+    law = staticmethod(rise_law)
+    features = staticmethod(no_features)
+
+    def gains(self, batch: int) -> np.ndarray:
+        m = self.n_out
+        return stack_rows(*(rows(getattr(self, k), batch, m, f"controller.{k}")
+                            for k in ("ks", "beta", "alpha1", "alpha2")))
 
     def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> RiseState:
         _, _, e2 = tracking_errors(y0, ref0, self.alpha1)
-        return RiseState(nu=np.zeros((batch, self.n_out)), e2_0=np.array(e2, dtype=float))
+        e2 = np.broadcast_to(np.asarray(e2, dtype=float), (batch, self.n_out))
+        return RiseState(nu=np.zeros((batch, self.n_out)), e2_0=e2.copy())
 
     def step(self, state: RiseState, t, dt, y: Measurement, ref):
-        _, _, e2 = tracking_errors(y, ref, self.alpha1)
-        k1 = self.ks + 1.0
-        v = k1 * (e2 - state.e2_0) + state.nu
-        nu = state.nu + dt * (k1 * self.alpha2 * e2 + self.beta * np.sign(e2))
-        return v, RiseState(nu=nu, e2_0=state.e2_0)
+        return law_step(self, state, t, dt, y, ref)

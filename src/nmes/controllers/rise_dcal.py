@@ -39,7 +39,8 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from nmes.controllers.base import Measurement
+from nmes.controllers.base import Measurement, law_step, sgn
+from nmes.engine.layout import stack_rows
 from nmes.errors import ConfigError
 
 
@@ -118,6 +119,76 @@ def _gain_matrix(G, p: int) -> np.ndarray:
     return G
 
 
+# Gain rows: ks, beta, the order n, the coefficients a_0..a_2 of e_n (6-6), alpha_n,
+# p1, p2, Gamma1 (p1 p1), Gamma2 (p2 p2), theta1(0) (p1), theta2(0) (p2). State rows:
+# the fields of DcalState in order (m = 1). The reference row carries the features
+# Y_i, Y_i', Y_i'' along x_d for i = 1, 2 (p_i each), after the 5 derivatives of y_d.
+G_KS, G_BETA, G_ORDER, G_A0, G_AN, G_P1, G_P2, G_GAM = 0, 1, 2, 3, 6, 7, 8, 9
+
+
+def dcal_law(b0, n, t, dt, Y, ref, G, S, U, scr):
+    """(6-2)...(6-6), (6-13)...(6-15) in the integration-by-parts form (one output)."""
+    p1 = int(G[G_P1, b0])
+    p2 = int(G[G_P2, b0])
+    order = int(G[G_ORDER, b0])
+    g2 = G_GAM + p1 * p1
+    gt1 = g2 + p2 * p2
+    gt2 = gt1 + p1
+    # state offsets: en0, mu_int, b1_0, b2_0, th1_int, th2_int, theta1, theta2
+    s_b1 = 2
+    s_b2 = s_b1 + p1
+    s_i1 = s_b2 + p2
+    s_i2 = s_i1 + p1
+    s_t1 = s_i2 + p2
+    s_t2 = s_t1 + p1
+    # feature offsets in ref: Y1, dY1, ddY1, Y2, dY2, ddY2
+    f_y1 = 5
+    f_d1 = f_y1 + p1
+    f_dd1 = f_d1 + p1
+    f_y2 = f_dd1 + p1
+    f_d2 = f_y2 + p2
+    f_dd2 = f_d2 + p2
+    for i in range(n):
+        b = b0 + i
+        en = 0.0 + G[G_A0, b] * (Y[0, b] - ref[0])  # (6-6) with e1 = y - y_d (6-2)
+        en = en + G[G_A0 + 1, b] * (Y[1, b] - ref[1])
+        if order == 3:
+            en = en + G[G_A0 + 2, b] * (Y[2, b] - ref[2])
+        an = G[G_AN, b]
+        k1 = G[G_KS, b] + 1.0
+        mu_int = S[1, b] + dt * (k1 * an * en + G[G_BETA, b] * sgn(en))  # (6-14)
+        S[1, b] = mu_int
+        mu = k1 * (en - S[0, b]) + mu_int
+        u = 0.0
+        for p in range(p1):
+            S[s_i1 + p, b] = S[s_i1 + p, b] + dt * (en * ref[f_dd1 + p] - an * (en * ref[f_d1 + p]))
+        for p in range(p2):
+            S[s_i2 + p, b] = S[s_i2 + p, b] + dt * (en * ref[f_dd2 + p] - an * (en * ref[f_d2 + p]))
+        for p in range(p1):  # (6-15a) by parts
+            th = G[gt1 + p, b]
+            for q in range(p1):
+                v = (en * ref[f_d1 + q] - S[s_b1 + q, b]) - S[s_i1 + q, b]
+                th += v * G[G_GAM + p * p1 + q, b]
+            S[s_t1 + p, b] = th
+        for p in range(p2):
+            th = G[gt2 + p, b]
+            for q in range(p2):
+                v = (en * ref[f_d2 + q] - S[s_b2 + q, b]) - S[s_i2 + q, b]
+                th += v * G[g2 + p * p2 + q, b]
+            S[s_t2 + p, b] = th
+        y1 = 0.0
+        for p in range(p1):
+            y1 += S[s_t1 + p, b] * ref[f_y1 + p]
+        y2 = 0.0
+        for p in range(p2):
+            y2 += S[s_t2 + p, b] * ref[f_y2 + p]
+        u = (-y1 - y2) - mu  # (6-13)
+        U[0, b] = u
+
+
+__inline__ = ("sgn",)
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class RiseDcal:
     """RISE + DCAL controller (6-13)...(6-15), constructed without the state delay.
@@ -139,6 +210,30 @@ class RiseDcal:
     n_out: int = 1
     unit: str = "1"
     needs_acceleration: bool = False
+    scratch_rows = 0
+    law = staticmethod(dcal_law)
+
+    def gains(self, batch: int) -> np.ndarray:
+        if self.n_out != 1:
+            raise ConfigError("controller.n_out", "the RISE + DCAL law is written for one output")
+        p1, p2 = self.regressor1.p, self.regressor2.p
+        a = np.zeros(3)
+        a[: self.order] = filtered_error_coefficients(self.alphas)
+        t1 = np.zeros(p1) if self.theta1_0 is None else np.asarray(self.theta1_0, float)
+        t2 = np.zeros(p2) if self.theta2_0 is None else np.asarray(self.theta2_0, float)
+        col = np.concatenate([[self.ks, self.beta, self.order], a,
+                              [self.alphas[-1], p1, p2],
+                              _gain_matrix(self.gamma1, p1).reshape(-1),
+                              _gain_matrix(self.gamma2, p2).reshape(-1), t1, t2])
+        return stack_rows(np.repeat(col[:, None], batch, axis=1))
+
+    def features(self, refs: np.ndarray) -> np.ndarray:
+        """Y_i, Y_i', Y_i'' along x_d (i = 1, 2), each flattened, per reference sample."""
+        out = []
+        for r in refs:
+            (Y1, dY1, ddY1), (Y2, dY2, ddY2) = self._along(r)
+            out.append(np.concatenate([a.reshape(-1) for a in (Y1, dY1, ddY1, Y2, dY2, ddY2)]))
+        return np.asarray(out, dtype=float).reshape(refs.shape[0], -1)
 
     def __post_init__(self):
         n = len(self.alphas)
@@ -182,20 +277,4 @@ class RiseDcal:
         )
 
     def step(self, state: DcalState, t: float, dt: float, y: Measurement, ref: np.ndarray):
-        en = self.e_n(y, ref)
-        an = self.alphas[-1]
-        k1 = self.ks + 1.0
-        (Y1, dY1, ddY1), (Y2, dY2, ddY2) = self._along(ref)
-        mu_int = state.mu_int + dt * (k1 * an * en + self.beta * np.sign(en))
-        mu = k1 * (en - state.en0) + mu_int
-        th1_int = state.th1_int + dt * (en @ ddY1 - an * (en @ dY1))
-        th2_int = state.th2_int + dt * (en @ ddY2 - an * (en @ dY2))
-        G1 = _gain_matrix(self.gamma1, self.regressor1.p)
-        G2 = _gain_matrix(self.gamma2, self.regressor2.p)
-        t1 = np.zeros(self.regressor1.p) if self.theta1_0 is None else self.theta1_0
-        t2 = np.zeros(self.regressor2.p) if self.theta2_0 is None else self.theta2_0
-        theta1 = np.asarray(t1) + (en @ dY1 - state.b1_0 - th1_int) @ G1.T
-        theta2 = np.asarray(t2) + (en @ dY2 - state.b2_0 - th2_int) @ G2.T
-        u = -(theta1 @ Y1.T) - (theta2 @ Y2.T) - mu
-        new = DcalState(state.en0, mu_int, state.b1_0, state.b2_0, th1_int, th2_int, theta1, theta2)
-        return u, new
+        return law_step(self, state, t, dt, y, ref)

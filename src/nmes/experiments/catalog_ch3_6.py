@@ -140,15 +140,17 @@ def _pd_comp(cfg: PDCompConfig, ctx):
 
 
 def _pid_comp(cfg: PIDCompConfig, ctx):
-    inv = getattr(ctx.plant, "inverse_inertia", None)
-    if inv is None:
-        raise ValueError("controller.kind: pid_comp needs a plant with a known inertia matrix")
+    from nmes.plants.two_link import TwoLinkPlant
+
+    if not isinstance(ctx.plant, TwoLinkPlant):
+        raise ValueError("controller.kind: pid_comp needs a plant with a known inertia matrix "
+                         "(the two-link robot)")
     return PIDCompensated(
         k_a=_arr(cfg.k_a),
         alpha1=_arr(cfg.alpha1),
         alpha2=_arr(cfg.alpha2),
         delay_s=cfg.delay_s,
-        inverse_inertia=inv,
+        inertia=ctx.plant.params,
         **_common(ctx),
     )
 

@@ -37,6 +37,22 @@ class DelayedDynamics(Protocol):
     def d(self, t: float) -> np.ndarray: ...
 
 
+# Packed parameter rows of Example643 (the engine's plant law reads them by index).
+FIELDS_643 = ("a_f", "a_g1", "a_g2", "d_amp", "b")
+AF, AG1, AG2, DAMP, BU = range(len(FIELDS_643))
+
+
+def rhs_643(t, x1, x2, x3, x4, u, u1, w, d1, d2, d3, d4, p):
+    """(6-1) with the functions of (6-43): x1' = x2, x2' = f + delta1 + g + delta2 + d +
+    b u + w, with d1 = x1(t - tau) (see :class:`Example643`)."""
+    f = p[AF] * np.sin(x1)
+    delta1 = np.sin(5.0 * x2)
+    g = p[AG1] * d1 * d1 + p[AG2] * np.cos(x2)
+    delta2 = 0.5 * d1 * d1 * np.sin(2.0 * d1)
+    top = ((((f + delta1) + g) + delta2) + p[DAMP] * np.sin(t)) + p[BU] * u + w
+    return x2, top, 0.0 * x3, 0.0 * x4
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Example643:
     """The simulation example (6-43) of ch. 6.5, with the readings of parameters.md.
@@ -58,6 +74,11 @@ class Example643:
     d_amp: float = 0.1  # disturbance amplitude [seed]
     b: float = 1.0  # input gain [seed]
 
+    engine_rhs = staticmethod(rhs_643)
+
+    def packed(self, batch: int) -> np.ndarray:
+        return np.array([[float(getattr(self, k))] * batch for k in FIELDS_643])
+
     def f(self, x):
         return self.a_f * np.sin(x[:, 0:1])
 
@@ -65,11 +86,11 @@ class Example643:
         return np.sin(5.0 * x[:, 1:2])
 
     def g(self, x, x_tau):
-        return self.a_g1 * x_tau[:, 0:1] ** 2 + self.a_g2 * np.cos(x[:, 1:2])
+        return self.a_g1 * x_tau[:, 0:1] * x_tau[:, 0:1] + self.a_g2 * np.cos(x[:, 1:2])
 
     def delta2(self, x_tau):
         x1 = x_tau[:, 0:1]
-        return 0.5 * x1**2 * np.sin(2.0 * x1)
+        return 0.5 * x1 * x1 * np.sin(2.0 * x1)
 
     def d(self, t):
         return np.array([[self.d_amp * np.sin(t)]])
@@ -161,6 +182,21 @@ class StateDelayedPlant:
         """The given state before t = 0, shape (B, n*m)."""
         h = self._x0() if self.history_fn is None else np.asarray(self.history_fn(t), float)
         return np.broadcast_to(h, (batch, h.shape[-1])).copy()
+
+    @property
+    def engine_rhs(self):
+        """The engine's plant law (only dynamics with a compiled form, e.g. (6-43)); the
+        history before t = 0 is then the constant initial state."""
+        if self.history_fn is not None:
+            raise ConfigError("plant.history_fn", "the engine holds the initial state before "
+                              "t = 0; a history function is not supported")
+        if not hasattr(self.dynamics, "engine_rhs"):
+            raise ConfigError("plant.dynamics", f"{type(self.dynamics).__name__} has no "
+                              "compiled form (engine_rhs, packed)")
+        return self.dynamics.engine_rhs
+
+    def packed(self, batch: int) -> np.ndarray:
+        return self.dynamics.packed(batch)
 
     def derivative(self, t, x, u, w, x_delayed):
         """(6-1): a chain of integrators driven by the delayed nonlinearities."""

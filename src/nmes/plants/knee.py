@@ -23,12 +23,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from nmes.plants import knee_kernel as kk
 from nmes.plants import muscle as mus
-
-G = 9.81  # m/s^2
-
-# Packed parameters per plant object (plants are frozen, so packing once is safe).
-_PACK_CACHE: dict = {}
+from nmes.plants.knee_kernel import G
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -121,7 +118,6 @@ class KneePlant:
     n_q: int = 1
     n_u: int = 1
     state_delay_s: float = 0.0
-    use_compiled: bool = True  # use the numba kernel for integration when installed
 
     def __post_init__(self):
         if self.fatigue and not self.calcium:
@@ -159,58 +155,23 @@ class KneePlant:
 
     def packed(self, batch: int) -> np.ndarray:
         """Parameters packed for :mod:`nmes.plants.knee_kernel`, ``(N_PARAMS, B)``."""
-        from nmes.plants import knee_kernel
+        return kk.pack(self.params, self.muscle, batch)
 
-        return knee_kernel.pack(self.params, self.muscle, batch)
+    @property
+    def engine_rhs(self):
+        """The right-hand side law the engine compiles (:mod:`nmes.plants.knee_kernel`)."""
+        if self.fatigue:
+            return kk.rhs_fatigue
+        return kk.rhs_calcium if self.calcium else kk.rhs_static
 
     def derivative(self, t, x, u, w, x_delayed):
-        """State derivative of the physical form of (2-1), plus (4-5), (4-7) if enabled.
-
-        Evaluated by the fused :func:`nmes.plants.knee_kernel.acceleration` (the same
-        terms as :meth:`muscle_torque` + :meth:`passive_moment`, in one pass).
-        """
-        from nmes.plants import knee_kernel as kk
-
-        p = self._packed_for(x.shape[0])
-        out = np.empty_like(x)
-        out[:, 0] = x[:, 1]
-        if self.calcium:
-            act = x[:, 2] * x[:, 3] if self.fatigue else x[:, 2]
-            sat = kk.recruitment(u[:, 0], p)
-            out[:, 2] = 0.5 * p[kk.W_CA] * (sat - x[:, 2])  # (4-5)
-            if self.fatigue:  # (4-7)
-                xa, phi = x[:, 2], x[:, 3]
-                out[:, 3] = (p[kk.PHI_MIN] - phi) * xa / p[kk.T_F] + (1.0 - phi) * (
-                    1.0 - xa
-                ) / p[kk.T_R]
-        else:
-            act = kk.recruitment(u[:, 0], p)
-        out[:, 1] = kk.acceleration(t, x[:, 0], x[:, 1], act, w[:, 0], p)
-        return out
-
-    def advance(self, t, x, u, w, h, nsub):
-        """RK4 over one control sample with u and w held: the compiled fast path.
-
-        Returns None when numba is not installed (the simulator then integrates
-        :meth:`derivative` with :func:`nmes.sim.integrators.rk4_step`; same results).
-        """
-        from nmes.plants import knee_kernel as kk
-
-        if not kk.HAVE_NUMBA or not self.use_compiled:
-            return None
-        xn = np.array(x, dtype=float, copy=True)
-        uu = np.ascontiguousarray(u[:, 0], dtype=float)
-        ww = np.ascontiguousarray(w[:, 0], dtype=float)
-        kk.advance_nb(float(t), xn, uu, ww, float(h), int(nsub), self._packed_for(x.shape[0]),
-                      self.calcium, self.fatigue)
-        return xn
-
-    def _packed_for(self, batch: int) -> np.ndarray:
-        cache = _PACK_CACHE.get(id(self))
-        if cache is None or cache[0] is not self or cache[1].shape[1] != batch:
-            cache = (self, self.packed(batch))
-            _PACK_CACHE[id(self)] = cache
-        return cache[1]
+        """State derivative of the physical form of (2-1), plus (4-5), (4-7) if enabled:
+        :attr:`engine_rhs` evaluated over the batch with numpy (the same source)."""
+        B, nx = x.shape
+        z = np.zeros(B)
+        cols = [x[:, c] if c < nx else z for c in range(4)]
+        f = self.engine_rhs(t, *cols, u[:, 0], u[:, 0], w[:, 0], *cols, self.packed(B))
+        return np.stack([np.broadcast_to(f[c], (B,)) for c in range(nx)], axis=1)
 
     def rest_angle(self, batch: int = 1) -> np.ndarray:
         """Angle (rad, shape (B,)) where the unforced leg rests: M_e + M_g = 0.

@@ -1,17 +1,18 @@
-"""The knee model's right-hand side in one fused function, for speed.
+"""The knee model's right-hand side, written once for every engine.
 
 The per-equation functions of :mod:`nmes.plants.muscle` and :mod:`nmes.plants.knee`
 are the readable reference; this module evaluates the same terms in a single pass
 over a packed parameter vector, so that the identical source runs vectorised under
-numpy (``p`` of shape ``(N_PARAMS, B)``) and compiled per subject under numba (``p`` of
-shape ``(N_PARAMS,)``). A unit test keeps the two forms equal.
+numpy (``p`` of shape ``(N_PARAMS, B)``: :meth:`nmes.plants.knee.KneePlant.derivative`)
+and compiled per subject inside the engine's tick (``p`` a tuple of scalars). A unit
+test keeps the two forms equal to the per-equation reference.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from nmes.plants.knee import G
+G = 9.81  # m/s^2, gravitational acceleration
 
 # Packed parameter layout (knee then muscle). Order is part of the kernel ABI.
 FIELDS = (
@@ -74,73 +75,31 @@ def acceleration(t, q, dq, act, w, p):
 
 
 def calcium_rate(x, u, p):
-    """x' of the calcium dynamics (4-5) for one subject (scalars): _rhs's out[2]."""
+    """x' of the calcium dynamics (4-5)."""
     return 0.5 * p[W_CA] * (recruitment(u, p) - x)
 
 
 def fatigue_rate(x, phi, p):
-    """phi' of the fatigue dynamics (4-7) for one subject (scalars): _rhs's out[3]."""
+    """phi' of the fatigue dynamics (4-7)."""
     return (p[PHI_MIN] - phi) * x / p[T_F] + (1.0 - phi) * (1.0 - x) / p[T_R]
 
 
-def _rhs(t, x, u, w, p, calcium, fatigue, out):
-    """Per-subject state derivative (numba path); same terms as KneePlant.derivative."""
-    out[0] = x[1]
-    if calcium:
-        act = x[2] * x[3] if fatigue else x[2]
-        out[2] = 0.5 * p[W_CA] * (recruitment(u, p) - x[2])
-        if fatigue:
-            out[3] = (p[PHI_MIN] - x[3]) * x[2] / p[T_F] + (1.0 - x[3]) * (1.0 - x[2]) / p[T_R]
-    else:
-        act = recruitment(u, p)
-    out[1] = acceleration(t, x[0], x[1], act, w, p)
+def rhs_static(t, q, dq, x2, x3, u, u1, w, d0, d1, d2, d3, p):
+    """(q', q'') of the static muscle, F = eta(q, q') sat[u] (2-7), (4-6): the engine's
+    plant law (see :mod:`nmes.engine.tick`); states and inputs past the first are unused."""
+    return dq, acceleration(t, q, dq, recruitment(u, p), w, p), 0.0 * x2, 0.0 * x3
 
 
-def _advance(t, x, u, w, h, nsub, p, calcium, fatigue):
-    """RK4 over ``nsub`` steps of ``h`` for every subject; x (B, n_x) updated in place.
-
-    u, w: (B,) input and disturbance held over the sample; p: (N_PARAMS, B).
-    """
-    B, nx = x.shape
-    k1 = np.empty(nx)
-    k2 = np.empty(nx)
-    k3 = np.empty(nx)
-    k4 = np.empty(nx)
-    xs = np.empty(nx)
-    for b in range(B):
-        pb = p[:, b]
-        xb = x[b]
-        for j in range(nsub):
-            s = t + j * h
-            _rhs(s, xb, u[b], w[b], pb, calcium, fatigue, k1)
-            for i in range(nx):
-                xs[i] = xb[i] + 0.5 * h * k1[i]
-            _rhs(s + 0.5 * h, xs, u[b], w[b], pb, calcium, fatigue, k2)
-            for i in range(nx):
-                xs[i] = xb[i] + 0.5 * h * k2[i]
-            _rhs(s + 0.5 * h, xs, u[b], w[b], pb, calcium, fatigue, k3)
-            for i in range(nx):
-                xs[i] = xb[i] + h * k3[i]
-            _rhs(s + h, xs, u[b], w[b], pb, calcium, fatigue, k4)
-            for i in range(nx):
-                xb[i] = xb[i] + (h / 6.0) * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+def rhs_calcium(t, q, dq, xa, x3, u, u1, w, d0, d1, d2, d3, p):
+    """(q', q'', x') with the calcium dynamics (4-5): F = F_m eta1 eta2 x (4-2)."""
+    return dq, acceleration(t, q, dq, xa, w, p), calcium_rate(xa, u, p), 0.0 * x3
 
 
-try:  # numba is an optional extra; without it the simulator uses the numpy RK4 path.
-    import numba as _nb
+def rhs_fatigue(t, q, dq, xa, ph, u, u1, w, d0, d1, d2, d3, p):
+    """(q', q'', x', phi') with calcium (4-5) and fatigue (4-7): F = F_m eta1 eta2 phi x."""
+    return (dq, acceleration(t, q, dq, xa * ph, w, p), calcium_rate(xa, u, p),
+            fatigue_rate(xa, ph, p))
 
-    _jit = _nb.njit(cache=True, fastmath=False)
-    load_and_inertia_nb = _jit(load_and_inertia)
-    recruitment_nb = _jit(recruitment)
-    # Compile the shared source with the compiled helpers bound in its globals.
-    _g = dict(globals())
-    _g.update(load_and_inertia=load_and_inertia_nb, recruitment=recruitment_nb)
-    acceleration_nb = _jit(type(acceleration)(acceleration.__code__, _g))
-    _g.update(acceleration=acceleration_nb)
-    rhs_nb = _jit(type(_rhs)(_rhs.__code__, _g))
-    _g.update(_rhs=rhs_nb)
-    advance_nb = _jit(type(_advance)(_advance.__code__, _g))
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - exercised where numba is absent
-    advance_nb = None
-    HAVE_NUMBA = False
+
+__inline__ = ("load_and_inertia", "recruitment", "acceleration", "calcium_rate",
+              "fatigue_rate")

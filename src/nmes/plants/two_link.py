@@ -37,6 +37,43 @@ class TwoLinkParams:
     torque_limit: tuple[float, float] = (240.0, 20.0)  # N m, motor limits [seed]
 
 
+# Packed parameter rows (the engine's plant law reads them by these indices).
+FIELDS = ("p1", "p2", "p3", "fd1", "fd2", "fs1", "fs2")
+P1, P2, P3, FD1, FD2, FS1, FS2 = range(len(FIELDS))
+
+
+def inertia_terms(q2, p):
+    """(M11, M12, M22) of M(q) in (5-1)."""
+    c2 = np.cos(q2)
+    return p[P1] + 2.0 * p[P3] * c2, p[P2] + p[P3] * c2, p[P2] + 0.0 * c2
+
+
+def coriolis_terms(q2, v1, v2, p):
+    """V_m(q, q') q' of (5-1), both components."""
+    s2 = p[P3] * np.sin(q2)
+    return -s2 * v2 * v1 - s2 * (v1 + v2) * v2, s2 * v1 * v1
+
+
+def friction_terms(v1, v2, p):
+    """F(q') = diag(fd) q' + diag(fs) tanh(q') of (5-1)."""
+    return p[FD1] * v1 + p[FS1] * np.tanh(v1), p[FD2] * v2 + p[FS2] * np.tanh(v2)
+
+
+def rhs(t, q1, q2, v1, v2, u1, u2, w, d0, d1, d2, d3, p):
+    """(5-1) solved for q'' = M^-1 (u + w - V_m q' - F) by Cramer's rule (M is symmetric
+    positive definite 2 x 2); w is an external torque on both links (w = -d of (5-1))."""
+    m11, m12, m22 = inertia_terms(q2, p)
+    c1, c2 = coriolis_terms(q2, v1, v2, p)
+    f1, f2 = friction_terms(v1, v2, p)
+    r1 = u1 + w - c1 - f1
+    r2 = u2 + w - c2 - f2
+    det = m11 * m22 - m12 * m12
+    return v1, v2, (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+
+
+__inline__ = ("inertia_terms", "coriolis_terms", "friction_terms")
+
+
 def _col(a, batch):
     return np.broadcast_to(np.asarray(a, dtype=float), (batch,))
 
@@ -58,17 +95,23 @@ class TwoLinkPlant:
         x[:, :2] = self.q0
         return x
 
+    @property
+    def engine_rhs(self):
+        return rhs
+
+    def packed(self, batch: int) -> np.ndarray:
+        """Parameters packed for :func:`rhs`, ``(len(FIELDS), B)``."""
+        return np.stack([_col(getattr(self.params, k), batch) for k in FIELDS])
+
     def inertia(self, q: np.ndarray) -> np.ndarray:
         """M(q) of (5-1), (B, 2, 2)."""
         B = q.shape[0]
-        p = self.params
-        c2 = np.cos(q[:, 1])
-        m12 = _col(p.p2, B) + _col(p.p3, B) * c2
+        m11, m12, m22 = inertia_terms(q[:, 1], self.packed(B))
         M = np.empty((B, 2, 2))
-        M[:, 0, 0] = _col(p.p1, B) + 2 * _col(p.p3, B) * c2
+        M[:, 0, 0] = m11
         M[:, 0, 1] = m12
         M[:, 1, 0] = m12
-        M[:, 1, 1] = _col(p.p2, B)
+        M[:, 1, 1] = m22
         return M
 
     def inverse_inertia(self, q: np.ndarray) -> np.ndarray:
@@ -77,20 +120,12 @@ class TwoLinkPlant:
 
     def coriolis(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """V_m(q, q') q', (B, 2)."""
-        B = q.shape[0]
-        s2 = _col(self.params.p3, B) * np.sin(q[:, 1])
-        return np.stack(
-            [-s2 * dq[:, 1] * dq[:, 0] - s2 * (dq[:, 0] + dq[:, 1]) * dq[:, 1], s2 * dq[:, 0] ** 2],
-            axis=1,
-        )
+        return np.stack(coriolis_terms(q[:, 1], dq[:, 0], dq[:, 1], self.packed(q.shape[0])),
+                        axis=1)
 
     def friction(self, dq: np.ndarray) -> np.ndarray:
         """F(q') = diag(fd) q' + diag(fs) tanh(q'), (B, 2)."""
-        B = dq.shape[0]
-        p = self.params
-        fd = np.stack([_col(p.fd1, B), _col(p.fd2, B)], axis=1)
-        fs = np.stack([_col(p.fs1, B), _col(p.fs2, B)], axis=1)
-        return fd * dq + fs * np.tanh(dq)
+        return np.stack(friction_terms(dq[:, 0], dq[:, 1], self.packed(dq.shape[0])), axis=1)
 
     def inverse_dynamics(self, q, dq, ddq) -> np.ndarray:
         """Torque u = M q'' + V_m q' + F for given motion (B, 2) (no delay, no d)."""
@@ -99,15 +134,8 @@ class TwoLinkPlant:
         )
 
     def derivative(self, t, x, u, w, x_delayed):
-        """(5-1) solved for q'': q'' = M^-1 (u + w - V_m q' - F)."""
-        q, dq = x[:, :2], x[:, 2:4]
-        rhs = u + w - self.coriolis(q, dq) - self.friction(dq)
-        # M is symmetric positive definite 2 x 2: Cramer's rule, no LAPACK call per stage.
-        M = self.inertia(q)
-        m11, m12, m22 = M[:, 0, 0], M[:, 0, 1], M[:, 1, 1]
-        det = m11 * m22 - m12 * m12
-        out = np.empty_like(x)
-        out[:, :2] = dq
-        out[:, 2] = (m22 * rhs[:, 0] - m12 * rhs[:, 1]) / det
-        out[:, 3] = (m11 * rhs[:, 1] - m12 * rhs[:, 0]) / det
-        return out
+        """(5-1) solved for q'': :func:`rhs` over the batch with numpy (the same source)."""
+        B = x.shape[0]
+        cols = [x[:, c] for c in range(4)]
+        f = rhs(t, *cols, u[:, 0], u[:, 1], w[:, 0], *cols, self.packed(B))
+        return np.stack([np.broadcast_to(c, (B,)) for c in f], axis=1)

@@ -14,6 +14,11 @@ class NoDisturbance:
     def torque(self, t: float, batch: int) -> np.ndarray:
         return np.zeros((batch, self.n_q))
 
+    def engine_rows(self, batch: int):
+        """No sinusoid: ``(0, B)`` amplitude, frequency and phase rows."""
+        z = np.zeros((0, batch))
+        return z, z, z
+
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class SumOfSinesDisturbance:
@@ -32,6 +37,12 @@ class SumOfSinesDisturbance:
     def torque(self, t: float, batch: int) -> np.ndarray:
         tau = np.sum(self.amplitudes * np.sin(self.omegas * t + self.phases), axis=1)
         return np.repeat(tau[:, None], self.n_q, axis=1)
+
+    def engine_rows(self, batch: int):
+        """Amplitude, frequency and phase rows ``(K, B)`` of the engine's tick, which sums
+        ``a sin(w t + p)`` over the K rows and applies it to every joint."""
+        return tuple(np.ascontiguousarray(np.asarray(v, dtype=float).reshape(batch, -1).T)
+                     for v in (self.amplitudes, self.omegas, self.phases))
 
 
 def spasticity(

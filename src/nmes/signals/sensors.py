@@ -3,7 +3,9 @@
 A sensor is pure like a controller: ``init(batch, q0) -> state`` and
 ``read(state, q, dq, ddq, noise, dt) -> (Measurement, state)``. ``noise`` is a
 ``(B, n)`` draw of standard normals supplied by the simulator (so results depend only
-on the seed), or None.
+on the seed), or None. Each model is one law (``ideal_law``, ``encoder_law``) over packed
+rows, compiled into the engine's tick and called by ``read``: the simulator, cohorts and
+the real-time loop measure with the same source.
 """
 
 from __future__ import annotations
@@ -13,7 +15,67 @@ from typing import NamedTuple
 
 import numpy as np
 
-from nmes.controllers.base import Measurement
+from nmes.engine import jit
+from nmes.engine.layout import flatten, unflatten
+from nmes.measurement import Measurement
+
+TWO_PI = 2.0 * np.pi
+
+
+def ideal_law(b0, n, dt, X, DDQ, noise, has_noise, SP, SS, Y, nq):
+    """Exact q, q' and the q'' the engine supplies (NaN unless a controller needs it)."""
+    for j in range(nq):
+        for i in range(n):
+            b = b0 + i
+            Y[j, b] = X[j, b]
+            Y[nq + j, b] = X[nq + j, b]
+            Y[2 * nq + j, b] = DDQ[j, b]
+
+
+# Encoder parameters (SP) and state rows (SS: q_prev, dq_f, ddq_f, nq rows each).
+E_RES, E_VEL_HZ, E_ACC_HZ, E_NOISE, E_ACC_ON = range(5)
+
+
+def encoder_law(b0, n, dt, X, DDQ, noise, has_noise, SP, SS, Y, nq):
+    """Quantised angle (plus optional Gaussian noise), backward-difference velocity
+    through a first-order low-pass, optionally its filtered difference as q''."""
+    res = SP[E_RES]
+    a = 1.0 - np.exp(-TWO_PI * SP[E_VEL_HZ] * dt)
+    c = 1.0 - np.exp(-TWO_PI * SP[E_ACC_HZ] * dt)
+    noise_rad = SP[E_NOISE]
+    acc_on = SP[E_ACC_ON] != 0.0
+    for j in range(nq):
+        for i in range(n):
+            b = b0 + i
+            qn = X[j, b] + noise_rad * noise[j, b] if has_noise else X[j, b]
+            qm = np.rint(qn / res) * res
+            dq_old = SS[nq + j, b]
+            dqf = dq_old + a * ((qm - SS[j, b]) / dt - dq_old)
+            if acc_on:
+                ddqf = SS[2 * nq + j, b] + c * ((dqf - dq_old) / dt - SS[2 * nq + j, b])
+                SS[2 * nq + j, b] = ddqf
+            else:
+                ddqf = np.nan
+            SS[j, b] = qm
+            SS[nq + j, b] = dqf
+            Y[j, b] = qm
+            Y[nq + j, b] = dqf
+            Y[2 * nq + j, b] = ddqf
+
+
+def _read(sensor, state, q, dq, ddq, noise, dt):
+    """``read`` of any sensor: its law on the batch, from Python."""
+    B, nq = q.shape
+    X = np.ascontiguousarray(np.concatenate([np.asarray(q, float).T,
+                                             np.asarray(dq, float).T], axis=0))
+    DDQ = np.ascontiguousarray(np.broadcast_to(np.asarray(ddq, float), (B, nq)).T)
+    has_noise = noise is not None and sensor.needs_noise
+    nz = np.ascontiguousarray(np.asarray(noise, float).T) if has_noise else np.zeros((nq, B))
+    SS = flatten(state, B)
+    Y = np.empty((3 * nq, B))
+    jit.compiled(sensor.law)(0, B, float(dt), X, DDQ, nz, has_noise, sensor.params_row(), SS,
+                             Y, nq)
+    return Measurement.from_rows(Y, nq), unflatten(SS, state)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -22,12 +84,16 @@ class IdealSensor:
 
     noise_rad: float = 0.0
     needs_noise: bool = False
+    law = staticmethod(ideal_law)
+
+    def params_row(self) -> np.ndarray:
+        return np.zeros(1)
 
     def init(self, batch: int, q0: np.ndarray):
         return ()
 
     def read(self, state, q, dq, ddq, noise, dt):
-        return Measurement(q.copy(), dq.copy(), ddq.copy()), state
+        return _read(self, state, q, dq, ddq, noise, dt)
 
 
 class EncoderState(NamedTuple):
@@ -52,6 +118,7 @@ class EncoderSensor:
     acceleration_cutoff_hz: float = 20.0  # Hz [guess]
     noise_rad: float = 0.0  # rad, standard deviation of additive angle noise
     acceleration: bool = False
+    law = staticmethod(encoder_law)
 
     @property
     def needs_noise(self) -> bool:
@@ -60,6 +127,11 @@ class EncoderSensor:
     @property
     def resolution_rad(self) -> float:
         return 2.0 * np.pi / self.counts_per_rev
+
+    def params_row(self) -> np.ndarray:
+        return np.array([self.resolution_rad, self.velocity_cutoff_hz,
+                         self.acceleration_cutoff_hz, self.noise_rad,
+                         1.0 if self.acceleration else 0.0])
 
     def quantise(self, q):
         r = self.resolution_rad
@@ -70,15 +142,4 @@ class EncoderSensor:
         return EncoderState(self.quantise(q0), z, z.copy())
 
     def read(self, state: EncoderState, q, dq, ddq, noise, dt):
-        qm = q + self.noise_rad * noise if noise is not None and self.noise_rad > 0 else q
-        qm = self.quantise(qm)
-        a = 1.0 - np.exp(-2.0 * np.pi * self.velocity_cutoff_hz * dt)
-        dq_f = state.dq_f + a * ((qm - state.q_prev) / dt - state.dq_f)
-        if self.acceleration:
-            b = 1.0 - np.exp(-2.0 * np.pi * self.acceleration_cutoff_hz * dt)
-            ddq_f = state.ddq_f + b * ((dq_f - state.dq_f) / dt - state.ddq_f)
-            acc = ddq_f
-        else:
-            ddq_f = state.ddq_f
-            acc = np.full_like(qm, np.nan)
-        return Measurement(qm, dq_f, acc), EncoderState(qm, dq_f, ddq_f)
+        return _read(self, state, q, dq, ddq, noise, dt)

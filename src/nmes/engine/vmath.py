@@ -1,4 +1,4 @@
-"""Vectorisable double-precision exp, sin, arctan and tanh for the compiled kernels.
+"""Vectorisable double-precision exp, sin, cos, arctan and tanh for the compiled kernels.
 
 numba calls the C library for ``np.exp`` and friends one value at a time, which keeps
 LLVM from vectorising a loop over subjects (llvmlite ships without Intel's SVML). The
@@ -112,6 +112,27 @@ def sin(x):
     pc = 1.0 - 0.5 * zz + zz * zz * (((((C0 * zz + C1) * zz + C2) * zz + C3) * zz + C4)
                                     * zz + C5)
     y = pc if (ji == 1 or ji == 2) else ps
+    return sign * y
+
+
+def cos(x):
+    """cos x (Cephes cos.c reduction by pi/4), about 1 ulp for |x| < 1e8."""
+    a = x if x >= 0.0 else -x
+    j = np.floor(a * FOPI)
+    ji = np.int64(j)
+    odd = ji & 1
+    ji = ji + odd
+    j = j + np.float64(odd)
+    ji = ji & 7
+    sign = -1.0 if ji > 3 else 1.0
+    ji = ji - 4 if ji > 3 else ji
+    sign = -sign if ji > 1 else sign
+    z = ((a - j * DP1) - j * DP2) - j * DP3
+    zz = z * z
+    ps = z + z * zz * (((((S0 * zz + S1) * zz + S2) * zz + S3) * zz + S4) * zz + S5)
+    pc = 1.0 - 0.5 * zz + zz * zz * (((((C0 * zz + C1) * zz + C2) * zz + C3) * zz + C4)
+                                    * zz + C5)
+    y = ps if (ji == 1 or ji == 2) else pc
     return sign * y
 
 

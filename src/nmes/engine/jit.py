@@ -1,0 +1,173 @@
+"""numba compilation of the single-source laws.
+
+Every law of the package (plant right-hand sides, controllers, sensors, the tick) is a
+plain Python function of scalars and packed ``(rows, B)`` arrays. This module compiles
+them: :func:`inline` for the pieces that the tick inlines, with the branch-free
+transcendental functions of :mod:`nmes.engine.vmath` bound in place of numpy's (they let
+LLVM vectorise loops over subjects), and :func:`compiled` for a law called on its own
+(a controller's ``step`` in the real-time loop).
+
+Rebinding a function's globals (``rebind``) is how one source gets several builds: the
+tick source names ``plant_rhs``, ``ctrl_law`` and ``sense_law`` as globals, and each
+combination of components is compiled with its own functions bound there.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import types
+
+import numba as nb
+import numpy as np
+from numba import types as nt
+from numba.extending import intrinsic
+
+from nmes.engine import vmath
+
+
+@intrinsic
+def _bits_to_float(typingctx, i):
+    sig = nt.float64(nt.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], context.get_value_type(nt.float64))
+
+    return sig, codegen
+
+
+@intrinsic
+def _llvm_sqrt(typingctx, x):
+    sig = nt.float64(nt.float64)
+
+    def codegen(context, builder, signature, args):
+        fn = builder.module.declare_intrinsic("llvm.sqrt", [args[0].type])
+        return builder.call(fn, args)
+
+    return sig, codegen
+
+
+# The laws are compiled as separate functions that LLVM inlines when it optimises the
+# tick (numba's own IR-level inlining compiles many times slower, for no speed-up).
+inline = nb.njit(error_model="numpy", nogil=True, fastmath={"contract"})
+# FMA contraction is the one liberty taken: results differ from an uncontracted
+# evaluation in the last bits (well inside the tested 1e-9); a batch and its subjects
+# alone stay identical because every subject runs through the same vector code.
+plain = nb.njit(error_model="numpy", nogil=True, _nrt=False, fastmath={"contract"})
+
+
+def rebind(fn, g: dict, jit=inline, name: str | None = None):
+    """``fn``'s code with the globals ``g`` (and optionally a new name), compiled by ``jit``."""
+    code = fn.__code__
+    if name is not None:
+        code = code.replace(co_name=name, co_qualname=name)
+    return jit(types.FunctionType(code, g, code.co_name, fn.__defaults__))
+
+
+def _fast_numpy() -> types.ModuleType:
+    """A stand-in for ``numpy`` inside compiled laws: vmath's exp/sin/arctan/tanh/sqrt."""
+    gv = dict(vars(vmath))
+    gv["bits_to_float"] = _bits_to_float
+    vexp = rebind(vmath.exp, gv)
+    gv["exp"] = vexp
+    m = types.ModuleType("nmes_engine_np")
+    m.exp = vexp
+    m.sin = rebind(vmath.sin, gv)
+    m.cos = rebind(vmath.cos, gv)
+    m.arctan = rebind(vmath.arctan, gv)
+    m.tanh = rebind(vmath.tanh, gv)
+    m.sqrt = inline(lambda x: _llvm_sqrt(x))
+    for name in ("minimum", "maximum", "rint", "pi", "empty", "floor", "int64", "uint64",
+                 "abs", "sign", "inf", "nan"):
+        setattr(m, name, getattr(np, name))
+    return m
+
+
+FAST_NP = _fast_numpy()
+
+
+_INLINED: dict = {}
+_MODULE_GLOBALS: dict = {}
+
+
+def law_globals(module) -> dict:
+    """The globals of ``module`` with numpy replaced by :data:`FAST_NP` and the helper
+    functions it lists in ``__inline__`` compiled for inlining (each with its own
+    module's globals treated the same way). numba resolves globals when it compiles, so
+    the dict is registered before its helpers are filled in (helpers may call helpers)."""
+    g = _MODULE_GLOBALS.get(module.__name__)
+    if g is None:
+        g = dict(vars(module))
+        g["np"] = FAST_NP
+        _MODULE_GLOBALS[module.__name__] = g
+        for name in getattr(module, "__inline__", ()):
+            g[name] = inline_law(getattr(module, name))
+    return g
+
+
+def _globals_for(fn) -> dict:
+    """The compile-time globals of ``fn``: its module's (:func:`law_globals`), plus the
+    compiled laws a generated function binds (``__law_bindings__``, e.g. the two
+    controllers of a composition)."""
+    g = law_globals(inspect.getmodule(fn))
+    extra = getattr(fn, "__law_bindings__", None)
+    if extra:
+        g = dict(g)
+        g.update({k: inline_law(v) for k, v in extra.items()})
+    return g
+
+
+def inline_law(fn):
+    """``fn`` compiled for calls from the tick, with its module's helpers compiled."""
+    out = _INLINED.get(fn)
+    if out is None:
+        g = _globals_for(fn)
+        out = _INLINED.get(fn)  # filling g may have compiled fn already
+        if out is None:
+            out = _INLINED[fn] = rebind(fn, g)
+    return out
+
+
+_STANDALONE: dict = {}
+
+
+def compiled(fn):
+    """``fn`` compiled on its own (cached on disk), for calls from Python."""
+    out = _STANDALONE.get(fn)
+    if out is None:
+        g = _globals_for(fn)
+        name = f"{fn.__name__}_{source_tag(fn)}"
+        out = rebind(fn, g, nb.njit(error_model="numpy", nogil=True, cache=True,
+                                    fastmath={"contract"}), name)
+        _STANDALONE[fn] = out
+    return out
+
+
+def source_tag(*objs) -> str:
+    """A short hash of the sources of ``objs`` (functions or modules) and of vmath.
+
+    numba's disk cache keys on a function's name and file only; compiled functions that
+    inline other modules' sources are named after this tag so that a changed source
+    never loads a stale build.
+    """
+    h = hashlib.sha1()
+    mods: dict = {}
+    for o in (vmath, *objs):
+        _collect_modules(o, mods)
+        h.update(getattr(o, "__qualname__", "").encode())
+    for name in sorted(mods):
+        h.update(inspect.getsource(mods[name]).encode())
+    return h.hexdigest()[:10]
+
+
+def _collect_modules(o, mods: dict) -> None:
+    """The modules whose sources a compiled ``o`` contains: its own, those of the helpers
+    its module lists in ``__inline__`` and of the laws it binds, recursively."""
+    mod = o if isinstance(o, types.ModuleType) else inspect.getmodule(o)
+    for v in (getattr(o, "__law_bindings__", None) or {}).values():
+        _collect_modules(v, mods)
+    if mod is None or mod.__name__ in mods:
+        return
+    mods[mod.__name__] = mod
+    for name in getattr(mod, "__inline__", ()):
+        _collect_modules(getattr(mod, name), mods)

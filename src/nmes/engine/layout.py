@@ -1,0 +1,67 @@
+"""Packed layouts: controller states and gains as ``(rows, B)`` arrays, and back.
+
+A controller's state is a (possibly nested) NamedTuple of arrays with the batch axis
+first. Its packed form stacks every leaf, flattened per subject in C order, in field
+order: the law of the controller reads its state from those rows (each controller
+module names the row offsets it uses). Packing is a pure function: new arrays are made.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def leaves(state) -> list:
+    """The arrays of a nested tuple state, in field order."""
+    if isinstance(state, tuple):
+        out = []
+        for s in state:
+            out.extend(leaves(s))
+        return out
+    return [state]
+
+
+def flatten(state, batch: int) -> np.ndarray:
+    """``(rows, B)`` float64 C-contiguous rows of every leaf of ``state``."""
+    parts = [np.broadcast_to(np.asarray(a, dtype=float), (batch,) + np.shape(a)[1:]).reshape(
+        batch, -1) for a in leaves(state)]
+    if not parts:
+        return np.zeros((0, batch))
+    return np.ascontiguousarray(np.concatenate(parts, axis=1).T)
+
+
+def unflatten(rows: np.ndarray, template):
+    """The state of the same structure as ``template`` holding ``rows`` ((rows, B))."""
+    pos = [0]
+
+    def build(node):
+        if isinstance(node, tuple):
+            items = [build(s) for s in node]
+            return type(node)(*items) if hasattr(node, "_fields") else tuple(items)
+        a = np.asarray(node)
+        B = rows.shape[1]
+        shape = (B,) + a.shape[1:]
+        size = int(np.prod(a.shape[1:], dtype=np.int64))
+        out = np.ascontiguousarray(rows[pos[0]: pos[0] + size].T).reshape(shape)
+        pos[0] += size
+        return out
+
+    return build(template)
+
+
+def rows(value, batch: int, n: int, name: str) -> np.ndarray:
+    """A gain as ``(n, B)`` rows: a float, per channel ``(n,)``, per member ``(B,)``,
+    ``(B, 1)`` or ``(B, n)``."""
+    a = np.asarray(value, dtype=float)
+    if a.ndim == 1 and a.shape[0] == batch and batch != n:
+        a = a[:, None]
+    try:
+        return np.ascontiguousarray(np.broadcast_to(a, (batch, n)).T)
+    except ValueError:
+        raise ValueError(f"{name}: must be a number, one per channel ({n}) or one per "
+                         f"subject ({batch}), got shape {a.shape}") from None
+
+
+def stack_rows(*parts) -> np.ndarray:
+    """Concatenate ``(r_i, B)`` row blocks into one C-contiguous ``(sum r_i, B)`` array."""
+    return np.ascontiguousarray(np.concatenate(parts, axis=0))

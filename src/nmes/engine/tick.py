@@ -1,0 +1,392 @@
+"""The one closed-loop tick, written once and compiled per combination of components.
+
+Each control tick k (t_k = k dt), for a block of subjects at a time:
+
+    disturbance tau_d(t_k) -> sense (from tick 1 on; tick 0 is sensed before the
+    controller's init) -> controller law -> abort on a non-finite command -> input limit
+    (abort or saturate) -> stimulation pulse-rate hold and clamp -> physical input delay
+    line (the electromechanical delay, ch. 5.5) -> trace -> RK4 over the substeps with
+    the applied input and tau_d held (zero-order hold), the state history of a
+    state-delayed plant (ch. 6) advanced on the integration grid -> abort on a
+    non-finite state -> streaming metrics of sample k.
+
+The command at t_k reaches the muscle at the first pulse at or after t_k (when there is
+a stimulation), then ``delay`` samples later through the delay line, and is held over
+[t_k, t_k+1). Everything per subject is a row of a C-contiguous ``(rows, B)`` array, so
+the innermost loops run over contiguous subjects and LLVM vectorises them.
+
+The component laws are globals of this source, bound when a combination is compiled
+(:mod:`nmes.engine.build`):
+
+    plant_rhs(t, x0, x1, x2, x3, u0, u1, w, d0, d1, d2, d3, p) -> (x0', x1', x2', x3')
+        one subject; states past the plant's own are 0; d* the state at t - tau;
+        p the subject's packed parameters (a tuple, see ``param_tuple``).
+    sense_law(b0, n, dt, X, DDQ, noise, has_noise, SP, SS, Y, nq)
+    ctrl_law(b0, n, t, dt, Y, ref, G, S, U, scr)
+
+Metric definitions (the dissertation's, ch. 3 Tables 3-2...3-7) are :func:`accumulate`
+and :func:`finalize`; traces stored by :func:`nmes.analysis.metrics` use the same two.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nmes.units import DEG_PER_RAD
+
+# Abort codes (status).
+OK, ABORT_COMMAND, ABORT_STATE, ABORT_LIMIT = 0, 1, 2, 3
+REASONS = {ABORT_COMMAND: "controller output not finite", ABORT_STATE: "plant state not finite",
+           ABORT_LIMIT: "input limit reached"}
+# Input limit modes.
+LIMIT_NONE, LIMIT_ABORT, LIMIT_SATURATE = 0, 1, 2
+# Rows of the per-joint metric accumulator (joint j uses rows j * N_ACC + A_*).
+(A_N, A_E2, A_N_SS, A_E2_SS, A_MAXE_SS, A_U2, A_MAXU_SS, A_MAXABS_U, A_UA2, A_N_EXT,
+ A_E2_EXT, A_N_FLX, A_E2_FLX) = range(13)  # fmt: skip
+N_ACC = 13
+MAX_ROWS = (A_MAXE_SS, A_MAXU_SS, A_MAXABS_U)  # start at -inf
+BLOCK = 64  # subjects per block: a block's state and scratch stay in the L1/L2 caches
+NMAX = BLOCK  # most subjects a block handles (1 in the single-subject build)
+
+
+__inline__ = ("accumulate", "_state_at")
+
+
+def prange(n):  # numba.prange in the parallel build
+    return range(n)
+
+
+def param_tuple(P, b):  # replaced by a generated, unrolled version when compiled
+    return tuple(P[:, b])
+
+
+def make_param_tuple(n: int):
+    """``param_tuple`` unrolled for ``n`` rows (numba cannot build a tuple in a loop)."""
+    src = "def param_tuple(P, b):\n    return (" + ", ".join(
+        f"P[{i}, b]" for i in range(n)) + ",)\n"
+    ns: dict = {}
+    exec(src, ns)
+    return ns["param_tuple"]
+
+
+def plant_rhs(t, x0, x1, x2, x3, u0, u1, w, d0, d1, d2, d3, p):  # bound per build
+    raise NotImplementedError
+
+
+def sense_law(b0, n, dt, X, DDQ, noise, has_noise, SP, SS, Y, nq):  # bound per build
+    raise NotImplementedError
+
+
+def ctrl_law(b0, n, t, dt, Y, ref, G, S, U, scr):  # bound per build
+    raise NotImplementedError
+
+
+def accumulate(acc, r0, b, al, e, u, ua, ss, ext, flx):
+    """Add sample (e deg, u command, ua applied) of subject b to rows r0 + A_* of acc."""
+    a = 1.0 if al else 0.0
+    e2 = e * e if al else 0.0
+    acc[r0 + A_N, b] += a
+    acc[r0 + A_E2, b] += e2
+    acc[r0 + A_U2, b] += u * u if al else 0.0
+    acc[r0 + A_UA2, b] += ua * ua if al else 0.0
+    au = u if u >= 0.0 else -u
+    m = acc[r0 + A_MAXABS_U, b]
+    acc[r0 + A_MAXABS_U, b] = au if (al and au > m) else m
+    if ss:
+        ae = e if e >= 0.0 else -e
+        acc[r0 + A_N_SS, b] += a
+        acc[r0 + A_E2_SS, b] += e2
+        m = acc[r0 + A_MAXE_SS, b]
+        acc[r0 + A_MAXE_SS, b] = ae if (al and ae > m) else m
+        m = acc[r0 + A_MAXU_SS, b]
+        acc[r0 + A_MAXU_SS, b] = u if (al and u > m) else m
+        if ext:
+            acc[r0 + A_N_EXT, b] += a
+            acc[r0 + A_E2_EXT, b] += e2
+        if flx:
+            acc[r0 + A_N_FLX, b] += a
+            acc[r0 + A_E2_FLX, b] += e2
+
+
+def accumulate_trace(acc, e, u, ua, ss, ext, flx, n):
+    """:func:`accumulate` over the first ``n`` samples of one subject's traces (row 0)."""
+    for k in range(n):
+        accumulate(acc, 0, 0, True, e[k], u[k], ua[k], ss[k], ext[k], flx[k])
+    return 0
+
+
+def _state_at(hist, H, g, T, c, b, x0c):
+    """State row c of subject b at integration grid index g - T (x0 before t = 0)."""
+    j = g - T
+    return x0c if j < 0 else hist[j % H, c, b]
+
+
+def rk4_plain(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0):
+    """RK4 over the substeps for subjects [b0, b0 + n), input and disturbance held.
+
+    Per substep one loop over the block's subjects runs the four stages in scalars (the
+    stage states never touch memory) and writes the new state once; indices are unsigned
+    and the state rows are 1-D views, so the loop's addresses are affine in the subject
+    and LLVM vectorises it. No state delay: x_delayed is the stage state itself.
+    """
+    hh = 0.5 * h
+    h6 = h / 6.0
+    X0r = X[0]
+    X1r = X[1]
+    X2r = X[2]
+    X3r = X[3]
+    U0 = UA[0]
+    U1 = UA[m - 1]
+    for jj in range(nsub):
+        s0 = t + jj * h
+        s1 = s0 + hh
+        s2 = s0 + h
+        for ii in range(n):
+            b = np.uint64(b0 + ii)
+            pb = param_tuple(P, b)
+            ua = U0[b]
+            ub = U1[b]
+            w = WK[b]
+            q = X0r[b]
+            v = X1r[b]
+            xa = X2r[b]
+            ph = X3r[b]
+            a0, a1, a2, a3 = plant_rhs(s0, q, v, xa, ph, ua, ub, w, q, v, xa, ph, pb)
+            q1, v1, x1, p1 = q + hh * a0, v + hh * a1, xa + hh * a2, ph + hh * a3
+            c0, c1, c2, c3 = plant_rhs(s1, q1, v1, x1, p1, ua, ub, w, q1, v1, x1, p1, pb)
+            q2, v2, x2, p2 = q + hh * c0, v + hh * c1, xa + hh * c2, ph + hh * c3
+            d0, d1, d2, d3 = plant_rhs(s1, q2, v2, x2, p2, ua, ub, w, q2, v2, x2, p2, pb)
+            q3, v3, x3, p3 = q + h * d0, v + h * d1, xa + h * d2, ph + h * d3
+            e0, e1, e2, e3 = plant_rhs(s2, q3, v3, x3, p3, ua, ub, w, q3, v3, x3, p3, pb)
+            X0r[b] = q + h6 * (a0 + 2.0 * (c0 + d0) + e0)
+            X1r[b] = v + h6 * (a1 + 2.0 * (c1 + d1) + e1)
+            X2r[b] = xa + h6 * (a2 + 2.0 * (c2 + d2) + e2)
+            X3r[b] = ph + h6 * (a3 + 2.0 * (c3 + d3) + e3)
+
+
+def rk4_delayed(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0):
+    """:func:`rk4_plain` for a plant with the state delay tau = T_hist h (ch. 6).
+
+    x(s - tau) comes from the history ring on the integration grid (the initial state
+    before t = 0); the midpoint stages use the mean of the two grid states around it
+    (linear interpolation). The new states are appended to the ring.
+    """
+    hh = 0.5 * h
+    h6 = h / 6.0
+    H = hist.shape[0]
+    U0 = UA[0]
+    U1 = UA[m - 1]
+    for jj in range(nsub):
+        s0 = t + jj * h
+        s1 = s0 + hh
+        s2 = s0 + h
+        g = g0 + jj
+        for ii in range(n):
+            b = b0 + ii
+            pb = param_tuple(P, b)
+            ua = U0[b]
+            ub = U1[b]
+            w = WK[b]
+            q = X[0, b]
+            v = X[1, b]
+            xa = X[2, b]
+            ph = X[3, b]
+            da0 = _state_at(hist, H, g, T_hist, 0, b, X0[0, b])
+            da1 = _state_at(hist, H, g, T_hist, 1, b, X0[1, b])
+            da2 = _state_at(hist, H, g, T_hist, 2, b, X0[2, b])
+            da3 = _state_at(hist, H, g, T_hist, 3, b, X0[3, b])
+            de0 = _state_at(hist, H, g + 1, T_hist, 0, b, X0[0, b])
+            de1 = _state_at(hist, H, g + 1, T_hist, 1, b, X0[1, b])
+            de2 = _state_at(hist, H, g + 1, T_hist, 2, b, X0[2, b])
+            de3 = _state_at(hist, H, g + 1, T_hist, 3, b, X0[3, b])
+            before = g - T_hist < 0  # the midpoint lies before t = 0 as well
+            dm0 = da0 if before else 0.5 * da0 + 0.5 * de0
+            dm1 = da1 if before else 0.5 * da1 + 0.5 * de1
+            dm2 = da2 if before else 0.5 * da2 + 0.5 * de2
+            dm3 = da3 if before else 0.5 * da3 + 0.5 * de3
+            a0, a1, a2, a3 = plant_rhs(s0, q, v, xa, ph, ua, ub, w, da0, da1, da2, da3, pb)
+            q1, v1, x1, p1 = q + hh * a0, v + hh * a1, xa + hh * a2, ph + hh * a3
+            c0, c1, c2, c3 = plant_rhs(s1, q1, v1, x1, p1, ua, ub, w, dm0, dm1, dm2, dm3, pb)
+            q2, v2, x2, p2 = q + hh * c0, v + hh * c1, xa + hh * c2, ph + hh * c3
+            d0, d1, d2, d3 = plant_rhs(s1, q2, v2, x2, p2, ua, ub, w, dm0, dm1, dm2, dm3, pb)
+            q3, v3, x3, p3 = q + h * d0, v + h * d1, xa + h * d2, ph + h * d3
+            e0, e1, e2, e3 = plant_rhs(s2, q3, v3, x3, p3, ua, ub, w, de0, de1, de2, de3, pb)
+            X[0, b] = q + h6 * (a0 + 2.0 * (c0 + d0) + e0)
+            X[1, b] = v + h6 * (a1 + 2.0 * (c1 + d1) + e1)
+            X[2, b] = xa + h6 * (a2 + 2.0 * (c2 + d2) + e2)
+            X[3, b] = ph + h6 * (a3 + 2.0 * (c3 + d3) + e3)
+        for ii in range(n):
+            b = b0 + ii
+            for c in range(4):
+                hist[(g + 1) % H, c, b] = X[c, b]
+
+
+def rk4_block(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0):  # bound per build
+    raise NotImplementedError
+
+
+def _tick_block(k, b0, n, t, cfg, arr, tick):
+    """One control tick for subjects [b0, b0 + n); see the module docstring.
+
+    Arguments are grouped (numba inlines calls of at most 30 arguments): ``cfg`` the
+    scalar settings, ``arr`` the per-subject arrays, ``tick`` this tick's shared inputs.
+    """
+    n = min(n, NMAX)  # NMAX = 1 in the single-subject build: LLVM keeps loops scalar
+    (dt, h, nsub, nq, m, nx, has_stim, lower, upper, limit_mode, T_hist, needs_acc,
+     has_noise, sense_only, g0) = cfg
+    (X, P, G, S, SS, SP, Y, UC, UH, UA, DDQ, WK, dbuf, dsamp, limit, dist_a, dist_w, dist_p,
+     acc, end, alive, status, hist, X0, E, scr, tr_out) = arr
+    ref, pulse, ss, ext, flx, noise, widx, tr_on, tr_m = tick
+    L = dbuf.shape[0]
+    H = hist.shape[0]
+    # ---- disturbance torque tau_d(t_k), held over the sample
+    for i in range(n):
+        WK[b0 + i] = 0.0
+    for c in range(dist_a.shape[0]):
+        for i in range(n):
+            b = b0 + i
+            WK[b] += dist_a[c, b] * np.sin(dist_w[c, b] * t + dist_p[c, b])
+    # ---- true acceleration, for controllers that need q'' (ch. 4)
+    if needs_acc:
+        for i in range(n):
+            b = b0 + i
+            pb = param_tuple(P, b)
+            dl = (_state_at(hist, H, g0, T_hist, 0, b, X0[0, b]),
+                  _state_at(hist, H, g0, T_hist, 1, b, X0[1, b]),
+                  _state_at(hist, H, g0, T_hist, 2, b, X0[2, b]),
+                  _state_at(hist, H, g0, T_hist, 3, b, X0[3, b])) if T_hist > 0 else (
+                X[0, b], X[1, b], X[2, b], X[3, b])
+            f = plant_rhs(t, X[0, b], X[1, b], X[2, b], X[3, b], UA[0, b], UA[m - 1, b], WK[b],
+                          dl[0], dl[1], dl[2], dl[3], pb)
+            for j in range(nq):
+                DDQ[j, b] = f[nq + j]
+    # ---- sense (tick 0 is sensed by a sense-only call before the controller's init)
+    if k > 0 or sense_only:
+        sense_law(b0, n, dt, X, DDQ, noise, has_noise, SP, SS, Y, nq)
+    if sense_only:
+        return
+    # ---- controller
+    ctrl_law(b0, n, t, dt, Y, ref, G, S, UC, scr)
+    # ---- abort on a non-finite command, input limit, hold + clamp, delay line
+    for i in range(n):
+        b = b0 + i
+        al = alive[b]
+        fin = True
+        over = False
+        for c in range(m):
+            u = UC[c, b]
+            fin = fin and (u - u == 0.0)
+            au = u if u >= 0.0 else -u
+            over = over or (au >= limit[c])
+        bad = al and not fin
+        al = al and not bad
+        status[b] = ABORT_COMMAND if bad else status[b]
+        end[b] = k if bad else end[b]
+        stop = al and over and limit_mode == LIMIT_ABORT
+        al = al and not stop
+        status[b] = ABORT_LIMIT if stop else status[b]
+        end[b] = k if stop else end[b]
+        alive[b] = al
+        j = widx - dsamp[b]
+        j = j + L if j < 0 else j
+        for c in range(m):
+            u = UC[c, b]
+            if limit_mode != LIMIT_NONE:
+                lim = limit[c]
+                u = -lim if u < -lim else (lim if u > lim else u)
+            u = u if al else 0.0
+            UC[c, b] = u
+            if has_stim:
+                hv = u if u == u else 0.0
+                hv = lower if hv < lower else hv
+                hv = upper if hv > upper else hv
+                hv = hv if al else 0.0
+            else:
+                hv = u
+            held = hv if pulse else UH[c, b]
+            UH[c, b] = held
+            dbuf[widx, c, b] = held
+            UA[c, b] = dbuf[j, c, b]
+    # ---- errors of sample k (deg) and the trace, before the state moves on
+    for j in range(nq):
+        qd = ref[j]
+        for i in range(n):
+            E[j, i] = (qd - X[j, b0 + i]) * DEG_PER_RAD
+    if tr_on:
+        for i in range(n):
+            b = b0 + i
+            r = 0
+            for c in range(nx):
+                tr_out[tr_m, r, b] = X[c, b]
+                r += 1
+            for c in range(nq):
+                tr_out[tr_m, r, b] = Y[c, b]
+                r += 1
+            for c in range(m):
+                tr_out[tr_m, r, b] = UC[c, b]
+                r += 1
+            for c in range(m):
+                tr_out[tr_m, r, b] = UA[c, b]
+                r += 1
+    # ---- RK4 over the substeps, input and disturbance held (the state at t - tau from
+    # the history on the integration grid for a state-delayed plant)
+    rk4_block(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0)
+    # ---- blown-up states, then the metrics of sample k
+    for i in range(n):
+        b = b0 + i
+        fin = True
+        for c in range(nx):
+            fin = fin and (X[c, b] - X[c, b] == 0.0)
+        al = alive[b]
+        bad = al and not fin
+        al = al and not bad
+        alive[b] = al
+        status[b] = ABORT_STATE if bad else status[b]
+        end[b] = k if bad else end[b]
+        for j in range(nq):
+            c = j if j < m else m - 1
+            accumulate(acc, j * N_ACC, b, al, E[j, i], UC[c, b], UA[c, b], ss, ext[j], flx[j])
+    for c in range(4):
+        for i in range(n):
+            b = b0 + i
+            v = X[c, b]
+            X[c, b] = v if v - v == 0.0 else 0.0
+
+
+def run_ticks(k0, k1, t0_index, cfg, arr, refs, pulses, ss_mask, ext_mask, flx_mask, noise,
+              widx0, tr_every, scr_rows):
+    """Advance all subjects over the ticks [k0, k1) (or sense tick k0 only).
+
+    Time-indexed inputs (refs (n, n_ref), pulses, ss_mask (n,), ext/flx masks (n, nq),
+    noise (n, nq, B)) start at tick ``t0_index``; every ``tr_every``-th tick (k0 a
+    multiple of it) is traced into ``tr_out[(k - k0) // tr_every]``. ``widx0`` is the
+    delay ring's position at k0; the caller advances it by k1 - k0.
+    """
+    X = arr[0]
+    B = X.shape[1]
+    nsub = cfg[2]
+    sense_only = cfg[13]
+    L = arr[12].shape[0]
+    nblocks = (B + BLOCK - 1) // BLOCK
+    E0 = arr[24]
+    for blk in prange(nblocks):
+        b0 = blk * BLOCK
+        n = min(BLOCK, B - b0)
+        # per-block scratch (the errors of the tick and the controller's scratch)
+        E = np.empty((E0.shape[0], BLOCK))
+        scr = np.empty((scr_rows, BLOCK))
+        a = arr[:24] + (E, scr, arr[26])
+        widx = widx0
+        kend = k0 + 1 if sense_only else k1
+        for k in range(k0, kend):
+            r = k - t0_index
+            tr_on = tr_every > 0 and (k - k0) % tr_every == 0 and not sense_only
+            tr_m = (k - k0) // tr_every if tr_on else 0
+            nrow = r if noise.shape[0] > 1 else 0
+            c = cfg[:14] + (k * nsub,)
+            tick = (refs[r], pulses[r], ss_mask[r], ext_mask[r], flx_mask[r], noise[nrow],
+                    widx, tr_on, tr_m)
+            _tick_block(k, b0, n, k * cfg[0], c, a, tick)
+            widx = widx + 1
+            widx = 0 if widx == L else widx
+    return 0

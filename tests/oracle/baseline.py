@@ -1,0 +1,105 @@
+"""Traditional PD and PID controllers, the baselines of ch. 5 (Tables 5-1, 5-5).
+
+Gains broadcast against the ``(B, n)`` error arrays: a float, a per-channel ``(n,)``
+array, or ``(B, 1)`` / ``(B, n)`` to run a batch of gain settings in one simulation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from nmes.controllers.base import Measurement
+
+
+def _g(x):
+    return np.asarray(x, dtype=float)
+
+
+class PDState(NamedTuple):
+    """The traditional PD controller is static; the state is an empty placeholder."""
+
+    k: np.ndarray  # (B,) sample counter
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PD:
+    """Traditional PD: u = Kp e1 + Kd e1' + bias, with e1 = q_d - q (5-4).
+
+    ``bias`` is a constant offset (for the knee, a resting voltage); 0 for the robot.
+    """
+
+    kp: float | np.ndarray  # command unit per rad
+    kd: float | np.ndarray  # command unit per rad/s
+    bias: float | np.ndarray = 0.0  # command unit
+    dt: float = 1e-3  # s, sample period
+    n_out: int = 1
+    unit: str = "N m"
+    needs_acceleration: bool = False
+
+    def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> PDState:
+        return PDState(k=np.zeros(batch))
+
+    def step(self, state: PDState, t: float, dt: float, y: Measurement, ref: np.ndarray):
+        e1 = ref[0] - y.q
+        de1 = ref[1] - y.dq
+        u = _g(self.kp) * e1 + _g(self.kd) * de1 + _g(self.bias)
+        return np.broadcast_to(u, e1.shape).astype(float), PDState(k=state.k + 1)
+
+
+class PIDState(NamedTuple):
+    integral: np.ndarray  # (B, n) integral of e1 (rad s)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PID:
+    """Traditional PID: u = Kp e1 + Ki int_0^t e1 + Kd e1' + bias.
+
+    The integral is the rectangle rule over the samples, updated before the command is
+    formed (so the first command already includes dt * e1).
+    """
+
+    kp: float | np.ndarray
+    ki: float | np.ndarray  # command unit per rad s
+    kd: float | np.ndarray
+    bias: float | np.ndarray = 0.0
+    dt: float = 1e-3
+    n_out: int = 1
+    unit: str = "N m"
+    needs_acceleration: bool = False
+
+    def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> PIDState:
+        return PIDState(integral=np.zeros((batch, self.n_out)))
+
+    def step(self, state: PIDState, t: float, dt: float, y: Measurement, ref: np.ndarray):
+        e1 = ref[0] - y.q
+        de1 = ref[1] - y.dq
+        integral = state.integral + dt * e1
+        u = _g(self.kp) * e1 + _g(self.ki) * integral + _g(self.kd) * de1 + _g(self.bias)
+        return np.broadcast_to(u, e1.shape).astype(float), PIDState(integral=integral)
+
+
+def pd_like_compensated(k_b, alpha, **kw) -> PD:
+    """The traditional PD with the proportional/derivative action of (5-37), (5-42).
+
+    u = k_b (e1' + alpha e1), i.e. Kp = k_b alpha, Kd = k_b: the PD + compensator without
+    its predictor term (B = 0).
+    """
+    return PD(kp=_g(k_b) * _g(alpha), kd=_g(k_b), **kw)
+
+
+def pid_like_compensated(k_a, alpha1, alpha2, **kw) -> PID:
+    """The traditional PID with the PID action of (5-8) (its predictor term removed).
+
+    u = k_a (e2 + alpha2 int e2) with e2 = e1' + alpha1 e1 expands to
+    Kd = k_a, Kp = k_a (alpha1 + alpha2), Ki = k_a alpha1 alpha2, up to the constant
+    -k_a (e2(0) + alpha2 e1(0)), which is zero when the trial starts on the trajectory.
+    """
+    return PID(
+        kp=_g(k_a) * (_g(alpha1) + _g(alpha2)),
+        ki=_g(k_a) * _g(alpha1) * _g(alpha2),
+        kd=_g(k_a),
+        **kw,
+    )
