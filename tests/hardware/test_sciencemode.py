@@ -24,14 +24,56 @@ def test_frame_layout_matches_published_drivers():
     assert f[5:-1] == bytes((3, 4))
 
 
+def test_get_stimulation_mode_is_the_documents_frame():
+    # [SM2] (the document's own example): GetStimulationMode #3 is F0 81 5C 81 57 03 0A 0F.
+    # The command 0x0A is not a constant of table 6, so it goes out as it is.
+    assert sm.simple(3, sm.Command.GET_STIMULATION_MODE) == bytes.fromhex("F0815C8157030A0F")
+    assert sm.decode_frame(bytes.fromhex("F0815C8157030A0F")) == sm.Packet(3, 10, b"")
+
+
+def test_only_start_stop_and_stuffing_bytes_are_escaped():
+    # [SM2] 2.2: every constant of table 6 except the stuffing key; "this start byte
+    # (0xF0) is stuffed to 0x81, 0xA5".
+    assert sm.escape(bytes((0xF0, 0x0F, 0x81, 0x55, 0x0A, 0x00))) == bytes(
+        (0x81, 0xA5, 0x81, 0x5A, 0x81, 0xD4, 0x55, 0x0A, 0x00)
+    )
+
+
 def test_escaped_current_round_trip():
-    # 10 mA = 0x0A and 84 mA avoid nothing; 0x0F = 15 is odd so never sent, but 0x0A is.
-    settings_ = [sm.ChannelSetting(10, 0x55 * 2), sm.ChannelSetting(84, 240)]
+    # 10 mA = 0x0A and 85 mA = 0x55 go out as they are; a pulse width of 240 us = 0xF0
+    # and 129 mA = 0x81 are escaped.
+    settings_ = [sm.ChannelSetting(10, 0x55 * 2), sm.ChannelSetting(129, 240),
+                 sm.ChannelSetting(85, 15)]
     frame = sm.start_channel_list_mode(7, settings_)
     body = frame[5:-1]
-    assert 0x0A not in body.replace(b"\x81\x5f", b"")  # 0x0A went out escaped
+    assert bytes((0x81, 0xA5)) in body and bytes((0x81, 0xD4)) in body
+    assert bytes((0x00, 0xAA, 0x0A)) in body and bytes((0x00, 0x81, 0x5A, 0x55)) in body
     p = sm.FrameReader().feed(frame)[0]
     assert sm.parse_start_channel_list_mode(p) == settings_
+
+
+def test_decoder_accepts_an_escape_before_any_byte():
+    # pysciencemode escapes 0x55 and 0x0A as well; the checksum covers what was sent.
+    body = bytes((4, 32, 0, 0, 100, 0x81, 0x5F, 0x81, 0x00))  # 0x0A and 0x55 escaped
+    frame = bytes((0xF0, 0x81, sm.crc8(body) ^ 0x55, 0x81, len(body) ^ 0x55)) + body + b"\x0f"
+    assert sm.FrameReader().feed(frame) == [sm.Packet(4, 32, bytes((0, 0, 100, 0x0A, 0x55)))]
+
+
+def test_bad_checksum_or_length_yields_the_frames_number_and_command():
+    # [SM2] 5.2: the device answers such a frame with the command's ack carrying -1, so
+    # the reader reports the number and command it read, in stream order.
+    good = sm.simple(9, sm.Command.STOP_CHANNEL_LIST_MODE)
+    bad_crc = bytearray(sm.simple(7, sm.Command.GET_STIMULATION_MODE))
+    bad_crc[2] ^= 0x01
+    bad_len = bytearray(sm.simple(8, sm.Command.INIT_CHANNEL_LIST_MODE))
+    bad_len[4] ^= 0x03
+    r = sm.FrameReader()
+    items = r.feed_items(bytes(bad_crc) + bytes(bad_len) + good)
+    assert [(type(i).__name__, i.number, i.command) for i in items] == [
+        ("BadFrame", 7, 10), ("BadFrame", 8, 30), ("Packet", 9, 34)]
+    assert "checksum" in items[0].why and "length" in items[1].why
+    assert r.errors >= 2
+    assert sm.FrameReader().feed(bytes(bad_crc)) == []  # feed() drops them
 
 
 def test_header_bytes_that_look_like_framing_are_read_as_data():

@@ -20,22 +20,39 @@ The project owns, here, everything safety.md lists as hazards of the published d
 Error handling (R6, R10): any error reply, stimulation error, unexpected Init (device
 reset) once armed, missing acknowledgement or serial exception raises
 :class:`DeviceError`; the supervisor latches it. "Busy" (-8) is the only reply that is
-retried, at most ``busy_retries`` times.
+retried, at most ``busy_retries`` times, and only ever with the newest values: a busy
+update that a newer update has overtaken is dropped, never sent again (an older current
+must never follow a newer one).
+
+Acknowledgements ([SM2] 2.2: the device echoes the PC's packet number) are matched on
+packet number and type. Every command in flight is kept with its number; an
+acknowledgement that matches none (the late answer to a command given up on) is
+ignored and counted in ``stale_acks``. The device answers in order, so when a later
+command is acknowledged while an earlier one is not, the earlier acknowledgement is
+lost: that is a fault at once, named after the earlier command and its number, without
+waiting for its 150 ms deadline.
 
 Before arming, the link may go quiet for longer than the device watchdog (1200 ms): the
 host loads the controller, collects garbage, and nothing may feed the keep-alive but the
-control loop (hazard 1). A device whose watchdog fired while connected forgets the
-connection and announces itself again with Init. ``arm`` therefore first asks the device
-for its mode (GetStimulationMode) and, if the device has re-initialised in the meantime,
-answers its Init and asks again (at most ``RECONNECTS_BEFORE_ARM`` times) before sending
-InitChannelListMode; a device that reports it is already stimulating is refused. Nothing
-can stimulate before InitChannelListMode and the first update, so this reconnection is
-not a retry of a refused stimulation command (R10 applies from arming on).
+control loop (hazard 1). A device whose watchdog fired while connected resets its modes
+and announces itself again with Init, every 500 ms until answered ([SM2] 2.3, 5.2).
+What it answers to commands in between, the document does not say. So the decision to
+re-handshake rests on the Init alone, never on a particular reply: while arming, a
+command that fails (a refusal of any code, or no answer) after an Init arrived is sent
+again once that Init has been answered, at most ``RECONNECTS_BEFORE_ARM`` times. A wait
+also ends as soon as such an Init arrives (the device forgot the command). A device
+that reports it is already stimulating is refused. Nothing can stimulate before
+InitChannelListMode and the first update, so this reconnection is not a retry of a
+refused stimulation command (R10 applies from arming on).
+
+Init carries the protocol version; one other than :data:`sm.PROTOCOL_VERSION` is answered
+InitAck -5 ([SM2] 4.1) and the connection fails with kind ``protocol-version``.
 """
 
 from __future__ import annotations
 
 import collections
+import itertools
 import threading
 import time
 from collections.abc import Callable
@@ -49,15 +66,29 @@ ACK_TIMEOUT_S = sm.DEVICE_MAX_REPLY_S + 0.05  # R6: 100 ms plus margin
 CONFIG_TIMEOUT_S = 1.0  # bounded wait for handshake/arm replies (nothing stimulates yet)
 KEEP_ALIVE_AFTER_S = 0.5  # send Watchdog if nothing else was sent for this long
 RECONNECTS_BEFORE_ARM = 2  # device re-initialisations tolerated while arming (module doc)
+PYSERIAL_MISSING = 'pyserial is not installed; install the extra: pip install "nmes[hardware]"'
+
+
+class CommandFailed(DeviceError):
+    """A command refused by the device or not acknowledged in time, attributed to the
+    command and its packet number."""
+
+    def __init__(self, kind: str, message: str, command: sm.Command, number: int):
+        super().__init__(kind, message)
+        self.command = command
+        self.number = number
 
 
 @dataclass(slots=True)
 class _Outstanding:
+    number: int  # packet number sent; the acknowledgement echoes it ([SM2] 2.2)
     command: sm.Command
     ack: sm.Command
-    frame_data: bytes
+    data: bytes
     deadline: float
     retries: int
+    cid: int  # the logical command: a busy retry keeps it
+    reply: sm.Packet | None = None
 
 
 _RESULT_KIND = {
@@ -74,7 +105,7 @@ _STIM_ERROR_KIND = {
 
 
 def open_serial(port: str):
-    """Open the port with the RehaStim2's settings ([PSM]: 460800 baud, 8E1)."""
+    """Open the port with the RehaStim2's settings ([SM2] 2.1: 460800 baud, 8E1)."""
     import serial  # optional dependency: nmes[hardware]
 
     return serial.serial_for_url(
@@ -119,10 +150,15 @@ class Rehastim2:
         self._log = log
         self._lock = threading.RLock()
         self._reader = sm.FrameReader()
-        self._outstanding: collections.deque[_Outstanding] = collections.deque()
+        self._outstanding: collections.deque[_Outstanding] = collections.deque()  # send order
         self._rx: collections.deque[sm.Packet] = collections.deque()  # decoded, unhandled
+        self._cids = itertools.count(1)
+        self._latest_update = 0  # cid of the newest update sent
+        self._latest_update_data = b""
         self._inits_seen = 0  # Init packets received (the device (re)announcing itself)
         self.reconnects = 0  # re-handshakes with a device that re-initialised before arming
+        self.stale_acks = 0  # acknowledgements matching no command in flight (ignored)
+        self.superseded_busy = 0  # busy updates dropped because a newer one was sent
         self._number = 0
         self._last_tx = -1e9
         self._closed = False
@@ -132,6 +168,8 @@ class Rehastim2:
         self.sent_currents: tuple[int, ...] = (0,) * self.n_channels
         try:
             self._port = open_serial(port)
+        except ImportError:
+            raise DeviceError("setup", PYSERIAL_MISSING) from None
         except Exception as e:  # noqa: BLE001 - pyserial raises several types
             raise DeviceError("link", f"cannot open {port}: {e}") from None
         try:
@@ -184,30 +222,57 @@ class Rehastim2:
             self._rx.extend(self._read_packets())
         return self._rx.popleft() if self._rx else None
 
-    def _send_command(self, command: sm.Command, data: bytes = b"", retries: int = 0) -> None:
-        frame = sm.encode_packet(self._next_number(), command, data)
-        self._write(frame)
-        ack = sm.ACK_OF[command]
-        self._outstanding.append(
-            _Outstanding(command, ack, data, self._clock() + self._ack_timeout, retries)
+    def _send_command(
+        self,
+        command: sm.Command,
+        data: bytes = b"",
+        *,
+        retries: int = 0,
+        cid: int | None = None,
+        timeout_s: float | None = None,
+    ) -> _Outstanding:
+        number = self._next_number()
+        self._write(sm.encode_packet(number, command, data))
+        t_out = self._ack_timeout if timeout_s is None else timeout_s
+        o = _Outstanding(
+            number, command, sm.ACK_OF[command], data, self._clock() + t_out, retries,
+            next(self._cids) if cid is None else cid,
         )
+        self._outstanding.append(o)
+        return o
 
-    def _wait_for(self, ack: sm.Command, timeout_s: float) -> sm.Packet:
-        """Bounded wait for one acknowledgement (R6); other packets are processed."""
+    def _fail(self, kind: str, message: str, o: _Outstanding) -> CommandFailed:
+        self.last_error = message
+        return CommandFailed(kind, message, o.command, o.number)
+
+    def _wait_for(
+        self, o: _Outstanding, timeout_s: float, inits_since: int | None = None
+    ) -> sm.Packet:
+        """Bounded wait (R6) for the acknowledgement of ``o`` (or of its busy retry);
+        other packets are processed. With ``inits_since``, an Init received after that
+        count ends the wait at once: the device has reset and forgotten the command."""
         deadline = self._clock() + timeout_s
         while True:
             p = self._next_packet()
-            while p is not None:
+            if p is not None:
                 got = self._handle(p)
-                if got is not None and got.command == ack:
-                    return got
-                p = self._next_packet()
-            if self._clock() > deadline:
-                raise DeviceError("no-ack", f"no {ack.name} within {timeout_s * 1e3:.0f} ms")
-            time.sleep(0.0005)
+                if got is not None and got.cid == o.cid:
+                    return got.reply
+            if inits_since is not None and self._inits_seen > inits_since:
+                raise self._fail(
+                    "no-ack", f"the device re-initialised while {o.command.name} #{o.number} "
+                    "awaited its acknowledgement", o,
+                )
+            if self._clock() > deadline:  # checked even while packets keep arriving
+                raise self._fail(
+                    "no-ack", f"no {o.ack.name} for #{o.number} within {timeout_s * 1e3:.0f} ms",
+                    o,
+                )
+            if p is None:
+                time.sleep(0.0005)
 
-    def _handle(self, p: sm.Packet) -> sm.Packet | None:
-        """Process one incoming packet; return it if it completed an outstanding command."""
+    def _handle(self, p: sm.Packet) -> _Outstanding | None:
+        """Process one incoming packet; return the command it completed, if any."""
         if p.command == sm.Command.STIMULATION_ERROR:
             code = _signed(p)
             kind = _STIM_ERROR_KIND.get(code, "stimulation-error")
@@ -219,27 +284,61 @@ class Rehastim2:
                 # The device restarted its protocol (power cycle or its watchdog fired).
                 self.stimulating = False
                 raise DeviceError("device-reset", "the device re-initialised (watchdog?)")
+            version = p.data[0] if p.data else None
+            if version != sm.PROTOCOL_VERSION:
+                self._write(sm.init_ack(p.number, sm.Result.INCOMPATIBLE_VERSION))
+                self.last_error = f"device protocol version {version}"
+                raise DeviceError(
+                    "protocol-version",
+                    f"the device speaks ScienceMode2 protocol version {version}, this driver "
+                    f"version {sm.PROTOCOL_VERSION}; answered InitAck -5",
+                )
             self._inits_seen += 1
             self._write(sm.init_ack(p.number, sm.Result.OK))
             return None
         if p.command == sm.Command.UNKNOWN_COMMAND:
-            raise DeviceError("protocol", "the device did not understand a command")
-        for k, o in enumerate(self._outstanding):
-            if o.ack == p.command:
-                del self._outstanding[k]
-                res = _signed(p)
-                if res == sm.Result.OK:
-                    return p
-                if res == sm.Result.BUSY and o.retries < self._busy_retries:
-                    self._send_command(o.command, o.frame_data, o.retries + 1)
-                    return None
-                kind = _RESULT_KIND.get(res, f"result-{res}")
-                self.last_error = f"{o.command.name} answered {kind}"
-                raise DeviceError(kind, f"{o.command.name} refused by the device: {kind}")
-        return None  # an ack nobody waits for (e.g. after a timeout): ignore
+            echo = p.data[0] if p.data else None
+            raise DeviceError(
+                "protocol", f"the device did not understand command {echo} (#{p.number})"
+            )
+        k = next(
+            (i for i, o in enumerate(self._outstanding)
+             if o.number == p.number and o.ack == p.command),
+            None,
+        )
+        if k is None:
+            self.stale_acks += 1  # the answer to a command given up on: ignore
+            return None
+        if k > 0:
+            # Replies come in order: an earlier command still unanswered lost its ack.
+            e = self._outstanding[0]
+            raise self._fail(
+                "no-ack", f"no acknowledgement of {e.command.name} #{e.number}: the device "
+                f"answered the later #{p.number} first", e,
+            )
+        o = self._outstanding.popleft()
+        res = _signed(p)
+        if res == sm.Result.OK:
+            o.reply = p
+            return o
+        if res == sm.Result.BUSY:
+            update = o.command == sm.Command.START_CHANNEL_LIST_MODE
+            if update and o.cid != self._latest_update:
+                # A newer update is already on its way: never send this older one again.
+                self.superseded_busy += 1
+                if self._log is not None:
+                    self._log("device", self._clock(), event="busy-superseded", number=o.number)
+                return None
+            if o.retries < self._busy_retries:
+                data = self._latest_update_data if update else o.data
+                self._send_command(o.command, data, retries=o.retries + 1, cid=o.cid)
+                return None
+        kind = _RESULT_KIND.get(res, f"result-{res}")
+        raise self._fail(kind, f"{o.command.name} #{o.number} refused by the device: {kind}", o)
 
     def _handshake(self, timeout_s: float) -> None:
-        self._handshake_init(timeout_s)
+        if not self._await_init(timeout_s):
+            raise DeviceError("no-ack", f"no Init from the device within {timeout_s:.1f} s")
         self._query_mode()
 
     def _await_init(self, timeout_s: float, since: int | None = None) -> bool:
@@ -247,60 +346,58 @@ class Rehastim2:
         ``_handle`` answers it with InitAck. False if none came in time."""
         seen = self._inits_seen if since is None else since
         deadline = self._clock() + timeout_s
-        while self._inits_seen == seen:
+        while self._inits_seen <= seen:
+            if self._clock() > deadline:  # checked even while packets keep arriving
+                return False
             p = self._next_packet()
             if p is not None:
                 self._handle(p)
-                continue
-            if self._clock() > deadline:
-                return False
-            time.sleep(0.001)
+            else:
+                time.sleep(0.001)
         return True
 
-    def _handshake_init(self, timeout_s: float) -> None:
-        if not self._await_init(timeout_s):
-            raise DeviceError("no-ack", f"no Init from the device within {timeout_s:.1f} s")
+    def _configure(self, command: sm.Command, data: bytes = b"") -> sm.Packet:
+        """One command before arming, its wait bounded (R6); after a device reset it is
+        sent again once the new Init has been answered (module doc)."""
+        for _ in range(RECONNECTS_BEFORE_ARM + 1):
+            inits = self._inits_seen
+            o = self._send_command(command, data, timeout_s=CONFIG_TIMEOUT_S)
+            try:
+                return self._wait_for(o, CONFIG_TIMEOUT_S, inits_since=inits)
+            except CommandFailed as e:
+                self._reconnect(e, inits)
+            finally:
+                self._outstanding.clear()
+        raise DeviceError("device-reset", "the device keeps re-initialising")
 
     def _query_mode(self) -> sm.StimulationMode:
-        """GetStimulationMode with a bounded wait (R6); the device's current mode."""
-        self._send_command(sm.Command.GET_STIMULATION_MODE)
-        try:
-            p = self._wait_for(sm.Command.GET_STIMULATION_MODE_ACK, CONFIG_TIMEOUT_S)
-        finally:
-            self._outstanding.clear()
+        """GetStimulationMode (after a new handshake if the device forgot us)."""
+        p = self._configure(sm.Command.GET_STIMULATION_MODE)
         try:
             return sm.StimulationMode(p.data[1])
         except (IndexError, ValueError):
             raise DeviceError("protocol", f"GetStimulationModeAck carries {p.data!r}") from None
 
-    def _reconnect(self, refused: DeviceError, since: int) -> None:
-        """Before arming only (module doc; R10 applies from arming on): a command was
-        answered "wrong mode" because the device had forgotten the connection. Its Init
-        (received after the count ``since``, now or within CONFIG_TIMEOUT_S, R6) is
-        answered by ``_handle``; without one, or after RECONNECTS_BEFORE_ARM of them, the
-        refusal stands."""
+    def _reconnect(self, failed: CommandFailed, since: int) -> None:
+        """Before arming only (module doc; R10 applies from arming on): a command failed
+        (refused with any code, or not answered). If the device re-initialised, its Init
+        (received after the count ``since``, now or within CONFIG_TIMEOUT_S, R6) has been
+        answered by ``_handle`` and the caller sends the command again; without one, or
+        after RECONNECTS_BEFORE_ARM of them, the failure stands."""
+        self._outstanding.clear()  # given up: a late answer to it is a stale ack
         if self.reconnects >= RECONNECTS_BEFORE_ARM or not self._await_init(
             CONFIG_TIMEOUT_S, since
         ):
-            raise refused
+            raise failed
         self.reconnects += 1
-        self.last_error = ""  # the refusal was answered by the new handshake
+        # Answer every Init already received (a device repeats Init until answered), so
+        # that one reset is not counted again for each of its announcements.
+        deadline = self._clock() + CONFIG_TIMEOUT_S
+        while self._clock() <= deadline and (p := self._next_packet()) is not None:
+            self._handle(p)
+        self.last_error = ""  # the failure was explained and answered by the new handshake
         if self._log is not None:
-            self._log("device", self._clock(), event="reconnect", why=str(refused))
-
-    def _connected_mode(self) -> sm.StimulationMode:
-        """The device's mode, after a new handshake if it forgot the connection (R6:
-        every wait bounded; at most RECONNECTS_BEFORE_ARM handshakes)."""
-        for _ in range(RECONNECTS_BEFORE_ARM + 1):
-            inits = self._inits_seen
-            try:
-                return self._query_mode()
-            except DeviceError as e:
-                if e.kind != "wrong-mode":
-                    raise
-                # Only a device that is not connected answers GetStimulationMode so.
-                self._reconnect(e, inits)
-        raise DeviceError("wrong-mode", "the device keeps re-initialising")
+            self._log("device", self._clock(), event="reconnect", why=str(failed))
 
     # -- Stimulator interface ---------------------------------------------------------
 
@@ -317,26 +414,25 @@ class Rehastim2:
             for _ in range(RECONNECTS_BEFORE_ARM + 1):
                 # The link may have been quiet for longer than the device watchdog since
                 # the handshake: make sure the device still knows us (module doc).
-                if self._connected_mode() is sm.StimulationMode.STARTED:
+                if self._query_mode() is sm.StimulationMode.STARTED:
                     raise DeviceError(
                         "wrong-mode", "the device is already stimulating; refusing to arm"
                     )
                 inits = self._inits_seen
-                self._send_command(sm.Command.INIT_CHANNEL_LIST_MODE, payload)
                 # Configuration happens before any current flows, so its bounded wait may
                 # be longer than the 150 ms that applies once stimulating (R6).
+                o = self._send_command(
+                    sm.Command.INIT_CHANNEL_LIST_MODE, payload, timeout_s=CONFIG_TIMEOUT_S
+                )
                 try:
-                    self._wait_for(sm.Command.INIT_CHANNEL_LIST_MODE_ACK, CONFIG_TIMEOUT_S)
+                    self._wait_for(o, CONFIG_TIMEOUT_S, inits_since=inits)
                     break
-                except DeviceError as e:
-                    if e.kind != "wrong-mode":
-                        raise
-                    # The device re-initialised between the query and the command?
-                    self._reconnect(e, inits)
+                except CommandFailed as e:
+                    self._reconnect(e, inits)  # a reset device: ask its mode again
                 finally:
                     self._outstanding.clear()
             else:
-                raise DeviceError("wrong-mode", "the device keeps re-initialising")
+                raise DeviceError("device-reset", "the device keeps re-initialising")
             self._armed = True
 
     def set_intensity(self, currents_ma: tuple[int, ...]) -> None:
@@ -350,8 +446,9 @@ class Rehastim2:
             if not self._armed:
                 raise DeviceError("wrong-mode", "set_intensity before arm")
             settings = [sm.ChannelSetting(c, self.pulse_width_us) for c in vals]
-            frame = sm.start_channel_list_mode(0, settings)
-            self._send_command(sm.Command.START_CHANNEL_LIST_MODE, sm.decode_frame(frame).data)
+            data = sm.decode_frame(sm.start_channel_list_mode(0, settings)).data
+            o = self._send_command(sm.Command.START_CHANNEL_LIST_MODE, data)
+            self._latest_update, self._latest_update_data = o.cid, data
             self.sent_currents = vals
             self.stimulating = True
 
@@ -372,13 +469,12 @@ class Rehastim2:
             while self._rx:  # one at a time: an error leaves the later packets queued
                 self._handle(self._rx.popleft())
             now = self._clock()
-            if self._outstanding and now > self._outstanding[0].deadline:
-                o = self._outstanding[0]
-                self.last_error = f"no acknowledgement of {o.command.name}"
-                raise DeviceError(
-                    "no-ack", f"no acknowledgement of {o.command.name} within "
-                    f"{self._ack_timeout * 1e3:.0f} ms"
-                )
+            for o in self._outstanding:
+                if now > o.deadline:
+                    raise self._fail(
+                        "no-ack", f"no acknowledgement of {o.command.name} #{o.number} "
+                        f"within {self._ack_timeout * 1e3:.0f} ms", o,
+                    )
             return DeviceStatus(
                 connected=True,
                 stimulating=self.stimulating,
@@ -397,18 +493,19 @@ class Rehastim2:
                 return False
             try:
                 self._outstanding.clear()  # nothing else matters any more
-                self._send_command(sm.Command.STOP_CHANNEL_LIST_MODE)
+                o = self._send_command(sm.Command.STOP_CHANNEL_LIST_MODE)
                 deadline = self._clock() + self._ack_timeout
-                while self._clock() <= deadline:
-                    for p in self._read_packets():
-                        if p.command == sm.Command.STOP_CHANNEL_LIST_MODE_ACK:
-                            ok = _signed(p) == sm.Result.OK
-                            if ok:
-                                self.stimulating = False
-                                self._armed = False
-                                self._outstanding.clear()
-                            return ok
-                    time.sleep(0.0005)
+                while self._clock() <= deadline:  # checked for every packet
+                    p = self._next_packet()
+                    if p is None:
+                        time.sleep(0.0005)
+                    elif p.command == o.ack and p.number == o.number:
+                        ok = _signed(p) == sm.Result.OK
+                        if ok:
+                            self.stimulating = False
+                            self._armed = False
+                            self._outstanding.clear()
+                        return ok
                 return False
             except (DeviceError, sm.ProtocolError):
                 return False

@@ -6,31 +6,33 @@ checks exactly the bytes a real device would receive.
 
 Sources for the constants (cited next to each one):
 
-[SM2]  Hasomed, "ScienceMode2 - Description and Protocol" (2012-12-12), section 2.2
-       (packet structure) and 4.3 (stimulation commands), as quoted in the docstrings
-       and comments of the published driver below.
-[PSM]  pysciencemode (s2mLab/pyScienceMode), files ``enums.py`` (command numbers),
-       ``utils.py`` (packet construction: CRC-8 via crccheck's ``Crc8``, byte stuffing),
-       ``acks.py`` (result and stimulation-error codes), ``devices/rehastim2.py``
-       (channel-list data layout, serial settings) and ``devices/rehastim_generic.py``
-       (start/stop/stuffing bytes, 69-byte maximum packet length).
+[SM2]  Hasomed, "ScienceMode2 - Description and Protocol", version 1.24 (2012-12-12):
+       2.1 serial settings, 2.2 packet structure and stuffing, 2.3 timeouts, 4.1-4.3
+       command layouts, 5.1-5.2 error codes and error detection. It decides every
+       question on which the other sources disagree.
+[PSM]  pysciencemode 1.1.5 (PyPI), files ``enums.py`` (command numbers), ``utils.py``
+       (packet construction: CRC-8 via crccheck's ``Crc8``, byte stuffing),
+       ``acks.py`` (result and stimulation-error codes), ``rehastim2_interface.py``
+       (channel-list data layout) and ``sciencemode.py`` (serial settings, 69-byte
+       maximum packet length, protocol version 1).
 [RSP]  O. Yanez-Suarez's independent RehaStim2 packet class (2021/2022), which agrees with
-       [PSM] on the frame layout: ``F0 81 stuff(crc) 81 stuff(len) payload 0F``.
+       [SM2] on the frame layout: ``F0 81 stuff(crc) 81 stuff(len) payload 0F``.
 
 Frame on the wire::
 
     START | STUFF | stuff(crc8) | STUFF | stuff(length) | escaped(payload) | STOP
 
 where ``payload = [packet number, command, data...]``, ``crc8`` and ``length`` are taken
-over the escaped payload as transmitted ([PSM] ``packet_construction``), and
-``stuff(b) = b XOR 0x55``. A payload byte in ``ESCAPED_BYTES`` is sent as
-``STUFF, b XOR 0x55``. The decoder accepts an escape before any byte.
+over the escaped payload as transmitted ([SM2] 2.2: "computed from the stuffed packet
+number, the command and the command data"), and ``stuff(b) = b XOR 0x55``. A payload
+byte equal to one of the constants of [SM2] table 6 except the stuffing key (START,
+STOP, STUFF) is sent as ``STUFF, b XOR 0x55``. The decoder accepts an escape before any
+byte, so frames of [PSM], which also escapes 0x55 and 0x0A, decode too.
 
-Where the sources leave something open we chose the reading that fails safe:
-escaping a superset of the framing bytes is harmless to a device that unescapes every
-byte following ``STUFF``; the driver's packet counter skips the escaped values so header
-bytes never need an escape (the published driver XORs them in place without the
-escape prefix, a bug we do not copy).
+The driver's packet counter skips the three escaped values, so the header of every
+frame it sends has the fixed layout of [SM2] 4 ("The First Bytes"); [PSM] instead XORs
+such header bytes in place, without the escape byte, which changes the number or the
+command on the wire (a bug we do not copy; tests/hardware/test_pysciencemode.py).
 """
 
 from __future__ import annotations
@@ -39,25 +41,31 @@ import collections
 import enum
 from dataclasses import dataclass
 
-# --- framing ([SM2] 2.2 via [PSM] rehastim_generic.py, confirmed by [RSP]) ---------
+# --- framing ([SM2] 2.2 tables 5 and 6; the same in [PSM] and [RSP]) ---------------
 START_BYTE = 0xF0
 STOP_BYTE = 0x0F
 STUFFING_BYTE = 0x81
 STUFFING_KEY = 0x55
 MAX_PACKET_BYTES = 69  # longest frame the device accepts [PSM]
-# Bytes escaped inside the payload: the three framing bytes of [SM2] plus the two extra
-# values the published driver also escapes ([PSM] STUFFED_BYTES = [240, 15, 129, 85, 10]).
-ESCAPED_BYTES = frozenset({0xF0, 0x0F, 0x81, 0x55, 0x0A})
+# Bytes escaped inside the payload: "every constant from table 6, except the stuffing
+# key" [SM2] 2.2. ([PSM] also escapes 0x55 and 0x0A; a device unescapes whatever
+# follows STUFF, so its frames are still read, but its GetStimulationMode is not the
+# document's: [SM2]'s frame is F0 81 5C 81 57 03 0A 0F.)
+ESCAPED_BYTES = frozenset({START_BYTE, STOP_BYTE, STUFFING_BYTE})
 
-# --- serial settings ([PSM] devices/rehastim2.py _setup_device) ------------------------
-BAUD_RATE = 460800  # 8 data bits, even parity, 1 stop bit
-PROTOCOL_VERSION = 0x01  # data byte of the device's Init packet [PSM], [RSP]
+# --- serial settings ([SM2] 2.1 table 4; [PSM] sciencemode.py) --------------------------
+BAUD_RATE = 460800  # 8 data bits, even parity, 1 stop bit, no flow control
+# Data byte of the device's Init ([SM2] 4.1: "current version number of the protocol";
+# the document does not print the number, [PSM] and [RSP] use 1). A host that does not
+# accept it answers InitAck -5 ([SM2] 5.1).
+PROTOCOL_VERSION = 0x01
 
-# --- timing ([SM2] as quoted in safety.md) ---------------------------------------------
-DEVICE_WATCHDOG_S = 1.2  # device stops stimulating after 1200 ms without a valid packet
-DEVICE_MAX_REPLY_S = 0.100  # replies within 100 ms (average under 20 ms)
+# --- timing ([SM2] 2.3 table 7) ----------------------------------------------------------
+DEVICE_WATCHDOG_S = 1.2  # WatchdogTimeout: no valid packet for 1200 ms stops stimulation
+DEVICE_MAX_REPLY_S = 0.100  # MaxResponseTime 100 ms (average under 20 ms)
+INIT_REPETITION_S = 0.500  # InitRepetitionTime: the device repeats Init until answered
 
-# --- ranges ([SM2] 4.3 via [PSM] utils.py / rehastim2.py docstrings) ------------------
+# --- ranges ([SM2] 1.2 table 1 and 4.3) ------------------------------------------------
 MAIN_TIME_MIN_MS = 8.0  # "in the current software version the minimum ... is 8 ms"
 MAIN_TIME_MAX_MS = 1025.0  # [0, 2048] * 0.5 ms + 1 ms
 GROUP_TIME_MIN_MS = 2.0  # inter-pulse interval [2, 129] ms, coded (t - 1.5) * 2
@@ -65,13 +73,16 @@ GROUP_TIME_MAX_MS = 129.0
 N_FACTOR_MAX = 7  # low-frequency factor [0, 7]
 PULSE_WIDTH_MAX_US = 500  # [0, 500] us; below 20 us the device silently uses 20 us
 PULSE_WIDTH_MIN_US = 20
-CURRENT_MAX_MA = 130  # RehaStim2 manual (safety.md); the byte carries 0..255
-CURRENT_STEP_MA = 2  # the device works in 2 mA steps (safety.md, hazard 6)
+CURRENT_MAX_MA = 130  # [SM2] 1.2 table 1 and 4.3: [0, 130] mA, any integer
+# The driver's own policy, not the protocol's: it sends only even currents because the
+# RehaStim2 manual gives 2 mA steps (shared/reference/safety.md). The emulator, which
+# follows [SM2], accepts every integer in [0, 130].
+CURRENT_STEP_MA = 2
 N_CHANNELS = 8
 
 
 class Command(enum.IntEnum):
-    """Command numbers ([PSM] enums.py ``Rehastim2Commands``; [RSP] ``TYPES``)."""
+    """Command numbers ([SM2] 3.1-3.3; the same in [PSM] ``Rehastim2Commands``)."""
 
     INIT = 1  # device -> PC, data [version]
     INIT_ACK = 2  # PC -> device, data [result]
@@ -91,18 +102,18 @@ class Command(enum.IntEnum):
 
 
 class Result(enum.IntEnum):
-    """Signed result byte of an acknowledgement ([PSM] acks.py ``stimulation_error``)."""
+    """Signed result byte of an acknowledgement ([SM2] 5.1)."""
 
     OK = 0
-    TRANSFER_ERROR = -1
+    TRANSFER_ERROR = -1  # checksum or data length does not match the packet
     PARAMETER_ERROR = -2
     WRONG_MODE = -3
-    INIT_ERROR = -5  # InitAck "result error" [RSP] INITACK_RESULT_ERR
+    INCOMPATIBLE_VERSION = -5  # sent by the PC in InitAck ([SM2] 4.1, 5.1)
     BUSY = -8
 
 
 class StimulationErrorCode(enum.IntEnum):
-    """Data of a StimulationError packet ([PSM] acks.py ``rehastim_error``)."""
+    """Data of a StimulationError packet ([SM2] 4.3)."""
 
     EMERGENCY_SWITCH = -1  # "Emergency switch activated/not connected"
     ELECTRODE_ERROR = -2
@@ -110,7 +121,7 @@ class StimulationErrorCode(enum.IntEnum):
 
 
 class StimulationMode(enum.IntEnum):
-    """Mode byte of GetStimulationModeAck ([PSM] acks.py ``get_mode_ack``)."""
+    """Mode byte of GetStimulationModeAck ([SM2] 4.2)."""
 
     START = 0
     INITIALIZED = 1
@@ -118,7 +129,8 @@ class StimulationMode(enum.IntEnum):
 
 
 class PulseMode(enum.IntEnum):
-    """Per-channel pulse mode of StartChannelListMode ([PSM] enums.py ``Modes``)."""
+    """Per-channel pulse mode of StartChannelListMode ([SM2] 4.3: 0, 1, 2 only; [PSM]
+    sends 3 for ``mode=None``, which a device answers with a parameter error)."""
 
     SINGLE = 0
     DOUBLET = 1
@@ -136,6 +148,11 @@ ACK_OF = {
 
 class ProtocolError(ValueError):
     """A frame or a field that does not follow the protocol (one-line message)."""
+
+
+class TransferError(ProtocolError):
+    """A complete frame whose checksum or data length does not match ([SM2] 5.2: the
+    device answers such a command with its acknowledgement carrying -1)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -259,13 +276,23 @@ def decode_frame(frame: bytes) -> Packet:
         raise ProtocolError("checksum/length fields are not stuffed")
     body = bytes(frame[5:-1])
     if (frame[4] ^ STUFFING_KEY) != len(body):
-        raise ProtocolError(f"length field {frame[4] ^ STUFFING_KEY} != payload {len(body)}")
+        raise TransferError(f"length field {frame[4] ^ STUFFING_KEY} != payload {len(body)}")
     if (frame[2] ^ STUFFING_KEY) != crc8(body):
-        raise ProtocolError("checksum mismatch")
+        raise TransferError("checksum mismatch")
     payload = unescape(body)
     if len(payload) < 2:
         raise ProtocolError("payload lacks packet number and command")
     return Packet(payload[0], payload[1], payload[2:])
+
+
+@dataclass(frozen=True, slots=True)
+class BadFrame:
+    """A complete frame rejected for its checksum or length ([SM2] 5.2), with the packet
+    number and command read from it as received (None where the frame is too short)."""
+
+    number: int | None
+    command: int | None
+    why: str
 
 
 class FrameReader:
@@ -275,7 +302,10 @@ class FrameReader:
     ``errors`` (and described in ``last_error``) and otherwise ignored: a corrupt frame
     changes no state of the reader's user (safety.md fault matrix: "corrupt bytes, bad
     checksum: parser rejects without crashing or changing state"). A START byte inside a
-    frame restarts the frame there, so the reader resynchronises after garbage.
+    frame restarts the frame there, so the reader resynchronises after garbage
+    ([SM2] 5.2 "packet frame error"). ``feed_items`` also returns, in stream order, a
+    :class:`BadFrame` for each frame with a wrong checksum or length (the device side
+    answers those, [SM2] 5.2).
     """
 
     def __init__(self) -> None:
@@ -290,7 +320,10 @@ class FrameReader:
         self.last_error = why
 
     def feed(self, chunk: bytes) -> list[Packet]:
-        out: list[Packet] = []
+        return [p for p in self.feed_items(chunk) if isinstance(p, Packet)]
+
+    def feed_items(self, chunk: bytes) -> list[Packet | BadFrame]:
+        out: list[Packet | BadFrame] = []
         todo = collections.deque(chunk)
         while todo:
             b = todo.popleft()
@@ -331,6 +364,9 @@ class FrameReader:
                         out.append(decode_frame(bytes(self._buf)))
                         self._in_frame = False
                         self._buf.clear()
+                    except TransferError as e:
+                        out.append(_bad_frame(bytes(self._buf), str(e)))
+                        self._resync(todo, str(e))
                     except ProtocolError as e:
                         self._resync(todo, str(e))
             if self._in_frame and len(self._buf) >= MAX_PACKET_BYTES:
@@ -348,7 +384,17 @@ class FrameReader:
         todo.extendleft(reversed(rest))
 
 
-# --- command builders ([SM2] 4.3 layouts as implemented in [PSM] rehastim2.py) ---------
+def _bad_frame(frame: bytes, why: str) -> BadFrame:
+    try:
+        payload = unescape(frame[5:-1])
+    except ProtocolError:
+        payload = b""
+    if len(payload) < 2:
+        return BadFrame(None, None, why)
+    return BadFrame(payload[0], payload[1], why)
+
+
+# --- command builders ([SM2] 4.1-4.3 layouts) -------------------------------------------
 
 
 def main_time_code(interval_ms: float) -> int:
@@ -399,7 +445,7 @@ def init_channel_list_mode(
     group_time_ms: float = 2.0,
 ) -> bytes:
     """InitChannelListMode: [n_factor, channel mask, low-frequency mask, group time code,
-    main time MSB, main time LSB, mode 0] ([PSM] ``_packet_init_stimulation``)."""
+    main time MSB, main time LSB, channel execution 0 = fixed interval] ([SM2] 4.3)."""
     if not channels:
         raise ProtocolError("at least one channel is needed")
     if not (isinstance(n_factor, int) and 0 <= n_factor <= N_FACTOR_MAX):
