@@ -5,11 +5,15 @@ share an interpreter lock, as on real hardware) and owns the master side of a
 pseudo-terminal; the host opens the slave side with pyserial exactly as it would open
 ``/dev/ttyUSB0``. The device behaviour modelled (sciencemode.py cites the sources):
 
-- the Init / InitAck handshake, GetStimulationMode, InitChannelListMode,
-  StartChannelListMode (start and update), StopChannelListMode, Watchdog, with the
-  acknowledgement result codes (0, -1 transfer, -2 parameter, -3 wrong mode, -8 busy);
-- checksums and framing: a corrupt frame is counted and otherwise ignored;
-- the 1200 ms watchdog: without a valid packet for 1.2 s the stimulation stops;
+- the Init / InitAck handshake (Init repeated every 500 ms until answered; an InitAck
+  -5, "incompatible version", leaves it unconnected), GetStimulationMode,
+  InitChannelListMode, StartChannelListMode (start and update), StopChannelListMode,
+  Watchdog, with the acknowledgement result codes (0, -1 transfer, -2 parameter, -3 wrong
+  mode, -8 busy) of the document's section 4;
+- checksums and framing ([SM2] 5.2): a frame with a bad checksum or length is answered
+  with the command's acknowledgement carrying -1; other garbage is counted and ignored;
+- the 1200 ms watchdog: without a valid packet for 1.2 s the stimulation stops, the
+  modes are reset and the device announces itself again with Init;
 - one update per stimulation period: the latest update received before a pulse is the
   one applied; earlier ones in the same period are skipped (and counted);
 - stimulation errors (electrode, emergency switch) sent as StimulationError packets, after
@@ -19,9 +23,13 @@ pseudo-terminal; the host opens the slave side with pyserial exactly as it would
   as a real one would when the cable is pulled).
 
 It records every pulse it delivers (monotonic timestamp, current per channel, pulse
-width), every protocol violation it saw (out-of-range values, bad checksums) and its
-events, to memory and to an optional CSV file flushed per pulse (so a test can read it
-even after the host was killed).
+width), every update it received (with the result it answered), every protocol
+violation it saw (out-of-range values, bad checksums) and its events, to memory and to
+an optional CSV file flushed per line (so a test can read it even after the host was
+killed).
+
+Where the document ([SM2], shared/reference/ScienceMode2_protocol.txt) is silent, the
+emulator's choices are listed in docs/hardware.md ("What the emulator assumes").
 
 Behind the device a simulated subject turns the delivered current into knee motion: the
 current is mapped back to the controller's volts with the subject's calibration, delayed
@@ -113,10 +121,21 @@ class Pulse:
 
 
 @dataclass(slots=True)
+class Update:
+    """A StartChannelListMode the device received, and the result it answered."""
+
+    t: float
+    number: int
+    currents_ma: tuple[int, ...]
+    result: int
+
+
+@dataclass(slots=True)
 class Record:
     """Everything the emulated device saw and did (returned to the host by ``records``)."""
 
     pulses: list[Pulse] = field(default_factory=list)
+    updates: list[Update] = field(default_factory=list)
     events: list[tuple[float, str, str]] = field(default_factory=list)
     violations: list[tuple[float, str]] = field(default_factory=list)
     rx_errors: int = 0
@@ -159,8 +178,12 @@ STALL_S = 0.010
 class _Device:
     """The protocol state machine and the pulse generator (one process, one thread)."""
 
-    def __init__(self, master: int, subject: SubjectModel, shared, csv_path: str | None):
+    def __init__(
+        self, master: int, subject: SubjectModel, shared, csv_path: str | None,
+        protocol_version: int = sm.PROTOCOL_VERSION,
+    ):
         self.fd: int | None = master
+        self.protocol_version = protocol_version
         self.reader = sm.FrameReader()
         self.rec = Record()
         self.subject = subject
@@ -180,7 +203,7 @@ class _Device:
         self.pending: list[sm.ChannelSetting] | None = None
         self.next_pulse = 0.0
         self.last_valid_rx = time.monotonic()
-        self.last_init_tx = 0.0
+        self.last_init_tx = -math.inf  # announce at once on power-up
         self.number = 0
         # injected faults
         self.no_ack = False
@@ -188,6 +211,9 @@ class _Device:
         self.error_replies = 0
         self.error_code = int(sm.Result.TRANSFER_ERROR)
         self.busy_replies = 0
+        self.hold_next_busy = False  # busy-then-newer: the next update's busy reply waits
+        self.held_busy: tuple[float, bytes] | None = None
+        self.lose_acks = 0  # acknowledgements to leave unsent (a lost reply)
         self.shutdown_requested = False
         self.shutdown_t0 = 0.0
         self.fatigue = 1.0  # fraction of the muscle's response left (injected fatigue)
@@ -248,18 +274,58 @@ class _Device:
             pass  # nobody listening: the host is gone; the watchdog will stop us
 
     def reply(self, p: sm.Packet, cmd: sm.Command, result: int, *extra: int) -> None:
+        if p.command == sm.Command.START_CHANNEL_LIST_MODE:
+            self._record_update(p, result)
         if self.no_ack:
             return
+        if self.lose_acks > 0:
+            self.lose_acks -= 1
+            self.event("ack-lost", f"#{p.number}")
+            return
         self.send(sm.ack(p.number, cmd, result, *extra))
+
+    def _record_update(self, p: sm.Packet, result: int) -> None:
+        try:
+            cur = tuple(s.current_ma for s in sm.parse_start_channel_list_mode(p))
+        except sm.ProtocolError:
+            cur = ()
+        t = time.monotonic()
+        self.rec.updates.append(Update(t, p.number, cur, int(result)))
+        if self.csv:
+            self.csv.write(f"update,{t:.6f},{' '.join(map(str, cur))},{int(result)} {p.number}\n")
+
+    def bad_frame(self, b: sm.BadFrame) -> None:
+        """[SM2] 5.2: a checksum or length error is answered with the command's ack
+        carrying the transfer error (-1); not a valid packet for the watchdog."""
+        ack = sm.ACK_OF.get(b.command) if b.command is not None else None
+        if ack is None or not self.connected:
+            return  # no acknowledgement to carry it (or not connected: see handle)
+        self.event("transfer-error", f"#{b.number} command {b.command}: {b.why}")
+        if not self.no_ack:
+            self.send(sm.ack(b.number, ack, sm.Result.TRANSFER_ERROR))
+
+    def release_held_busy(self) -> None:
+        if self.held_busy is not None:
+            frame, self.held_busy = self.held_busy[1], None
+            self.send(frame)
 
     # -- protocol --
     def handle(self, p: sm.Packet) -> None:
         self.rec.rx_packets += 1
         self.last_valid_rx = time.monotonic()
+        # busy-then-newer: the held busy reply goes out just before the answer to the
+        # next command (the host has sent a newer update meanwhile).
+        self.release_held_busy()
         c = p.command
         if c == sm.Command.INIT_ACK:
-            self.connected = True
-            self.event("connected")
+            if self.connected:
+                return  # an answer to a repeated Init
+            result = sm.to_signed(p.data[0]) if p.data else None
+            if result == sm.Result.OK:
+                self.connected = True
+                self.event("connected")
+            else:  # -5: the host refused our protocol version; keep announcing
+                self.event("init-refused", f"InitAck result {result}")
             return
         if c == sm.Command.WATCHDOG:
             return
@@ -270,7 +336,16 @@ class _Device:
                 self.send(sm.encode_packet(p.number, sm.Command.UNKNOWN_COMMAND, bytes((c,))))
             return
         if not self.connected:
-            self.reply(p, ack, sm.Result.WRONG_MODE)
+            # The document does not say what a device answers before the handshake; this
+            # one answers nothing (docs/hardware.md, "What the emulator assumes").
+            self.event("ignored", f"#{p.number} command {c} before InitAck")
+            return
+        if (self.hold_next_busy and c == sm.Command.START_CHANNEL_LIST_MODE
+                and self.mode is not sm.StimulationMode.START):
+            self.hold_next_busy = False
+            self._record_update(p, sm.Result.BUSY)
+            self.held_busy = (time.monotonic(), sm.ack(p.number, ack, sm.Result.BUSY))
+            self.event("busy-held", f"#{p.number}")
             return
         if self.busy_replies > 0:
             self.busy_replies -= 1
@@ -333,10 +408,9 @@ class _Device:
         if len(settings) != len(self.channels):
             bad = f"{len(settings)} channel settings for {len(self.channels)} channels"
         for s in settings:
+            # [SM2] 4.3: any integer current in [0, 130] mA (no 2 mA grid in the protocol)
             if s.current_ma > sm.CURRENT_MAX_MA:
                 bad = f"current {s.current_ma} mA above {sm.CURRENT_MAX_MA}"
-            elif s.current_ma % sm.CURRENT_STEP_MA:
-                bad = f"current {s.current_ma} mA not on the 2 mA grid"
             elif s.pulse_width_us > sm.PULSE_WIDTH_MAX_US:
                 bad = f"pulse width {s.pulse_width_us} us above {sm.PULSE_WIDTH_MAX_US}"
             elif s.mode > 2:
@@ -374,11 +448,15 @@ class _Device:
     def tick(self, now: float) -> None:
         while self.delayed and self.delayed[0][0] <= now:
             self._write(self.delayed.popleft()[1])
-        if not self.connected and self.fd is not None and now - self.last_init_tx > 0.1:
-            # The device announces itself until the host acknowledges ([PSM]: the host
-            # waits for Init and answers InitAck with the same packet number).
+        if self.held_busy is not None and now - self.held_busy[0] > 0.080:
+            self.release_held_busy()  # within MaxResponseTime (100 ms) in any case
+        if (not self.connected and self.fd is not None
+                and now - self.last_init_tx >= sm.INIT_REPETITION_S):
+            # The device announces itself every InitRepetitionTime until the host answers
+            # ([SM2] 2.3, 5.3).
             self.last_init_tx = now
-            self._write(sm.init(self._next_number()))
+            self._write(sm.encode_packet(
+                self._next_number(), sm.Command.INIT, bytes((self.protocol_version,))))
         if self.mode is sm.StimulationMode.STARTED or self.connected:
             if now - self.last_valid_rx > sm.DEVICE_WATCHDOG_S:
                 if self.mode is sm.StimulationMode.STARTED:
@@ -390,6 +468,7 @@ class _Device:
                     self.stopped_by_device = True
                 self.mode = sm.StimulationMode.START
                 self.connected = False
+                self.last_init_tx = -math.inf  # "RehaStim2 sends the Init command" at once
                 self.last_valid_rx = now
         if self.mode is sm.StimulationMode.STARTED and now >= self.next_pulse:
             if self.pending is not None:
@@ -507,11 +586,11 @@ def _child_main() -> None:
         pass
     fd = int(os.environ["NMES_EMULATOR_FD"])
     conn = Connection(fd)
-    subject, shared_path, csv_path = conn.recv()
+    subject, shared_path, csv_path, options = conn.recv()
     shared = _SharedSample(shared_path)
     master, slave = os.openpty()
     tty.setraw(slave)  # no echo, no line discipline: bytes pass unchanged
-    dev = _Device(master, subject, shared, csv_path)
+    dev = _Device(master, subject, shared, csv_path, **options)
     dev.warm_up()  # compile/allocate before the host connects: replies must be prompt
     conn.send(("port", os.ttyname(slave)))
     dev.event("powered")
@@ -605,8 +684,11 @@ def _receive(dev: _Device) -> bool:
     if not chunk:
         return False
     before = dev.reader.errors
-    for p in dev.reader.feed(chunk):
-        dev.handle(p)
+    for item in dev.reader.feed_items(chunk):
+        if isinstance(item, sm.Packet):
+            dev.handle(item)
+        else:
+            dev.bad_frame(item)
     if dev.reader.errors != before:
         dev.rec.rx_errors = dev.reader.errors
         dev.violation(f"rejected frame: {dev.reader.last_error}")
@@ -635,6 +717,10 @@ def _control(dev: _Device, conn, msg) -> bool:
             dev.error_code = int(sm.Result.TRANSFER_ERROR)
         elif name == "busy":
             dev.busy_replies = int(arg if arg is not None else 1)
+        elif name == "busy-then-newer":
+            dev.hold_next_busy = True
+        elif name == "lose-ack":
+            dev.lose_acks = int(arg if arg is not None else 1)
         elif name == "electrode-error":
             dev.stim_error(sm.StimulationErrorCode.ELECTRODE_ERROR)
         elif name == "emergency-switch":
@@ -655,7 +741,8 @@ def _control(dev: _Device, conn, msg) -> bool:
         elif name == "reset-faults":
             dev.no_ack = False
             dev.reply_delay_s = 0.0
-            dev.error_replies = dev.busy_replies = 0
+            dev.error_replies = dev.busy_replies = dev.lose_acks = 0
+            dev.hold_next_busy = False
         conn.send(("ok", name))
     return True
 
@@ -689,6 +776,8 @@ class EmulatedRehastim2:
         "late-reply",
         "error-reply",
         "busy",
+        "busy-then-newer",
+        "lose-ack",
         "electrode-error",
         "emergency-switch",
         "corrupt",
@@ -698,7 +787,12 @@ class EmulatedRehastim2:
     )
 
     def __init__(
-        self, subject: SubjectModel, *, csv_path: str | None = None, start_timeout_s: float = 30
+        self,
+        subject: SubjectModel,
+        *,
+        csv_path: str | None = None,
+        start_timeout_s: float = 30,
+        protocol_version: int = sm.PROTOCOL_VERSION,
     ) -> None:
         fd, self._shared_path = tempfile.mkstemp(prefix="nmes-encoder-")
         os.write(fd, struct.pack("dddd", 0.0, time.monotonic(), 0.0, 0.0))
@@ -716,7 +810,9 @@ class EmulatedRehastim2:
         child.close()
         self._sock = parent
         self._conn = Connection(os.dup(parent.fileno()))
-        self._conn.send((subject, self._shared_path, csv_path))
+        self._conn.send(
+            (subject, self._shared_path, csv_path, {"protocol_version": int(protocol_version)})
+        )
         if not self._conn.poll(start_timeout_s):
             self._proc.kill()
             raise RuntimeError(f"the emulator did not start within {start_timeout_s} s")
@@ -798,6 +894,10 @@ def read_csv_record(path: str) -> Record:
                 rec.events.append((t, parts[2], parts[3]))
             elif kind == "violation":
                 rec.violations.append((t, parts[2]))
+            elif kind == "update":
+                cur = tuple(int(x) for x in parts[2].split())
+                result, number = (int(x) for x in parts[3].split())
+                rec.updates.append(Update(t, number, cur, result))
     return rec
 
 

@@ -52,6 +52,8 @@ FAULTS: dict[str, FaultSpec] = {
         _F("device-late-reply", "device", "replies 300 ms late", "communication fault"),
         _F("device-error-reply", "device", "one 'transfer error' reply", "communication fault"),
         _F("device-busy", "device", "one 'busy' reply", "retried; trial continues"),
+        _F("device-busy-then-newer", "device", "an update's 'busy' comes after a newer update",
+           "the older update is never sent again; trial continues"),
         _F("device-electrode-error", "device", "electrode error", "latched, no restart"),
         _F("device-emergency-switch", "device", "hardware switch", "latched, no restart"),
         _F("device-corrupt", "device", "garbage and bad checksums", "ignored, no state change"),
@@ -66,6 +68,7 @@ _DEVICE_ARG = {
     "device-late-reply": ("late-reply", 0.3),
     "device-error-reply": ("error-reply", 1),  # one refused update; Stop is then honoured
     "device-busy": ("busy", 1),
+    "device-busy-then-newer": ("busy-then-newer", None),
     "device-electrode-error": ("electrode-error", None),
     "device-emergency-switch": ("emergency-switch", None),
     "device-corrupt": ("corrupt", None),
