@@ -44,7 +44,7 @@ class Stimulator(Protocol):
     """A current-controlled multi-channel stimulator.
 
     ``set_intensity`` takes milliamps per channel that the caller has already made
-    finite, in range and on the device's 2 mA grid; implementations check again and
+    finite, in range and on the 2 mA grid (RehaStim2 manual); implementations check and
     refuse (raise ValueError before storing anything, cf. pysciencemode hazard 5).
     ``keep_alive`` is called only from the control loop's heartbeat (hazard 1).
     Every method returns or raises within a bounded time (R6).

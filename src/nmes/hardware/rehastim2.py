@@ -13,8 +13,9 @@ The project owns, here, everything safety.md lists as hazards of the published d
 4. Values are validated before any packet is built: exact integers, finite by
    construction, in range; NaN never reaches packet building.
 5. Validation happens before anything is stored: a refused value changes no state.
-6. Currents must already be on the device's 2 mA grid (the supervisor quantises with
-   rounding and a clamp); nothing is truncated with ``int()``.
+6. Currents must already be on the 2 mA grid of the RehaStim2 manual (the driver's
+   policy; the protocol takes any integer 0-130 mA); the supervisor quantises with
+   rounding and a clamp; nothing is truncated with ``int()``.
 7. The driver is tested against a protocol-level emulator (emulator.py), no device needed.
 
 Error handling (R6, R10): any error reply, stimulation error, unexpected Init (device
