@@ -20,8 +20,8 @@ def _common(s):
     s.add_argument("--scheduler", metavar="ADDRESS",
                    help="dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a LocalCluster)")
     s.add_argument("--chunk", type=pos_int, default=500, help="subjects per chunk (500)")
-    s.add_argument("--engine", choices=("auto", "numba", "numpy"), default="auto",
-                   help="simulation engine (auto: numba when installed)")
+    s.add_argument("--engine", choices=("auto", "numba"), default="auto",
+                   help="simulation engine (numba, the default)")
     s.add_argument("--no-variation", action="store_true",
                    help="no trial variation: the scenario's own disturbance and sensor noise")
     s.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nmes.batch import engine
-from nmes.batch.spec import from_built
+from nmes import batch as engine
+from nmes.batch import from_built
 from nmes.errors import ConfigError
 from nmes.population import generate, trial_variation
 
@@ -51,7 +51,7 @@ def _scenario(task: ChunkTask):
 
 
 def chunk_spec(task: ChunkTask):
-    """The :class:`~nmes.batch.spec.BatchSpec` of a chunk, and its cohort."""
+    """The engine :class:`~nmes.engine.build.Trial` of a chunk, and its cohort."""
     from nmes.experiments.components import KneeConfig, knee_from_config
     from nmes.experiments.registry import build
 
@@ -116,7 +116,7 @@ def run_chunk(task: ChunkTask) -> dict:
 
 def trace_columns(cohort, parts, unit: str) -> dict:
     """Long-format trace columns (one row per leg and traced tick), units in names."""
-    from nmes.batch.kernel import TR_DQ, TR_Q, TR_QM, TR_UA, TR_UCMD
+    from nmes.batch import TR_DQ, TR_Q, TR_QM, TR_UA, TR_UCMD
 
     t = np.concatenate([p[0] for p in parts])
     qd = np.concatenate([p[1] for p in parts])

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nmes.batch.engine import METRIC_NAMES
+from nmes.batch import METRIC_NAMES
 from nmes.cohort.runner import ChunkTask, chunks, map_chunks
 from nmes.errors import ConfigError
 

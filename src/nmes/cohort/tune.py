@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nmes.batch.engine import METRIC_NAMES
+from nmes.batch import METRIC_NAMES
 from nmes.cohort.runner import ChunkTask, chunks, map_chunks
 from nmes.errors import ConfigError
 
