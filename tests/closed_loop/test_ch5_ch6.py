@@ -70,7 +70,7 @@ def _pid_pair(tau):
     ka, a1, a2 = PID_GAINS[tau]
     comp, ok = _rms(
         PIDCompensated(
-            k_a=ka, alpha1=a1, alpha2=a2, delay_s=tau, inverse_inertia=PLANT.inverse_inertia
+            k_a=ka, alpha1=a1, alpha2=a2, delay_s=tau, inertia=PLANT.params
         ),
         tau,
         1,

@@ -83,7 +83,7 @@ def test_pid_compensated_hand_sequence():
         delay_s=0.1,
         dt=0.1,
         n_out=1,
-        inverse_inertia=lambda q: np.full((q.shape[0], 1, 1), 0.5),
+        inertia=2.0,  # M = 2: M^-1 = 0.5
     )
     y0, r0 = _y(0.0, 0.0), _ref(0.1, 0.0)
     s = c.init(1, 0.0, y0, r0)
@@ -136,10 +136,12 @@ def test_pid_baseline_hand_sequence():
 
 
 def test_conformance():
-    inv = lambda q: np.tile(np.eye(2), (q.shape[0], 1, 1))  # noqa: E731
+    from nmes.plants.two_link import TwoLinkParams
+
     for c in (
         PDCompensated(k_b=2.0, alpha=3.0, B=np.eye(2), delay_s=0.005, n_out=2),
-        PIDCompensated(k_a=2.0, alpha1=1.0, alpha2=1.0, delay_s=0.005, inverse_inertia=inv),
+        PIDCompensated(k_a=2.0, alpha1=1.0, alpha2=1.0, delay_s=0.005,
+                       inertia=TwoLinkParams()),
         PD(kp=1.0, kd=1.0, n_out=2),
         PID(kp=1.0, ki=1.0, kd=1.0, n_out=2),
     ):
@@ -171,13 +173,13 @@ def test_per_member_assumed_delay_and_B_equal_members_alone(kind):
     Bs = np.array([np.eye(2) * s + 0.1 for s in (0.5, 1.0, 2.0, 0.25)])
     q, dq = rng.normal(size=(T, 4, n)), rng.normal(size=(T, 4, n))
     qd, dqd = rng.normal(size=(T, n)), rng.normal(size=(T, n))
-    minv = lambda qq: np.broadcast_to([[1.5, 0.2], [0.2, 0.8]], (qq.shape[0], 2, 2))  # noqa: E731
+    from nmes.plants.two_link import TwoLinkParams
 
     def make(d, B):
         if kind == "pd":
             return PDCompensated(k_b=np.array([3.0, 2.0]), alpha=4.0, B=B, delay_s=d, dt=1e-3)
         return PIDCompensated(k_a=np.array([3.0, 2.0]), alpha1=4.0, alpha2=1.5, delay_s=d,
-                              inverse_inertia=minv, dt=1e-3)
+                              inertia=TwoLinkParams(), dt=1e-3)
 
     together = _run(make(delays, Bs), 4, q, dq, qd, dqd)
     for b in range(4):

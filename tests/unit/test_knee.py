@@ -102,21 +102,23 @@ def test_unforced_leg_settles_at_its_rest_angle():
     assert abs(x[0, 1]) < 1e-3
 
 
-def test_numba_advance_equals_numpy_rk4():
-    if not kk.HAVE_NUMBA:
-        pytest.skip("numba not installed")
-    plant = KneePlant(calcium=True, fatigue=True)
+def test_engine_law_equals_the_per_equation_model():
+    # KneePlant.derivative evaluates the engine's law (knee_kernel) with numpy; the
+    # oracle sums the readable per-equation moments of knee.py and muscle.py.
+    import oracle
+
     rng = np.random.default_rng(0)
-    x = np.column_stack([rng.uniform(0, 1, 4), rng.uniform(-1, 1, 4), rng.uniform(0, 1, 4),
-                         rng.uniform(0.3, 1, 4)])
-    u = rng.uniform(10, 80, (4, 1))
-    w = rng.normal(0, 1, (4, 1))
-    fast = plant.advance(0.2, x, u, w, 2.5e-4, 4)
-    slow = x.copy()
-    for j in range(4):
-        slow = rk4_step(lambda t, xs: plant.derivative(t, xs, u, w, xs), 0.2 + j * 2.5e-4,
-                        slow, 2.5e-4)
-    np.testing.assert_allclose(fast, slow, rtol=1e-12, atol=1e-14)
+    for calcium, fatigue in ((False, False), (True, False), (True, True)):
+        plant = KneePlant(calcium=calcium, fatigue=fatigue,
+                          params=KneeParams(load_change_kg=4.5, load_change_time_s=0.1))
+        nx = len(plant.state_names)
+        x = np.column_stack([rng.uniform(-0.6, 1.6, 16), rng.uniform(-3, 3, 16),
+                             rng.uniform(0, 1, 16), rng.uniform(0.3, 1, 16)])[:, :nx]
+        u = rng.uniform(0, 100, (16, 1))
+        w = rng.normal(0, 1, (16, 1))
+        got = plant.derivative(0.6, x, u, w, x)
+        want = oracle.plant(plant).derivative(0.6, x, u, w, x)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
 
 
 def test_load_change_adds_inertia_and_gravity_smoothly():
