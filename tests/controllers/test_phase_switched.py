@@ -82,9 +82,11 @@ def test_mismatched_controllers_and_bad_configuration_are_refused():
             get_scenario("hybrid-rise-dual-period", [override])
 
 
-def test_batch_engine_refuses_it_in_one_line():
+def test_batch_engine_runs_it_as_simulate_does():
     from nmes import batch
 
     built = build(get_scenario("hybrid-rise-dual-period", ["sim.duration_s=1.0"]))
-    with pytest.raises(ConfigError, match="controller.kind"):
-        batch.from_built(built)
+    res = batch.run(batch.from_built(built))
+    want = built.simulate().extras["metrics"][0]
+    assert res.status == ["completed"]
+    assert res.metrics["rms_error_deg"][0] == pytest.approx(want["rms_error_deg"], rel=1e-12)
