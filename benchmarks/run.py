@@ -1,8 +1,14 @@
-"""Speed and scale of the batch engine, measured in one process: ``python benchmarks/run.py``.
+"""Speed and scale of the one engine, measured in one run: ``python benchmarks/run.py``.
 
     single_trial_rtf              simulated s per wall s, one 30 s knee + RISE trial
-                                  (70 ms delay, 1 kHz, 30 Hz pulses, encoder), compiled
+                                  (70 ms delay, 1 kHz, 30 Hz pulses, encoder) through
+                                  ``simulate()`` (every tick kept, as ``nmes run`` does)
     compile_s                     first call (numba compile, or cache load)
+    scenario_rtf_<name>           the same for every built-in scenario (its own duration)
+    nmes_run_wall_s               ``nmes run rise-dual-period``: process start to exit,
+                                  figure and Parquet written, warm compile cache
+    compile_all_s, load_all_s     every built-in scenario's kernels in a fresh process with
+                                  an empty numba cache, then again from that cache
     cohort_subject_seconds_per_s  the same trial for 10,000 subjects (1,000 with --quick)
     cohort_peak_rss_mb            peak resident memory during that cohort (metrics only)
     vs_solve_ivp                  our single-trial speed / scipy solve_ivp restarted every
@@ -22,20 +28,24 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
+import tempfile
 import threading
 import time
 
 import numpy as np
 
-from nmes import batch
-from nmes.batch import kernel as K
-from nmes.experiments.registry import build, get_scenario
+from nmes.experiments.registry import build, get_scenario, list_scenarios
+
+# the baselines reuse the reference implementations of the test suite (tests/oracle)
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
 
 SCENARIO = "rise-dual-period"
-TARGETS = {"single_trial_rtf": 2000, "cohort_subject_seconds_per_s": 10000,
+TARGETS = {"single_trial_rtf": 3000, "cohort_subject_seconds_per_s": 15000,
            "vs_solve_ivp": 300, "vs_python_control": 100, "rise_step_median_us": 10,
-           "nn_rise_step_median_us": 50, "cohort_peak_rss_mb": 1000}
+           "nn_rise_step_median_us": 50, "cohort_peak_rss_mb": 1000, "nmes_run_wall_s": 1.5,
+           "compile_all_s": 60, "scenario_rtf_min": 1000}
 
 
 def built_trial(duration_s=30.0, batch_size=1):
@@ -44,19 +54,61 @@ def built_trial(duration_s=30.0, batch_size=1):
 
 def bench_single(repeats=5):
     built = built_trial()
-    spec = batch.from_built(built)
     t0 = time.perf_counter()
-    batch.run(spec, threads=False)
+    res = built.simulate()
     compile_s = time.perf_counter() - t0
-    hits = sum(d.stats.cache_hits and 1 or 0 for d in (K.run_ticks_one,) if hasattr(
-        d, "stats"))
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
-        res = batch.run(spec, threads=False, time_block=30000)
+        res = built.simulate()
         best = min(best, time.perf_counter() - t0)
     return {"single_trial_rtf": 30.0 / best, "single_trial_ms": best * 1e3,
-            "compile_s": compile_s, "compile_from_cache": bool(hits)}, res
+            "compile_s": compile_s}, res
+
+
+def bench_scenarios(repeats=3):
+    """simulate() of every built-in scenario (its own duration), warm."""
+    out = {}
+    for s in list_scenarios():
+        built = build(get_scenario(s["name"]))
+        built.simulate()
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            built.simulate()
+            best = min(best, time.perf_counter() - t0)
+        out[s["name"]] = built.duration_s / best
+    return out
+
+
+_ALL = ("from nmes.experiments.registry import build, get_scenario, list_scenarios\n"
+        "for s in list_scenarios():\n"
+        "    build(get_scenario(s['name'], ['sim.duration_s=0.01'])).simulate()\n")
+
+
+def bench_compile_all():
+    """Every built-in scenario's kernels: fresh process, empty cache; then from the cache."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        walls = []
+        for _ in range(2):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-c", _ALL], env=env, check=True)
+            walls.append(time.perf_counter() - t0)
+    return {"compile_all_s": walls[0], "load_all_s": walls[1]}
+
+
+def bench_nmes_run(repeats=3):
+    """``nmes run rise-dual-period`` wall time, process start to exit (warm cache)."""
+    best = np.inf
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(repeats + 1):  # the first run warms the cache
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "nmes.cli", "run", SCENARIO, "--out",
+                            os.path.join(tmp, f"r{i}")], check=True, capture_output=True)
+            if i:
+                best = min(best, time.perf_counter() - t0)
+    return {"nmes_run_wall_s": best}
 
 
 def bench_cohort(n):
@@ -99,7 +151,8 @@ def bench_cohort(n):
 
 def _loop_pieces(duration_s):
     built = built_trial(duration_s)
-    from nmes.sim.delay import DelayLine, delay_samples
+    from oracle.delay import DelayLine  # the baselines step the reference pieces
+    from nmes.sim.integrators import delay_samples
 
     T = int(round(duration_s / built.dt))
     d = delay_samples(built.input_delay_s, built.dt)
@@ -149,7 +202,7 @@ def python_control_trial(duration_s):
     built, T, _, refs, pulses = _loop_pieces(duration_s)
     plant, ctrl, sensor, stim, dt = (built.plant, built.controller, built.sensor,
                                      built.stimulation, built.dt)
-    from nmes.sim.delay import delay_samples
+    from nmes.sim.integrators import delay_samples
 
     d = delay_samples(built.input_delay_s, dt)
     zero = np.zeros((1, 1))
@@ -276,12 +329,15 @@ def main(argv=None) -> int:
     p.add_argument("--quick", action="store_true", help="1,000-subject cohort, 2 s baselines")
     p.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     args = p.parse_args(argv)
-    if not K.HAVE_NUMBA:
-        print("numba is not installed: measuring the numpy path", file=sys.stderr)
-    r = {"quick": args.quick, "numba": K.HAVE_NUMBA, "cpus": os.cpu_count(),
+    r = {"quick": args.quick, "cpus": os.cpu_count(),
          "load_average_before": list(os.getloadavg())}
     single, _ = bench_single()
     r.update(single)
+    r["scenario_rtf"] = bench_scenarios(1 if args.quick else 3)
+    r["scenario_rtf_min"] = min(r["scenario_rtf"].values())
+    r.update(bench_nmes_run())
+    if not args.quick:
+        r.update(bench_compile_all())
     r.update(bench_cohort(1000 if args.quick else 10000))
     r.update(bench_baselines(2.0 if args.quick else 3.0, r["single_trial_rtf"]))
     r.update(bench_controller_step(5000 if args.quick else 20000))
@@ -289,8 +345,10 @@ def main(argv=None) -> int:
     rows = [
         ("single_trial_rtf", r["single_trial_rtf"], "x real time",
          f"30 s trial in {r['single_trial_ms']:.1f} ms"),
-        ("compile_s", r["compile_s"], "s", "from cache" if r["compile_from_cache"] else
-         "compiled"),
+        ("compile_s", r["compile_s"], "s", "first simulate() in this process"),
+        ("nmes_run_wall_s", r["nmes_run_wall_s"], "s", "process start to exit, warm cache"),
+        ("scenario_rtf_min", r["scenario_rtf_min"], "x real time",
+         "slowest built-in scenario (table below)"),
         ("cohort_subject_seconds_per_s", r["cohort_subject_seconds_per_s"], "subj-s/s",
          f"{r['cohort_trials']} trials x 30 s in {r['cohort_wall_s']:.1f} s (compile/load "
          f"{r['cohort_compile_s']:.1f} s before)"),
@@ -318,6 +376,16 @@ def main(argv=None) -> int:
             ok = "met" if better else "MISSED"
         ts = f"{tgt:,}" if tgt is not None else ""
         print(f"{name:<30} {v:>12,.2f} {unit:<12} {ts:>8}  {ok:<6} {note}")
+    if "compile_all_s" in r:
+        for name in ("compile_all_s", "load_all_s"):
+            tgt = TARGETS.get(name)
+            note = ("met" if r[name] <= tgt else "MISSED") if tgt else ""
+            print(f"{name:<30} {r[name]:>12,.2f} {'s':<12} {tgt or '':>8}  {note:<6} every "
+                  "built-in scenario, fresh process, "
+                  + ("empty cache" if name == "compile_all_s" else "from that cache"))
+    print(f"\n{'scenario':<28} {'simulate() x real time':>24}")
+    for name, v in r["scenario_rtf"].items():
+        print(f"{name:<28} {v:>24,.0f}")
     ok_base = r["solve_ivp_same"] and r["python_control_same"]
     print(f"baselines reproduce our trajectory: {'yes' if ok_base else 'NO'} (over a range of "
           f"{r['baseline_q_range_deg']:.1f} deg of knee motion)")

@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from nmes.sim.delay import DelayLine, delay_samples
-from nmes.sim.integrators import rk4_step, substeps_per_sample
+from nmes.sim.integrators import delay_samples, substeps_per_sample
+from oracle.delay import DelayLine
+from oracle.integrators import rk4_step
 from nmes.sim.results import Result
 from oracle.sensors import IdealSensor
 

@@ -9,7 +9,7 @@ from nmes.plants import knee_kernel as kk
 from nmes.plants import muscle as mus
 from nmes.plants.base import check_plant
 from nmes.plants.knee import KneeParams, KneePlant, elastic_moment, viscous_moment
-from nmes.sim.integrators import rk4_step
+from oracle.integrators import rk4_step
 
 DEG = np.pi / 180
 

@@ -1,22 +1,8 @@
-"""Fixed-step integrators for the sampled-data simulator."""
+"""Integration grid of the sampled-data simulator (the RK4 itself is in the engine's tick)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
-
-Deriv = Callable[[float, np.ndarray], np.ndarray]
-
-
-def rk4_step(f: Deriv, t: float, x: np.ndarray, h: float) -> np.ndarray:
-    """One classical fourth-order Runge-Kutta step of x' = f(t, x)."""
-    k1 = f(t, x)
-    k2 = f(t + 0.5 * h, x + (0.5 * h) * k1)
-    k3 = f(t + 0.5 * h, x + (0.5 * h) * k2)
-    k4 = f(t + h, x + h * k3)
-    return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
-
 
 def substeps_per_sample(dt: float, h: float) -> int:
     """Number of integration steps per control sample; dt must be an integer multiple of h."""
@@ -32,3 +18,15 @@ def substeps_per_sample(dt: float, h: float) -> int:
             f"(got dt_s={dt}, integration_step_s={h})"
         )
     return n
+
+
+def delay_samples(delay_s, dt: float):
+    """Delay in whole control samples, rounded to the nearest (76.4 ms at 1 kHz -> 76).
+
+    A scalar gives an int; a ``(B,)`` array of per-subject delays gives an int array.
+    """
+    arr = np.asarray(delay_s, dtype=float)
+    if not (np.all(np.isfinite(arr)) and np.all(arr >= 0)):
+        raise ValueError(f"sim.input_delay_s: must be finite numbers >= 0 (got {delay_s})")
+    d = np.rint(arr / dt).astype(int)
+    return int(d) if d.ndim == 0 else d

@@ -1,4 +1,4 @@
-"""Delay line: the physical electromechanical delay, owned by the simulator (ch. 5.5)."""
+"""A numpy delay line (reference for the engine's ring buffer)."""
 
 from __future__ import annotations
 
@@ -34,15 +34,3 @@ class DelayLine:
             out = self._buf[(self._i - self.d) % self.n, self._rows]
         self._i = (self._i + 1) % self.n
         return out
-
-
-def delay_samples(delay_s, dt: float):
-    """Delay in whole control samples, rounded to the nearest (76.4 ms at 1 kHz -> 76).
-
-    A scalar gives an int; a ``(B,)`` array of per-subject delays gives an int array.
-    """
-    arr = np.asarray(delay_s, dtype=float)
-    if not (np.all(np.isfinite(arr)) and np.all(arr >= 0)):
-        raise ValueError(f"sim.input_delay_s: must be finite numbers >= 0 (got {delay_s})")
-    d = np.rint(arr / dt).astype(int)
-    return int(d) if d.ndim == 0 else d
