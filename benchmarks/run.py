@@ -151,8 +151,8 @@ def bench_cohort(n):
 
 def _loop_pieces(duration_s):
     built = built_trial(duration_s)
-    from oracle.delay import DelayLine  # the baselines step the reference pieces
     from nmes.sim.integrators import delay_samples
+    from oracle.delay import DelayLine  # the baselines step the reference pieces
 
     T = int(round(duration_s / built.dt))
     d = delay_samples(built.input_delay_s, built.dt)

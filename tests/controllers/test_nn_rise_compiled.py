@@ -6,13 +6,13 @@ one-step comparisons use weights clearly inside or clearly outside the balls.
 """
 
 import numpy as np
-import oracle
 import pytest
-from oracle.nn_rise import update_numpy
 
+import oracle
 from nmes.controllers.base import Measurement
 from nmes.controllers.nn_rise import NNRise, NNRiseState
 from nmes.controllers.rise import RiseState
+from oracle.nn_rise import update_numpy
 
 
 @pytest.mark.parametrize("radius", [0.3, 3.0])  # inside / outside the balls

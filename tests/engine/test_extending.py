@@ -7,8 +7,8 @@ from typing import Literal
 
 import numpy as np
 import pytest
-from examples.oscillator import OffsetP
 
+from examples.oscillator import OffsetP
 from nmes.controllers.base import check_controller
 from nmes.experiments.registry import Strict, build, get_scenario, register_component
 

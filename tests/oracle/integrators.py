@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 
-def rk4_step(f: Deriv, t: float, x: np.ndarray, h: float) -> np.ndarray:
+def rk4_step(f, t: float, x: np.ndarray, h: float) -> np.ndarray:
     """One classical fourth-order Runge-Kutta step of x' = f(t, x)."""
     k1 = f(t, x)
     k2 = f(t + 0.5 * h, x + (0.5 * h) * k1)

@@ -17,9 +17,9 @@ from __future__ import annotations
 import numpy as np
 
 from nmes.sim.integrators import delay_samples, substeps_per_sample
+from nmes.sim.results import Result
 from oracle.delay import DelayLine
 from oracle.integrators import rk4_step
-from nmes.sim.results import Result
 from oracle.sensors import IdealSensor
 
 LIMIT_POLICIES = ("abort", "saturate")

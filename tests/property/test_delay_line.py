@@ -1,10 +1,10 @@
 """The engine's input delay line: a delay of d samples shifts the held input by d."""
 
 import numpy as np
-from examples.oscillator import Oscillator, OffsetP
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from examples.oscillator import OffsetP, Oscillator
 from nmes.signals.references import SumOfSines
 from nmes.sim.integrators import delay_samples
 from nmes.sim.loop import simulate

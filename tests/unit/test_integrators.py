@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
-from examples.oscillator import Oscillator
 
+from examples.oscillator import Oscillator
 from nmes.controllers.constant import Constant
 from nmes.signals.references import SumOfSines
 from nmes.sim.integrators import substeps_per_sample

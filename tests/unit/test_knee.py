@@ -5,7 +5,6 @@ import dataclasses
 import numpy as np
 import pytest
 
-from nmes.plants import knee_kernel as kk
 from nmes.plants import muscle as mus
 from nmes.plants.base import check_plant
 from nmes.plants.knee import KneeParams, KneePlant, elastic_moment, viscous_moment

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+
 def substeps_per_sample(dt: float, h: float) -> int:
     """Number of integration steps per control sample; dt must be an integer multiple of h."""
     if not (np.isfinite(dt) and dt > 0):

@@ -20,8 +20,7 @@ import numpy as np
 from nmes.engine import build as engine
 from nmes.errors import ConfigError
 from nmes.signals.sensors import IdealSensor
-from nmes.sim.integrators import delay_samples
-from nmes.sim.integrators import substeps_per_sample
+from nmes.sim.integrators import delay_samples, substeps_per_sample
 from nmes.sim.results import Result
 
 LIMIT_POLICIES = engine.LIMIT_POLICIES
