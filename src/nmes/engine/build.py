@@ -109,6 +109,7 @@ def kernel(plant_rhs, n_params: int, sense_law, ctrl_law, variant: str, delayed:
     g["sense_law"] = jit.inline_law(sense_law)
     g["ctrl_law"] = jit.inline_law(ctrl_law)
     g["param_tuple"] = jit.inline(tick.make_param_tuple(n_params))
+    g["rk4_subject"] = jit.rebind(tick.rk4_subject, g)
     g["rk4_block"] = jit.rebind(tick.rk4_delayed if delayed else tick.rk4_plain, g)
     g["prange"] = nb.prange if variant == "parallel" else range
     g["NMAX"] = 1 if variant == "one" else tick.BLOCK

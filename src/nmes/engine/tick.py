@@ -49,7 +49,7 @@ BLOCK = 64  # subjects per block: a block's state and scratch stay in the L1/L2 
 NMAX = BLOCK  # most subjects a block handles (1 in the single-subject build)
 
 
-__inline__ = ("accumulate", "_state_at")
+__inline__ = ("accumulate", "_state_at")  # rk4_subject: bound per build
 
 
 def prange(n):  # numba.prange in the parallel build
@@ -121,6 +121,30 @@ def _state_at(hist, H, g, T, c, b, x0c):
     return x0c if j < 0 else hist[j % H, c, b]
 
 
+def rk4_subject(s0, h, q, v, xa, ph, ua, ub, w, pb, delayed, da, dm, de):
+    """One classical RK4 step of the plant law for one subject, input and disturbance
+    held. ``delayed``: the law sees the state at t - tau given at the step's start (da),
+    midpoint (dm) and end (de); otherwise x_delayed is each stage's own state."""
+    hh = 0.5 * h
+    s1 = s0 + hh
+    k = da if delayed else (q, v, xa, ph)
+    a = plant_rhs(s0, q, v, xa, ph, ua, ub, w, k[0], k[1], k[2], k[3], pb)
+    q1, v1, x1, p1 = q + hh * a[0], v + hh * a[1], xa + hh * a[2], ph + hh * a[3]
+    k = dm if delayed else (q1, v1, x1, p1)
+    c = plant_rhs(s1, q1, v1, x1, p1, ua, ub, w, k[0], k[1], k[2], k[3], pb)
+    q2, v2, x2, p2 = q + hh * c[0], v + hh * c[1], xa + hh * c[2], ph + hh * c[3]
+    k = dm if delayed else (q2, v2, x2, p2)
+    d = plant_rhs(s1, q2, v2, x2, p2, ua, ub, w, k[0], k[1], k[2], k[3], pb)
+    q3, v3, x3, p3 = q + h * d[0], v + h * d[1], xa + h * d[2], ph + h * d[3]
+    k = de if delayed else (q3, v3, x3, p3)
+    e = plant_rhs(s0 + h, q3, v3, x3, p3, ua, ub, w, k[0], k[1], k[2], k[3], pb)
+    h6 = h / 6.0
+    return (q + h6 * (a[0] + 2.0 * (c[0] + d[0]) + e[0]),
+            v + h6 * (a[1] + 2.0 * (c[1] + d[1]) + e[1]),
+            xa + h6 * (a[2] + 2.0 * (c[2] + d[2]) + e[2]),
+            ph + h6 * (a[3] + 2.0 * (c[3] + d[3]) + e[3]))
+
+
 def rk4_plain(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0):
     """RK4 over the substeps for subjects [b0, b0 + n), input and disturbance held.
 
@@ -129,39 +153,23 @@ def rk4_plain(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0):
     and the state rows are 1-D views, so the loop's addresses are affine in the subject
     and LLVM vectorises it. No state delay: x_delayed is the stage state itself.
     """
-    hh = 0.5 * h
-    h6 = h / 6.0
     X0r = X[0]
     X1r = X[1]
     X2r = X[2]
     X3r = X[3]
     U0 = UA[0]
     U1 = UA[m - 1]
+    z = (0.0, 0.0, 0.0, 0.0)
     for jj in range(nsub):
         s0 = t + jj * h
-        s1 = s0 + hh
-        s2 = s0 + h
         for ii in range(n):
             b = np.uint64(b0 + ii)
-            pb = param_tuple(P, b)
-            ua = U0[b]
-            ub = U1[b]
-            w = WK[b]
-            q = X0r[b]
-            v = X1r[b]
-            xa = X2r[b]
-            ph = X3r[b]
-            a0, a1, a2, a3 = plant_rhs(s0, q, v, xa, ph, ua, ub, w, q, v, xa, ph, pb)
-            q1, v1, x1, p1 = q + hh * a0, v + hh * a1, xa + hh * a2, ph + hh * a3
-            c0, c1, c2, c3 = plant_rhs(s1, q1, v1, x1, p1, ua, ub, w, q1, v1, x1, p1, pb)
-            q2, v2, x2, p2 = q + hh * c0, v + hh * c1, xa + hh * c2, ph + hh * c3
-            d0, d1, d2, d3 = plant_rhs(s1, q2, v2, x2, p2, ua, ub, w, q2, v2, x2, p2, pb)
-            q3, v3, x3, p3 = q + h * d0, v + h * d1, xa + h * d2, ph + h * d3
-            e0, e1, e2, e3 = plant_rhs(s2, q3, v3, x3, p3, ua, ub, w, q3, v3, x3, p3, pb)
-            X0r[b] = q + h6 * (a0 + 2.0 * (c0 + d0) + e0)
-            X1r[b] = v + h6 * (a1 + 2.0 * (c1 + d1) + e1)
-            X2r[b] = xa + h6 * (a2 + 2.0 * (c2 + d2) + e2)
-            X3r[b] = ph + h6 * (a3 + 2.0 * (c3 + d3) + e3)
+            x = rk4_subject(s0, h, X0r[b], X1r[b], X2r[b], X3r[b], U0[b], U1[b], WK[b],
+                            param_tuple(P, b), False, z, z, z)
+            X0r[b] = x[0]
+            X1r[b] = x[1]
+            X2r[b] = x[2]
+            X3r[b] = x[3]
 
 
 def rk4_delayed(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0):
@@ -171,50 +179,29 @@ def rk4_delayed(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0):
     before t = 0); the midpoint stages use the mean of the two grid states around it
     (linear interpolation). The new states are appended to the ring.
     """
-    hh = 0.5 * h
-    h6 = h / 6.0
     H = hist.shape[0]
-    U0 = UA[0]
-    U1 = UA[m - 1]
     for jj in range(nsub):
         s0 = t + jj * h
-        s1 = s0 + hh
-        s2 = s0 + h
         g = g0 + jj
         for ii in range(n):
             b = b0 + ii
-            pb = param_tuple(P, b)
-            ua = U0[b]
-            ub = U1[b]
-            w = WK[b]
-            q = X[0, b]
-            v = X[1, b]
-            xa = X[2, b]
-            ph = X[3, b]
-            da0 = _state_at(hist, H, g, T_hist, 0, b, X0[0, b])
-            da1 = _state_at(hist, H, g, T_hist, 1, b, X0[1, b])
-            da2 = _state_at(hist, H, g, T_hist, 2, b, X0[2, b])
-            da3 = _state_at(hist, H, g, T_hist, 3, b, X0[3, b])
-            de0 = _state_at(hist, H, g + 1, T_hist, 0, b, X0[0, b])
-            de1 = _state_at(hist, H, g + 1, T_hist, 1, b, X0[1, b])
-            de2 = _state_at(hist, H, g + 1, T_hist, 2, b, X0[2, b])
-            de3 = _state_at(hist, H, g + 1, T_hist, 3, b, X0[3, b])
-            before = g - T_hist < 0  # the midpoint lies before t = 0 as well
-            dm0 = da0 if before else 0.5 * da0 + 0.5 * de0
-            dm1 = da1 if before else 0.5 * da1 + 0.5 * de1
-            dm2 = da2 if before else 0.5 * da2 + 0.5 * de2
-            dm3 = da3 if before else 0.5 * da3 + 0.5 * de3
-            a0, a1, a2, a3 = plant_rhs(s0, q, v, xa, ph, ua, ub, w, da0, da1, da2, da3, pb)
-            q1, v1, x1, p1 = q + hh * a0, v + hh * a1, xa + hh * a2, ph + hh * a3
-            c0, c1, c2, c3 = plant_rhs(s1, q1, v1, x1, p1, ua, ub, w, dm0, dm1, dm2, dm3, pb)
-            q2, v2, x2, p2 = q + hh * c0, v + hh * c1, xa + hh * c2, ph + hh * c3
-            d0, d1, d2, d3 = plant_rhs(s1, q2, v2, x2, p2, ua, ub, w, dm0, dm1, dm2, dm3, pb)
-            q3, v3, x3, p3 = q + h * d0, v + h * d1, xa + h * d2, ph + h * d3
-            e0, e1, e2, e3 = plant_rhs(s2, q3, v3, x3, p3, ua, ub, w, de0, de1, de2, de3, pb)
-            X[0, b] = q + h6 * (a0 + 2.0 * (c0 + d0) + e0)
-            X[1, b] = v + h6 * (a1 + 2.0 * (c1 + d1) + e1)
-            X[2, b] = xa + h6 * (a2 + 2.0 * (c2 + d2) + e2)
-            X[3, b] = ph + h6 * (a3 + 2.0 * (c3 + d3) + e3)
+            da = (_state_at(hist, H, g, T_hist, 0, b, X0[0, b]),
+                  _state_at(hist, H, g, T_hist, 1, b, X0[1, b]),
+                  _state_at(hist, H, g, T_hist, 2, b, X0[2, b]),
+                  _state_at(hist, H, g, T_hist, 3, b, X0[3, b]))
+            de = (_state_at(hist, H, g + 1, T_hist, 0, b, X0[0, b]),
+                  _state_at(hist, H, g + 1, T_hist, 1, b, X0[1, b]),
+                  _state_at(hist, H, g + 1, T_hist, 2, b, X0[2, b]),
+                  _state_at(hist, H, g + 1, T_hist, 3, b, X0[3, b]))
+            if g - T_hist < 0:  # the midpoint lies before t = 0 as well
+                dm = da
+            else:
+                dm = (0.5 * da[0] + 0.5 * de[0], 0.5 * da[1] + 0.5 * de[1],
+                      0.5 * da[2] + 0.5 * de[2], 0.5 * da[3] + 0.5 * de[3])
+            x = rk4_subject(s0, h, X[0, b], X[1, b], X[2, b], X[3, b], UA[0, b],
+                            UA[m - 1, b], WK[b], param_tuple(P, b), True, da, dm, de)
+            for c in range(4):
+                X[c, b] = x[c]
         for ii in range(n):
             b = b0 + ii
             for c in range(4):
