@@ -16,7 +16,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from nmes.engine import jit
-from nmes.engine.layout import flatten, leaves, unflatten
+from nmes.engine.layout import cached_gains, flatten, leaves, unflatten
 from nmes.measurement import N_DERIV, Measurement
 
 __all__ = ["N_DERIV", "Measurement", "Controller", "law_step", "reference_row",
@@ -86,6 +86,8 @@ def reference_row(ctrl, ref: np.ndarray) -> np.ndarray:
     """The law's reference input: the ``(N_DERIV, n)`` sample flattened (entry i n + j is
     the i-th derivative for joint j), then the controller's features."""
     ref = np.asarray(ref, dtype=float)
+    if ctrl.features is no_features:
+        return np.ascontiguousarray(ref.reshape(-1))
     f = ctrl.features(ref[None])[0]
     return np.ascontiguousarray(np.concatenate([ref.reshape(-1), f]))
 
@@ -101,7 +103,7 @@ def law_step(ctrl, state, t: float, dt: float, y: Measurement, ref: np.ndarray):
     U = np.empty((ctrl.n_out, B))
     scr = np.empty((max(ctrl.scratch_rows, 1), B))
     jit.compiled(ctrl.law)(0, B, float(t), float(dt), y.rows(), reference_row(ctrl, ref),
-                           ctrl.gains(B), S, U, scr)
+                           cached_gains(ctrl, B), S, U, scr)
     return U.T.copy(), unflatten(S, state)
 
 

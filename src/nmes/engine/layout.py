@@ -8,6 +8,9 @@ module names the row offsets it uses). Packing is a pure function: new arrays ar
 
 from __future__ import annotations
 
+import math
+from collections import OrderedDict
+
 import numpy as np
 
 
@@ -21,12 +24,20 @@ def leaves(state) -> list:
     return [state]
 
 
+def _per_subject(a, batch: int) -> np.ndarray:
+    a = np.asarray(a, dtype=float)
+    if a.ndim and a.shape[0] == batch:
+        return a.reshape(batch, -1)
+    return np.broadcast_to(a, (batch,) + a.shape[1:]).reshape(batch, -1)
+
+
 def flatten(state, batch: int) -> np.ndarray:
     """``(rows, B)`` float64 C-contiguous rows of every leaf of ``state``."""
-    parts = [np.broadcast_to(np.asarray(a, dtype=float), (batch,) + np.shape(a)[1:]).reshape(
-        batch, -1) for a in leaves(state)]
+    parts = [_per_subject(a, batch) for a in leaves(state)]
     if not parts:
         return np.zeros((0, batch))
+    if len(parts) == 1:
+        return np.ascontiguousarray(parts[0].T)
     return np.ascontiguousarray(np.concatenate(parts, axis=1).T)
 
 
@@ -41,7 +52,7 @@ def unflatten(rows: np.ndarray, template):
         a = np.asarray(node)
         B = rows.shape[1]
         shape = (B,) + a.shape[1:]
-        size = int(np.prod(a.shape[1:], dtype=np.int64))
+        size = math.prod(a.shape[1:])
         out = np.ascontiguousarray(rows[pos[0]: pos[0] + size].T).reshape(shape)
         pos[0] += size
         return out
@@ -65,3 +76,24 @@ def rows(value, batch: int, n: int, name: str) -> np.ndarray:
 def stack_rows(*parts) -> np.ndarray:
     """Concatenate ``(r_i, B)`` row blocks into one C-contiguous ``(sum r_i, B)`` array."""
     return np.ascontiguousarray(np.concatenate(parts, axis=0))
+
+
+_GAINS: OrderedDict = OrderedDict()
+_GAINS_MAX = 16
+
+
+def cached_gains(ctrl, batch: int) -> np.ndarray:
+    """``ctrl.gains(batch)``, remembered for the few controllers stepped most recently
+    (a frozen controller's gains do not change; the real-time loop steps one controller
+    a thousand times a second)."""
+    key = (id(ctrl), batch)
+    hit = _GAINS.get(key)
+    if hit is not None and hit[0] is ctrl:
+        _GAINS.move_to_end(key)
+        return hit[1]
+    G = np.ascontiguousarray(ctrl.gains(batch), dtype=float)
+    G.flags.writeable = False
+    _GAINS[key] = (ctrl, G)
+    while len(_GAINS) > _GAINS_MAX:
+        _GAINS.popitem(last=False)
+    return G

@@ -19,6 +19,7 @@ electromechanical delay, both owned by the simulator.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,6 +27,24 @@ import numpy as np
 from nmes.plants import knee_kernel as kk
 from nmes.plants import muscle as mus
 from nmes.plants.knee_kernel import G
+
+# Packed parameters of the plants most recently evaluated with numpy (the hardware
+# emulator calls derivative() 4000 times a second): a bounded cache, least recent out.
+_PACKED: OrderedDict = OrderedDict()
+_PACKED_MAX = 8
+
+
+def _packed_cached(plant, batch: int) -> np.ndarray:
+    key = (id(plant), batch)
+    hit = _PACKED.get(key)
+    if hit is not None and hit[0] is plant:
+        _PACKED.move_to_end(key)
+        return hit[1]
+    P = plant.packed(batch)
+    _PACKED[key] = (plant, P)
+    while len(_PACKED) > _PACKED_MAX:
+        _PACKED.popitem(last=False)
+    return P
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -170,7 +189,7 @@ class KneePlant:
         B, nx = x.shape
         z = np.zeros(B)
         cols = [x[:, c] if c < nx else z for c in range(4)]
-        f = self.engine_rhs(t, *cols, u[:, 0], u[:, 0], w[:, 0], *cols, self.packed(B))
+        f = self.engine_rhs(t, *cols, u[:, 0], u[:, 0], w[:, 0], *cols, _packed_cached(self, B))
         return np.stack([np.broadcast_to(f[c], (B,)) for c in range(nx)], axis=1)
 
     def rest_angle(self, batch: int = 1) -> np.ndarray:

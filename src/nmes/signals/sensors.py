@@ -66,13 +66,11 @@ def encoder_law(b0, n, dt, X, DDQ, noise, has_noise, SP, SS, Y, nq):
 def _read(sensor, state, q, dq, ddq, noise, dt):
     """``read`` of any sensor: its law on the batch, from Python."""
     B, nq = q.shape
-
-    def rows(a):  # a signal the model does not use may be None
-        return np.full((nq, B), np.nan) if a is None else np.broadcast_to(
-            np.asarray(a, dtype=float), (B, nq)).T
-
-    X = np.ascontiguousarray(np.concatenate([rows(q), rows(dq)], axis=0))
-    DDQ = np.ascontiguousarray(rows(ddq))
+    X = np.empty((2 * nq, B))
+    X[:nq] = np.asarray(q, dtype=float).T
+    X[nq:] = np.nan if dq is None else np.asarray(dq, dtype=float).T
+    DDQ = np.empty((nq, B))
+    DDQ[:] = np.nan if ddq is None else np.asarray(ddq, dtype=float).T
     has_noise = noise is not None and sensor.needs_noise
     nz = np.ascontiguousarray(np.asarray(noise, float).T) if has_noise else np.zeros((nq, B))
     SS = flatten(state, B)
