@@ -36,8 +36,8 @@ def flatten(state, batch: int) -> np.ndarray:
     parts = [_per_subject(a, batch) for a in leaves(state)]
     if not parts:
         return np.zeros((0, batch))
-    if len(parts) == 1:
-        return np.ascontiguousarray(parts[0].T)
+    if len(parts) == 1:  # always a copy: the law updates these rows in place
+        return np.array(parts[0].T, order="C")
     return np.ascontiguousarray(np.concatenate(parts, axis=1).T)
 
 
