@@ -21,7 +21,7 @@ from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, 
 
 from nmes.hardware.config import load_config
 from nmes.hardware.interfaces import AngleSample, DeviceError, DeviceStatus
-from nmes.hardware.supervisor import State, Supervisor, SupervisorError
+from nmes.hardware.supervisor import STEP_CHECK_MAX_DT_S, State, Supervisor, SupervisorError
 
 CFG = load_config(None)
 DEG = math.pi / 180
@@ -76,6 +76,8 @@ class SupervisorMachine(RuleBasedStateMachine):
         self.fault_mark = None  # index into stim.sent when the current fault latched
         self.run_start = None  # index of the first command of the current run
         self.cap = CFG.current_limit_ma
+        self.posture_ok = False
+        self.n_faults = 0
 
     def _advance(self, dt):
         self.now += dt
@@ -85,19 +87,44 @@ class SupervisorMachine(RuleBasedStateMachine):
         if self.sup.state is State.FAULT and self.fault_mark is None:
             self.fault_mark = len(self.stim.sent)
 
-    @rule()
-    def arm(self):
+    def _posture(self, kind):
+        # R8 S1 before (re)arming: the known rest posture, read correctly or 0.8 times
+        if kind == "none" or self.sup.state in (State.ARMED, State.RUNNING):
+            return
+        q = math.radians(CFG.calibration.rest_angle_deg) * (0.8 if kind == "scaled" else 1.0)
+        rest = [AngleSample(self.now - 0.001 * (9 - i), q, 0.0) for i in range(10)]
+        assert self.sup.check_posture(rest, self.now) is (kind == "good")
+        self.posture_ok = kind == "good"
+        self.n_faults = len(self.sup.faults)
+
+    def _posture_valid(self) -> bool:
+        # a pass counts until the next stop, fault or arming (R8 S1)
+        return self.posture_ok and len(self.sup.faults) == self.n_faults
+
+    @rule(posture=st.sampled_from(["good", "good", "good", "scaled", "none"]))
+    def arm(self, posture):
+        self._posture(posture)
+        self._track_fault()
+        valid = self._posture_valid()
         try:
             self.sup.arm(self.now)
+            if self.sup.state is State.ARMED:
+                assert valid  # never armed without a passing check since stop/fault
+                self.posture_ok = False
         except SupervisorError:
             assert self.sup.state not in (State.IDLE, State.STOPPED)
         self._track_fault()
 
-    @rule()
-    def rearm(self):
+    @rule(posture=st.sampled_from(["good", "good", "scaled", "none"]))
+    def rearm(self, posture):
+        self._posture(posture)
+        valid = self._posture_valid()
         try:
             self.sup.rearm(self.now)
-            self.fault_mark = None
+            if self.sup.state is State.ARMED:
+                assert valid
+                self.posture_ok = False
+                self.fault_mark = None
         except SupervisorError:
             assert self.sup.state is not State.FAULT
         self._track_fault()
@@ -114,6 +141,7 @@ class SupervisorMachine(RuleBasedStateMachine):
     @rule()
     def stop(self):
         self.sup.stop(self.now)
+        self.posture_ok = False
         self._track_fault()
 
     @rule(dt=st.floats(0.0005, 0.2))
@@ -232,6 +260,8 @@ def _running_supervisor():
     now = [0.0]
     stim = FakeStimulator()
     sup = Supervisor(stim, CFG, clock=lambda: now[0], watchdog_thread=False)
+    rest = math.radians(CFG.calibration.rest_angle_deg)
+    assert sup.check_posture([AngleSample(0.0, rest, 0.0)], 0.0)
     sup.arm(0.0)
     sup.start(0.0)
     return sup, now
@@ -277,3 +307,42 @@ def test_fast_consistent_motion_is_not_rejected():
         assert sup.check_sample(AngleSample(t, q, v), t) is not None, k
         sup.heartbeat(t)
     assert sup.state is State.RUNNING
+
+
+# --- R8 S2 bound, both ways, and S3 ---------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "q_deg,k,rejected",
+    [
+        (4.0, 0.8, True),  # 0.8 deg step > 0.5 deg: caught at the change
+        (4.0, 1.25, True),  # 1.0 deg
+        (2.6, 0.8, True),  # 0.52 deg: just above the bound |k - 1| |q| > 0.5 deg
+        (2.4, 0.8, False),  # 0.48 deg: the stated blind spot (S1 covers the start)
+        (0.5, -1.0, True),  # 1.0 deg
+        (0.2, -1.0, False),  # 0.4 deg
+    ],
+)
+def test_scale_change_is_caught_exactly_when_the_step_exceeds_the_tolerance(q_deg, k, rejected):
+    # a still leg at q; the sensor's scale changes from 1 to k (angle and velocity)
+    sup, now = _running_supervisor()
+    q = math.radians(q_deg)
+    for _ in range(3):
+        now[0] += 0.001
+        assert sup.check_sample(AngleSample(now[0], q, 0.0), now[0]) is not None
+    now[0] += 0.001
+    out = sup.check_sample(AngleSample(now[0], k * q, 0.0), now[0])
+    assert (out is None) is rejected
+    assert abs(k - 1) * q_deg > CFG.limits.max_step_mismatch_deg or not rejected
+
+
+def test_valid_samples_too_far_apart_for_the_step_check_are_a_fault():
+    # R8 S3: over more than STEP_CHECK_MAX_DT_S the step check cannot vouch for the
+    # scale, so the gap itself stops the trial (reached only with relaxed timing limits)
+    sup, now = _running_supervisor()
+    q = math.radians(20.0)
+    now[0] += 0.001
+    assert sup.check_sample(AngleSample(now[0], q, 0.0), now[0]) is not None
+    now[0] += STEP_CHECK_MAX_DT_S + 0.005
+    sup.check_sample(AngleSample(now[0], q, 0.0), now[0])
+    assert sup.state is State.FAULT and sup.fault.kind == "sensor-gap"

@@ -27,6 +27,10 @@ CURRENT_DENSITY_MAX_MA_CM2 = 2.0  # r.m.s.; Hasomed: must not exceed
 POWER_DENSITY_MAX_W_CM2 = 0.1  # RehaStim2 manual
 ENERGY_PER_PULSE_MAX_J = 0.300  # into 500 ohm, IEC 60601-2-10 as quoted
 PEAK_VOLTAGE_MAX_V = 154.0  # RehaStim2 compliance (the IEC bound is 500 V)
+# R8 S1 must refuse a sensor whose scale is off by this fraction or more (issue 17: the
+# matrix's 0.8 and 1.25): a known posture closer to the sensor's zero than
+# posture_tolerance_deg / SCALE_ERROR_CAUGHT cannot tell such a scale from the truth.
+SCALE_ERROR_CAUGHT = 0.2
 
 
 class _Strict(BaseModel):
@@ -59,6 +63,12 @@ class CalibrationSection(_Strict):
     max_tolerated_ma: float = Field(120.0, allow_inf_nan=False)
     knots_v: tuple[float, ...] = (0.0, 60.0)
     knots_ma: tuple[float, ...] = (0.0, 120.0)
+    # The known posture of the arming check (R8 S1, supervisor.py): the angle the sensor
+    # must read with the leg at rest before any current flows, measured independently
+    # of the sensor (an inclinometer on the lever, or a pin/stop of the machine) when the
+    # sensor is fitted. Default: the emulated default subject, whose unforced leg rests
+    # where (2-2) and (2-3) balance, at 3.98 deg (nmes.plants.knee.KneePlant.rest_angle).
+    rest_angle_deg: float = Field(3.98, allow_inf_nan=False)
 
 
 class LimitsSection(_Strict):
@@ -74,11 +84,21 @@ class LimitsSection(_Strict):
     sensor_max_deg: float = Field(120.0, allow_inf_nan=False)
     max_velocity_deg_s: float = Field(1500.0, gt=0.0, allow_inf_nan=False)
     max_jump_deg: float = Field(10.0, gt=0.0, allow_inf_nan=False)
-    # The angle change between two valid samples must agree with the sensor's own
-    # velocity (trapezoid over the samples' timestamps) to within this; the emulated
-    # encoder agrees to 0.04 deg. A sign or scale switch (0.5 q at q = 16 deg: 8 deg)
-    # is caught however far apart the samples are, unlike the velocity estimate.
-    max_step_mismatch_deg: float = Field(2.0, gt=0.0, allow_inf_nan=False)
+    # R8 S2: the angle change between two valid samples must agree with the sensor's own
+    # velocity (trapezoid over the samples' timestamps) to within this. The emulated
+    # encoder agrees to 0.04 deg (1 ms apart; largest seen in 30 s trials in
+    # docs/safety.md). A scale change from 1 to k at angle q moves the angle by
+    # (k - 1) q with no matching velocity: caught when |k - 1| |q| exceeds this, e.g. a
+    # 20 % change at 2.5 deg and above (the default subject rests at 4 deg).
+    max_step_mismatch_deg: float = Field(0.5, gt=0.0, allow_inf_nan=False)
+    # R8 S1: the arming check. The leg must be still (angle span within posture_still_deg
+    # over posture_window_s) and read calibration.rest_angle_deg within
+    # posture_tolerance_deg; the emulated encoder reads it to 0.02 deg (its resolution
+    # is 0.044 deg). A scale k from the first sample is refused when
+    # |k - 1| |rest_angle_deg| > posture_tolerance_deg.
+    posture_tolerance_deg: float = Field(0.5, gt=0.0, allow_inf_nan=False)
+    posture_still_deg: float = Field(0.2, gt=0.0, allow_inf_nan=False)
+    posture_window_s: float = Field(0.1, ge=0.01, le=2.0, allow_inf_nan=False)
     max_rejects: int = Field(5, ge=1, le=1000)
     stale_s: float = Field(0.010, gt=0.0, le=1.0, allow_inf_nan=False)
     stuck_s: float = Field(1.0, gt=0.0, le=10.0, allow_inf_nan=False)
@@ -202,7 +222,35 @@ def config_from_mapping(data: Any) -> HardwareConfig:
         raise ConfigError("config", _one_line(str(e))) from None
     cfg.calibration_map()  # raises ConfigError naming the bad calibration field
     check_dose(cfg)
+    check_posture(cfg)
     return cfg
+
+
+def check_posture(cfg: HardwareConfig) -> None:
+    """Refuse a known posture that the arming check (R8 S1) could not use."""
+    rest = cfg.calibration.rest_angle_deg
+    lim = cfg.limits
+    if not lim.angle_min_deg < rest < lim.angle_max_deg:
+        raise ConfigError(
+            "calibration.rest_angle_deg",
+            f"must be inside the angle limits ({lim.angle_min_deg}, {lim.angle_max_deg}) deg "
+            f"(got {rest})",
+        )
+    need = lim.posture_tolerance_deg / SCALE_ERROR_CAUGHT
+    if abs(rest) < need:
+        raise ConfigError(
+            "calibration.rest_angle_deg",
+            f"a known posture {rest} deg from the sensor's zero with a tolerance of "
+            f"{lim.posture_tolerance_deg} deg cannot catch a {SCALE_ERROR_CAUGHT:.0%} scale "
+            f"error; need |rest_angle_deg| >= {need:g} deg (a pin or stop of the machine) "
+            "or a smaller limits.posture_tolerance_deg",
+        )
+    if lim.posture_still_deg > lim.posture_tolerance_deg:
+        raise ConfigError(
+            "limits.posture_still_deg",
+            f"must not exceed limits.posture_tolerance_deg = {lim.posture_tolerance_deg} "
+            f"(got {lim.posture_still_deg})",
+        )
 
 
 def load_config(source: str | bytes | Path | dict | None) -> HardwareConfig:

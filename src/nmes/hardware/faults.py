@@ -38,8 +38,10 @@ FAULTS: dict[str, FaultSpec] = {
         _F("sensor-spike", "sensor", "one sample 40 deg off", "rejected; slew-limited output"),
         _F("sensor-stuck", "sensor", "angle frozen, fresh timestamps", "stop within stuck_s"),
         _F("sensor-stale", "sensor", "no new sample (old timestamp)", "stop within stale_s"),
-        _F("sensor-sign", "sensor", "angle sign inverted", "abort on limits/tracking"),
-        _F("sensor-scale", "sensor", "angle scaled by 0.5", "abort on tracking/saturation"),
+        _F("sensor-sign", "sensor", "angle and velocity sign inverted",
+           "refused at arming from 0 s (S1); mid-trial stopped at the change (S2)"),
+        _F("sensor-scale", "sensor", "angle and velocity times 0.5",
+           "refused at arming from 0 s (S1); mid-trial stopped at the change (S2)"),
         _F("angle-limit", "sensor", "angle drifts past the limit", "abort within one tick"),
         _F("controller-nan", "controller", "controller returns NaN", "zero output, fault"),
         _F("controller-inf", "controller", "controller returns inf", "zero output, fault"),
@@ -60,6 +62,25 @@ FAULTS: dict[str, FaultSpec] = {
         _F("estop", "supervisor", "software emergency stop", "zero next period, Stop acked"),
     )
 }
+
+# -- sensor scale and sign (issue 17; R8 S1-S3 in supervisor.py) ----------------------
+# A wrong conversion constant in the sensor path: both the angle and the velocity are
+# multiplied by k (sensor-sign is k = -1, sensor-scale is k = 0.5). Injected at 0 s the
+# scale is there from the first sample (S1 must refuse to arm); later it is a change of
+# scale mid-trial (S2 must stop the trial).
+SCALE_FAULTS: dict[str, tuple[float, float]] = {
+    "sensor-sign": (-1.0, -1.0),
+    "sensor-scale": (0.5, 0.5),
+    **{f"sensor-scale-{k:g}": (k, k) for k in (0.5, 0.8, 1.25, 2.0)},
+}
+for _name, (_kq, _kdq) in SCALE_FAULTS.items():
+    if _name not in FAULTS:
+        FAULTS[_name] = _F(
+            _name, "sensor", f"angle and velocity times {_kq:g}",
+            "refused at arming from 0 s (S1); mid-trial stopped at the change (S2)",
+        )
+del _name, _kq, _kdq
+# -- end of the sensor scale and sign block --------------------------------------------
 
 _DEVICE_ARG = {
     "device-no-ack": ("no-ack", None),
@@ -104,12 +125,14 @@ class Injector:
         self.fired_at: float | None = None
         self._done = False
         self._orig_time = None
+        self.clock = time.monotonic  # the loop's clock from start() on (fake in tests)
         if self.spec.target == "device" and emulator is None:
             raise ConfigError("--inject", f"{name} needs --device emulator")
 
     # -- wiring --
     def start(self, t0: float, loop) -> None:
         self.t_fire = t0 + self.at_s
+        self.clock = loop.clock
 
     def active(self, now: float) -> bool:
         if now >= self.t_fire:
@@ -164,7 +187,7 @@ class _FaultySensor:
 
     def read(self) -> AngleSample:
         s = self.inner.read()
-        now = time.monotonic()
+        now = self.inj.clock()
         if not self.inj.active(now):
             return s
         n = self.inj.name
@@ -183,10 +206,9 @@ class _FaultySensor:
         if n == "sensor-stale":
             self._frozen = self._frozen or s
             return self._frozen
-        if n == "sensor-sign":
-            return replace(s, q=-s.q, dq=-s.dq)
-        if n == "sensor-scale":
-            return replace(s, q=0.5 * s.q, dq=0.5 * s.dq)
+        if n in SCALE_FAULTS:
+            kq, kdq = SCALE_FAULTS[n]
+            return replace(s, q=kq * s.q, dq=kdq * s.dq)
         if n == "angle-limit":
             drift = min(now - self.inj.fired_at, 1.0) * 90 * DEG  # 90 deg/s, below max jump
             return replace(s, q=s.q + drift, dq=s.dq + 90 * DEG)
@@ -205,7 +227,7 @@ class _FaultyController:
 
     def step(self, state, t, dt, y, ref):
         u, s = self.inner.step(state, t, dt, y, ref)
-        if not self.inj.active(time.monotonic()):
+        if not self.inj.active(self.inj.clock()):
             return u, s
         n = self.inj.name
         if n == "controller-raise":

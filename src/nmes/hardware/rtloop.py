@@ -1,6 +1,8 @@
 """The real-time control loop: the same controller object as in simulation, on a clock.
 
-Each tick (1 kHz by default):
+Before arming, the sensor is read for ``limits.posture_window_s`` with no current
+flowing, and the supervisor checks it against the known rest posture (R8 S1); a failed
+check refuses to arm. Then each tick (1 kHz by default):
 
 1. pace on the monotonic clock: sleep until ``spin_s`` before the deadline, then spin
    (sleep alone was measured up to 1.6 ms late, safety.md R7);
@@ -188,7 +190,10 @@ class RealTimeLoop:
             self.t0 = t0
             for inj in self.injectors:
                 inj.start(t0, self)
-            sup.arm(t0)
+            # R8 S1: the sensor must read the known rest posture before anything is armed
+            # (a scale or sign error present from the first sample is refused here).
+            if sup.check_posture(self._read_rest(), self.clock()):
+                sup.arm(self.clock())
             if sup.state is not State.ARMED:
                 return self._result("fault", T, QD, Q, U, MA, LAT, 0, 0, 0.0, "")
             v0 = None
@@ -301,6 +306,17 @@ class RealTimeLoop:
         return self._result(
             status, T, QD, Q, U, MA, LAT, k, updates, max_gap, interrupted_by
         )
+
+    def _read_rest(self) -> list[AngleSample]:
+        """The sensor over ``limits.posture_window_s``, one read per period, no current
+        flowing (nothing is armed yet): the samples of the known-posture check (S1)."""
+        n = max(1, int(round(self.sup.cfg.limits.posture_window_s / self.period)))
+        out = []
+        for k in range(n):
+            if k:
+                self.sleep(self.period)
+            out.append(self.sensor.read())
+        return out
 
     def _warm_up(self) -> None:
         """First calls of the controller and the reference, before arming and outside

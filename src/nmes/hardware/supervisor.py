@@ -18,7 +18,8 @@ What it enforces:
   the device does not confirm Stop within the driver's bounded wait, the link is closed
   so that no traffic feeds the device watchdog (which then ends stimulation).
 - R8 sensor validation (finite, range of motion, jumps, velocity, angle change against
-  the sensor's own velocity, stale, stuck).
+  the sensor's own velocity, stale, stuck), and the sensor scale and sign checks S1-S3
+  below.
 - R9 aborts: angle limits, tracking error too large for too long, output saturated for
   too long (fatigue/overstimulation), session length, cumulative charge. There is no
   torque sensor on the encoder-only leg-extension set-up of the dissertation (ch. 3.3.2.1);
@@ -28,6 +29,33 @@ What it enforces:
   FAULT no command is ever sent; ``emergency_stop`` sends Stop at once (zero current
   from the next period on).
 - R12 every state change and fault goes to the trial log (if one is given).
+
+Sensor scale and sign (R8 S1-S3; docs/safety.md, "Sensor scale and sign checks"). A
+sensor that reads k times the angle (k = -1: a sign error) misleads the controller
+without looking wrong: its samples are finite, smooth and self-consistent, so the rules
+below compare them with what does not pass through the sensor's scale: a posture known
+independently, and the angle the sensor itself reported a moment before.
+
+- S1 known posture at arming: ``arm`` and ``rearm`` are refused (latched
+  ``sensor-posture`` fault, no current ever sent) unless ``check_posture`` passed since
+  the last stop or fault: the leg still and the sensor reading
+  ``calibration.rest_angle_deg`` within ``limits.posture_tolerance_deg``. Catches a
+  scale k present from the first sample when |k - 1| |rest angle| > tolerance (with the
+  defaults |k - 1| > 0.126, so every k of the matrix), and offsets above the tolerance.
+  It cannot catch a scale error whose effect at the rest angle is within the tolerance,
+  nor one that appears after arming (S2 does).
+- S2 step agreement: a valid sample's angle change must match the change the sensor's
+  own velocity implies within ``limits.max_step_mismatch_deg``. A change of scale from
+  k1 to k2 at angle q moves the angle by (k2 - k1) q with no matching velocity: rejected
+  at the change when |k2 - k1| |q| exceeds the tolerance (0.5 deg: a 20 % change at
+  2.5 deg and above), and ``max_rejects`` such samples (5 ms at 1 kHz) latch
+  ``sensor-rejects``. It cannot catch a scale that is the same in angle and velocity
+  from the first sample (S1 does), a change at |q| below tolerance / |k2 - k1|, nor a
+  scale that drifts slowly enough to stay within the tolerance from sample to sample.
+- S3 spacing: while running, two valid samples more than ``STEP_CHECK_MAX_DT_S`` apart
+  are a fault (``sensor-gap``): over longer spacings S2's trapezoid is not accurate to
+  its tolerance, and S2 must never lapse. With the default timing limits (stale 10 ms,
+  control gap 20 ms) this cannot happen without one of those faults first.
 
 This module imports nothing from nmes.experiments, nmes.sim or nmes.report: it must be
 reviewable on its own.
@@ -39,7 +67,7 @@ import enum
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from .config import HardwareConfig
@@ -50,7 +78,8 @@ DEG = math.pi / 180.0
 # spacing of two valid samples: over longer spacings the trapezoid of a filtered
 # velocity no longer predicts the angle to within a few degrees (measured: 180 ms
 # without a sample gave 5 rejects on a healthy encoder). With the default limits two
-# valid samples are never this far apart while running (stale_s 10 ms, gap 20 ms).
+# valid samples are never this far apart while running (stale_s 10 ms, gap 20 ms);
+# under relaxed limits a longer spacing is a fault (S3), so the check never lapses.
 STEP_CHECK_MAX_DT_S = 0.05
 
 
@@ -113,6 +142,7 @@ class Supervisor:
         self._wd: threading.Thread | None = None
         self._use_wd = watchdog_thread
         self.stop_confirmed: bool | None = None  # result of the last Stop
+        self._posture_ok = False  # S1 passed since the last arm/stop/fault
         self.fault_stop_confirmed: bool | None = None  # result of the Stop sent at the fault
 
     # -- state bookkeeping ---------------------------------------------------------
@@ -158,6 +188,15 @@ class Supervisor:
             self._arm(t, "rearm")
 
     def _arm(self, t: float, why: str) -> None:
+        if not self._posture_ok:
+            self._latch(
+                t,
+                "sensor-posture",
+                f"{why} refused: no passing known-posture check since the last stop or "
+                "fault (R8 S1)",
+            )
+            return
+        self._posture_ok = False  # one check per arming
         self._reset_run_state()
         try:
             self._stim.arm()
@@ -189,6 +228,7 @@ class Supervisor:
             t = self._clock() if t is None else t
             self._stop_watchdog()
             confirmed = self._stop_device()
+            self._posture_ok = False
             if self.state is not State.FAULT:
                 self._set_state(State.STOPPED, t, why)
             return confirmed
@@ -209,6 +249,7 @@ class Supervisor:
     def _latch(self, t: float, kind: str, message: str) -> None:
         f = Fault(kind, t, message)
         self.faults.append(f)
+        self._posture_ok = False
         if self.state is State.FAULT:
             return  # first fault wins; later ones are recorded only
         self.fault = f
@@ -295,6 +336,38 @@ class Supervisor:
             except OSError as e:
                 self._latch(t, "device-link", f"serial link lost: {e}")
 
+    # -- known posture at arming (R8 S1) --------------------------------------------------
+
+    def check_posture(self, samples: Sequence[AngleSample], t: float | None = None) -> bool:
+        """R8 S1: check the sensor against the known rest posture; arming needs a pass.
+
+        ``samples`` are the sensor's readings over ``limits.posture_window_s`` before
+        arming, with no current flowing. They pass when all are finite, the last is
+        fresh (``stale_s``), their angles span at most ``posture_still_deg`` (the leg is
+        still) and their mean is within ``posture_tolerance_deg`` of
+        ``calibration.rest_angle_deg``. Otherwise a fault latches: ``sensor-stale`` for
+        samples that are not fresh, ``sensor-posture`` for the rest, and nothing can be
+        armed. Allowed in IDLE, STOPPED and FAULT (before ``rearm``); a failure in FAULT
+        is recorded and the first fault stays the one reported.
+        """
+        with self._lock:
+            t = self._clock() if t is None else t
+            if self.state in (State.ARMED, State.RUNNING):
+                raise SupervisorError("the known posture is checked before arming (R8 S1)")
+            self._posture_ok = False
+            kind, why, q_mean = _posture_problem(samples, t, self.cfg)
+            if self._log is not None:
+                self._log(
+                    "posture", t, ok=not why, n=len(samples),
+                    q_deg=math.degrees(q_mean) if math.isfinite(q_mean) else None,
+                    rest_deg=self.cfg.calibration.rest_angle_deg,
+                )
+            if why:
+                self._latch(t, kind, why)
+                return False
+            self._posture_ok = True
+            return True
+
     # -- sensor validation (R8, R9 angle limit) -----------------------------------------
 
     def check_sample(self, s: AngleSample, t: float | None = None) -> AngleSample | None:
@@ -305,7 +378,8 @@ class Supervisor:
         an angle change that disagrees with the sensor's own velocity by more than
         ``max_step_mismatch_deg``.
         Faults: ``max_rejects`` consecutive rejects, no fresh sample for ``stale_s``,
-        an unchanged angle for ``stuck_s`` while stimulating above threshold, and a valid
+        an unchanged angle for ``stuck_s`` while stimulating above threshold, two valid
+        samples more than ``STEP_CHECK_MAX_DT_S`` apart while running (S3), and a valid
         angle outside the trial's angle limits (R9, within the same tick).
         """
         with self._lock:
@@ -332,8 +406,20 @@ class Supervisor:
                     self._t_last_fresh = t  # first tick: start the stale clock now
                 return None
             self._rejects = 0
-            # stuck: exactly the same reading while current above threshold flows
             prev = self._last_valid
+            if (
+                prev is not None
+                and self.state is State.RUNNING
+                and s.t - prev.t > STEP_CHECK_MAX_DT_S
+            ):
+                # S3: S2 cannot vouch for the scale across a longer spacing
+                self._latch(
+                    t,
+                    "sensor-gap",
+                    f"valid samples {(s.t - prev.t) * 1e3:.0f} ms apart (at most "
+                    f"{STEP_CHECK_MAX_DT_S * 1e3:.0f} ms for the step check, R8 S3)",
+                )
+            # stuck: exactly the same reading while current above threshold flows
             if (
                 prev is not None
                 and s.q == prev.q
@@ -457,6 +543,43 @@ class Supervisor:
         return ma
 
 
+def _posture_problem(
+    samples: Sequence[AngleSample], t: float, cfg: HardwareConfig
+) -> tuple[str, str, float]:
+    """(fault kind, message, mean angle in rad) of the S1 check; message "" if it passed."""
+    lim = cfg.limits
+    rest = math.radians(cfg.calibration.rest_angle_deg)
+    tol = math.radians(lim.posture_tolerance_deg)
+    if not samples:
+        return "sensor-posture", "no sensor sample to check the known posture with", math.nan
+    qs = [s.q for s in samples]
+    if not all(math.isfinite(s.q) and math.isfinite(s.dq) and math.isfinite(s.t)
+               for s in samples):
+        return "sensor-posture", "non-finite sample at rest (R8 S1)", math.nan
+    if not 0.0 <= t - samples[-1].t <= lim.stale_s:
+        age = (t - samples[-1].t) * 1e3
+        return "sensor-stale", f"no fresh sample at rest ({age:.0f} ms old, R8 S1)", math.nan
+    q_mean = sum(qs) / len(qs)
+    span = max(qs) - min(qs)
+    if span > math.radians(lim.posture_still_deg):
+        return (
+            "sensor-posture",
+            f"the leg is not still before arming: the angle moved {math.degrees(span):.2f} "
+            f"deg within {lim.posture_window_s} s (at most {lim.posture_still_deg} deg, R8 S1)",
+            q_mean,
+        )
+    if abs(q_mean - rest) > tol:
+        ratio = f"; {q_mean / rest:.2f} times the known angle" if rest != 0.0 else ""
+        return (
+            "sensor-posture",
+            f"at rest the sensor reads {math.degrees(q_mean):.2f} deg, the known posture is "
+            f"{cfg.calibration.rest_angle_deg} +- {lim.posture_tolerance_deg} deg"
+            f"{ratio} (sensor scale, sign or offset wrong? R8 S1)",
+            q_mean,
+        )
+    return "", "", q_mean
+
+
 def _reject_reason(s: AngleSample, last: AngleSample | None, lim) -> str:
     if not (math.isfinite(s.q) and math.isfinite(s.dq) and math.isfinite(s.t)):
         return "non-finite"
@@ -470,10 +593,10 @@ def _reject_reason(s: AngleSample, last: AngleSample | None, lim) -> str:
         dt = s.t - last.t
         if dt > 0 and abs(s.q - last.q) / dt > lim.max_velocity_deg_s * DEG:
             return "implausible velocity"
-        # R8: the angle moved as the sensor's own velocity says. The velocity estimate
+        # R8 S2: the angle moved as the sensor's own velocity says. The velocity estimate
         # above depends on how far apart the samples are (8 deg in 10 ms is a plausible
-        # 800 deg/s); this does not, so a sign or scale change of the angle is rejected
-        # deterministically (safety.md fault matrix: sensor sign or scale wrong).
+        # 800 deg/s); this does not, so a change of the angle's scale or sign by more
+        # than the tolerance is rejected at the change (spacings above the limit are S3).
         if 0 < dt <= STEP_CHECK_MAX_DT_S:
             moved = 0.5 * (s.dq + last.dq) * dt
             if abs((s.q - last.q) - moved) > lim.max_step_mismatch_deg * DEG:
