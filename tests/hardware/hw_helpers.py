@@ -80,8 +80,12 @@ overrun_max_gap_s = 0.08
 # warning. A fault the host detects while the device
 # kept running is never re-run, so every injected fault (all of them act on the host or
 # on the device's replies, never on its scheduling) is judged on the first trial.
-# (device-no-ack: an update's acknowledgement was due while the device was stopped)
-TIMING_FAULTS = frozenset({"sensor-stale", "heartbeat", "loop-overrun", "device-no-ack"})
+# (device-no-ack: an update's acknowledgement was due while the device was stopped;
+# sensor-gap: valid samples more than 100 ms apart, R8 S3, which the relaxed limits
+# below let the loop reach only when it stalled between its clock and its sensor read)
+TIMING_FAULTS = frozenset(
+    {"sensor-stale", "heartbeat", "loop-overrun", "device-no-ack", "sensor-gap"}
+)
 STALL_LOOKBACK_S = 0.25  # a stall that ended this long before the fault can explain it
 MAX_ATTEMPTS = 4
 

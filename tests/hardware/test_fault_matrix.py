@@ -92,10 +92,11 @@ def test_wrong_sensor_or_angle_aborts(hw, name):
         assert tr.metrics["first_fault"]["kind"] == "angle-limit"
     else:
         # A sign or scale switch moves the angle by q or q/2 (16 deg and more at T_INJ)
-        # with no matching velocity: rejected at once whatever the sample spacing (R8),
-        # max_rejects samples later a fault. (Tracking error and saturation see nothing
-        # within 8 s of a scale error: the loop tracks the halved angle, and the cap is
-        # first reached about 6 s after the injection; see docs/hardware.md.)
+        # with no matching velocity: rejected at once whatever the sample spacing (R8
+        # S2), max_rejects samples later a fault. (Tracking error and saturation see
+        # nothing within 8 s of a scale error: the loop tracks the halved angle, and the
+        # cap is first reached about 6 s after the injection.) Every scale, at every
+        # phase and from the first sample: test_sensor_scale.py.
         assert tr.metrics["first_fault"]["kind"] == "sensor-rejects"
         assert "velocity" in tr.metrics["first_fault"]["message"] or (
             "jump" in tr.metrics["first_fault"]["message"]

@@ -29,7 +29,7 @@ from nmes.errors import ConfigError
 from nmes.experiments.registry import build, get_scenario
 from nmes.hardware.config import load_config
 from nmes.hardware.interfaces import AngleSample
-from nmes.hardware.supervisor import STEP_CHECK_MAX_DT_S, State, Supervisor
+from nmes.hardware.supervisor import STEP_CHECK_MAX_DT_S, State, Supervisor, step_tolerance
 
 SCALES = {"sensor-scale-0.5": 0.5, "sensor-scale-0.8": 0.8, "sensor-scale-1.25": 1.25,
           "sensor-scale-2": 2.0, "sensor-sign": -1.0}
@@ -112,8 +112,15 @@ def test_bench_correct_sensor_30s_is_never_stopped_and_keeps_a_margin(scenario):
         if 0 < dt <= STEP_CHECK_MAX_DT_S:
             worst = max(worst, abs((b.q - a.q) - 0.5 * (a.dq + b.dq) * dt))
     print(f"largest S2 mismatch {math.degrees(worst):.3f} deg "
-          f"(tolerance {lim.max_step_mismatch_deg} deg)")
-    assert math.degrees(worst) <= 0.25 * lim.max_step_mismatch_deg
+          f"(tolerance {math.degrees(step_tolerance(lim, 0.001)):.3f} deg at 1 ms)")
+    assert worst <= 0.25 * step_tolerance(lim, 0.001)
+    # over longer spacings (a stalled loop) the healthy mismatch stays below half the
+    # tolerance; pairs of samples 1-100 ms apart, from the same healthy trial
+    uniq = [s for a, s in zip(seen, seen[1:]) if s.t != a.t]
+    for n in (5, 10, 20, 50, 80, 100):
+        pairs = zip(uniq, uniq[n:])
+        err = max(abs((b.q - a.q) - 0.5 * (a.dq + b.dq) * (b.t - a.t)) for a, b in pairs)
+        assert err <= 0.5 * step_tolerance(lim, n * 0.001), (n, math.degrees(err))
     posture = [f for k, _, f in run.events if k == "posture"]
     assert posture and posture[0]["ok"]
     err = abs(posture[0]["q_deg"] - BENCH_CFG.calibration.rest_angle_deg)

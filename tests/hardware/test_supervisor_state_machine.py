@@ -317,7 +317,7 @@ def test_fast_consistent_motion_is_not_rejected():
     [
         (4.0, 0.8, True),  # 0.8 deg step > 0.5 deg: caught at the change
         (4.0, 1.25, True),  # 1.0 deg
-        (2.6, 0.8, True),  # 0.52 deg: just above the bound |k - 1| |q| > 0.5 deg
+        (2.6, 0.8, True),  # 0.52 deg: just above the bound |k - 1| |q| > 0.50025 deg
         (2.4, 0.8, False),  # 0.48 deg: the stated blind spot (S1 covers the start)
         (0.5, -1.0, True),  # 1.0 deg
         (0.2, -1.0, False),  # 0.4 deg
@@ -333,7 +333,8 @@ def test_scale_change_is_caught_exactly_when_the_step_exceeds_the_tolerance(q_de
     now[0] += 0.001
     out = sup.check_sample(AngleSample(now[0], k * q, 0.0), now[0])
     assert (out is None) is rejected
-    assert abs(k - 1) * q_deg > CFG.limits.max_step_mismatch_deg or not rejected
+    tol_deg = CFG.limits.max_step_mismatch_deg + CFG.limits.max_acceleration_deg_s2 * 1e-6 / 4
+    assert (abs(k - 1) * q_deg > tol_deg) is rejected  # the stated bound, both ways
 
 
 def test_valid_samples_too_far_apart_for_the_step_check_are_a_fault():

@@ -91,6 +91,12 @@ class LimitsSection(_Strict):
     # (k - 1) q with no matching velocity: caught when |k - 1| |q| exceeds this, e.g. a
     # 20 % change at 2.5 deg and above (the default subject rests at 4 deg).
     max_step_mismatch_deg: float = Field(0.5, gt=0.0, allow_inf_nan=False)
+    # ... plus max_acceleration_deg_s2 dt^2 / 4, the trapezoid's worst error over a
+    # spacing dt when |q''| stays below this. The emulated leg (a static muscle: its
+    # torque steps with every pulse) needs 750 deg/s^2 over 50 ms spacings; measured
+    # healthy mismatch 0.05 / 0.21 / 0.47 / 1.04 deg at 1 / 20 / 50 / 100 ms against a
+    # tolerance of 0.50 / 0.60 / 1.13 / 3.0 deg (docs/safety.md).
+    max_acceleration_deg_s2: float = Field(1000.0, gt=0.0, allow_inf_nan=False)
     # R8 S1: the arming check. The leg must be still (angle span within posture_still_deg
     # over posture_window_s) and read calibration.rest_angle_deg within
     # posture_tolerance_deg; the emulated encoder reads it to 0.02 deg (its resolution

@@ -45,17 +45,19 @@ independently, and the angle the sensor itself reported a moment before.
   It cannot catch a scale error whose effect at the rest angle is within the tolerance,
   nor one that appears after arming (S2 does).
 - S2 step agreement: a valid sample's angle change must match the change the sensor's
-  own velocity implies within ``limits.max_step_mismatch_deg``. A change of scale from
-  k1 to k2 at angle q moves the angle by (k2 - k1) q with no matching velocity: rejected
-  at the change when |k2 - k1| |q| exceeds the tolerance (0.5 deg: a 20 % change at
-  2.5 deg and above), and ``max_rejects`` such samples (5 ms at 1 kHz) latch
-  ``sensor-rejects``. It cannot catch a scale that is the same in angle and velocity
-  from the first sample (S1 does), a change at |q| below tolerance / |k2 - k1|, nor a
-  scale that drifts slowly enough to stay within the tolerance from sample to sample.
-- S3 spacing: while running, two valid samples more than ``STEP_CHECK_MAX_DT_S`` apart
-  are a fault (``sensor-gap``): over longer spacings S2's trapezoid is not accurate to
-  its tolerance, and S2 must never lapse. With the default timing limits (stale 10 ms,
-  control gap 20 ms) this cannot happen without one of those faults first.
+  own velocity implies (trapezoid) within ``step_tolerance``: ``max_step_mismatch_deg``
+  plus ``max_acceleration_deg_s2`` dt^2 / 4 over a spacing dt (0.50 deg at the loop's
+  1 ms, 0.60 deg at 20 ms). A change of scale from k1 to k2 at angle q moves the angle
+  by (k2 - k1) q with no matching velocity: rejected at the change when |k2 - k1| |q|
+  exceeds the tolerance (a 20 % change from 2.5 deg on, 1 ms apart), and
+  ``max_rejects`` such samples (5 ms at 1 kHz) latch ``sensor-rejects``. It cannot
+  catch a scale that is the same in angle and velocity from the first sample (S1
+  does), a change at |q| below tolerance / |k2 - k1|, nor a scale that drifts slowly
+  enough to stay within the tolerance from sample to sample.
+- S3 spacing: while running, two valid samples more than ``STEP_CHECK_MAX_DT_S``
+  (100 ms) apart are a fault (``sensor-gap``): S2 must never lapse. With the default
+  timing limits (stale 10 ms, control gap 20 ms) this cannot happen without one of
+  those faults first.
 
 This module imports nothing from nmes.experiments, nmes.sim or nmes.report: it must be
 reviewable on its own.
@@ -74,13 +76,14 @@ from .config import HardwareConfig
 from .interfaces import AngleSample, DeviceError, Stimulator
 
 DEG = math.pi / 180.0
-# The angle change is checked against the sensor's velocity (R8) over at most this
-# spacing of two valid samples: over longer spacings the trapezoid of a filtered
-# velocity no longer predicts the angle to within a few degrees (measured: 180 ms
-# without a sample gave 5 rejects on a healthy encoder). With the default limits two
-# valid samples are never this far apart while running (stale_s 10 ms, gap 20 ms);
-# under relaxed limits a longer spacing is a fault (S3), so the check never lapses.
-STEP_CHECK_MAX_DT_S = 0.05
+# The angle change is checked against the sensor's velocity (R8 S2) over at most this
+# spacing of two valid samples; the tolerance grows as dt^2 (limits.
+# max_acceleration_deg_s2), to 3 deg at 100 ms, beyond which the check could no longer
+# tell a 20 % scale change at mid-range. A longer spacing while running is a fault (S3),
+# so the check never lapses. It is not reached without a timing fault first, with the
+# default limits (stale 10 ms, control gap 20 ms) nor with the tests' relaxed ones
+# (gap 80 ms).
+STEP_CHECK_MAX_DT_S = 0.1
 
 
 class State(enum.Enum):
@@ -376,7 +379,7 @@ class Supervisor:
         Rejects (R8): non-finite, outside the sensor's range of motion, a jump larger than
         ``max_jump_deg`` from the last valid sample, velocity above the plausible maximum,
         an angle change that disagrees with the sensor's own velocity by more than
-        ``max_step_mismatch_deg``.
+        ``step_tolerance`` (S2).
         Faults: ``max_rejects`` consecutive rejects, no fresh sample for ``stale_s``,
         an unchanged angle for ``stuck_s`` while stimulating above threshold, two valid
         samples more than ``STEP_CHECK_MAX_DT_S`` apart while running (S3), and a valid
@@ -580,6 +583,12 @@ def _posture_problem(
     return "", "", q_mean
 
 
+def step_tolerance(lim, dt: float) -> float:
+    """R8 S2 tolerance (rad) over a spacing of dt s: the configured mismatch plus the
+    trapezoid's worst error when |q''| <= max_acceleration_deg_s2 (A dt^2 / 4)."""
+    return math.radians(lim.max_step_mismatch_deg + lim.max_acceleration_deg_s2 * dt * dt / 4)
+
+
 def _reject_reason(s: AngleSample, last: AngleSample | None, lim) -> str:
     if not (math.isfinite(s.q) and math.isfinite(s.dq) and math.isfinite(s.t)):
         return "non-finite"
@@ -599,6 +608,6 @@ def _reject_reason(s: AngleSample, last: AngleSample | None, lim) -> str:
         # than the tolerance is rejected at the change (spacings above the limit are S3).
         if 0 < dt <= STEP_CHECK_MAX_DT_S:
             moved = 0.5 * (s.dq + last.dq) * dt
-            if abs((s.q - last.q) - moved) > lim.max_step_mismatch_deg * DEG:
+            if abs((s.q - last.q) - moved) > step_tolerance(lim, dt):
                 return "inconsistent velocity"
     return ""
