@@ -21,8 +21,17 @@ from __future__ import annotations
 import math
 import os
 import re
+import warnings
 
 import pytest
+from hw_helpers import (
+    MAX_ATTEMPTS,
+    TIMING_FAULTS,
+    MachineStallWarning,
+    check_device_side,
+    device_stalled_s,
+    run_hw,
+)
 from simrig import BENCH_CFG, CachedReference, run_bench
 
 from nmes.errors import ConfigError
@@ -224,12 +233,37 @@ REPEAT = int(os.environ.get("NMES_HW_SCALE_REPEAT", "0") or 0)
 # through 16 deg, and near the top (45 deg at 8.6 s). The default run takes one.
 RT_PHASES = {"rest": 1.0, "rising": 1.5, "top": 8.6} if REPEAT else {"rising": 1.5}
 REPS = range(max(REPEAT, 1))
+# Rejects that R8 S2 (and the range checks before it) give at a change of scale
+S2_REASONS = {"inconsistent velocity", "jump", "out of range", "implausible velocity"}
+
+
+def _run_to_the_change(tmp_path, name, at_s, duration):
+    """A trial whose injected change was judged. A trial ended by a timing fault before
+    the change (a stall of this shared machine: stale sample, control gap, silent loop)
+    never saw the fault under test and is run again, at most MAX_ATTEMPTS times, with a
+    warning; a fault at or after the change is always judged (hw_helpers explains
+    the stalls)."""
+    for attempt in range(1, MAX_ATTEMPTS + 1):
+        where = tmp_path / f"attempt-{attempt}"
+        where.mkdir()
+        tr = run_hw(where, "--inject", f"{name}@{at_s}", duration=duration)
+        check_device_side(tr)
+        ff = tr.metrics.get("first_fault") or {}
+        judged = ff.get("kind") not in TIMING_FAULTS or (
+            name in tr.metrics.get("injected", {})
+            and ff["t_s"] >= tr.metrics["injected"][name] - 1e-6
+        )
+        if judged or attempt == MAX_ATTEMPTS:
+            return tr
+        warnings.warn(f"{name}@{at_s} run again (attempt {attempt + 1}): timing fault "
+                      f"before the change: {ff}", MachineStallWarning, stacklevel=2)
+    raise AssertionError("unreachable")
 
 
 @pytest.mark.parametrize("rep", REPS)
 @pytest.mark.parametrize("name", SCALES)
-def test_emulator_scale_from_first_sample_is_refused_at_arming(hw, name, rep):
-    tr = hw("--inject", f"{name}@0")
+def test_emulator_scale_from_first_sample_is_refused_at_arming(tmp_path, name, rep):
+    tr = _run_to_the_change(tmp_path, name, 0, 2.5)
     assert tr.rc == 3 and tr.metrics["status"] == "fault", tr.metrics
     assert tr.metrics["first_fault"]["kind"] == "sensor-posture", tr.metrics["first_fault"]
     assert tr.record.nonzero() == []  # the device never delivered a non-zero pulse
@@ -240,19 +274,22 @@ def test_emulator_scale_from_first_sample_is_refused_at_arming(hw, name, rep):
 @pytest.mark.parametrize("rep", REPS)
 @pytest.mark.parametrize("phase", RT_PHASES)
 @pytest.mark.parametrize("name", SCALES)
-def test_emulator_scale_change_mid_trial_stops_within_bound(hw, name, phase, rep):
+def test_emulator_scale_change_mid_trial_stops_within_bound(tmp_path, name, phase, rep):
     t_inj = RT_PHASES[phase]
-    tr = hw("--inject", f"{name}@{t_inj}", duration=t_inj + 2.0)
+    tr = _run_to_the_change(tmp_path, name, t_inj, t_inj + 2.0)
     assert tr.rc == 3 and tr.metrics["status"] == "fault", tr.metrics
-    assert tr.metrics["first_fault"]["kind"] == "sensor-rejects", tr.metrics["first_fault"]
     t_change = tr.injected_t(name)
+    fault = next(r for r in tr.log if r["k"] == "fault")
+    # Detected by S2 at the change: its rejects latch sensor-rejects, or sensor-stale
+    # when a stall just before the change made the last fresh sample older than
+    # stale_s (then the rejects at the change are S2's all the same).
+    rejects = [r["why"] for r in tr.log if r["k"] == "reject" and t_change <= r["t"] <= fault["t"]]
+    assert fault["fault"] in {"sensor-rejects", "sensor-stale"}, tr.metrics["first_fault"]
+    assert rejects and rejects[0] in S2_REASONS, (rejects, tr.metrics["first_fault"])
     before = [p for p in tr.record.nonzero() if p.t < t_change]
     assert before, "no current before the change: the case would prove nothing"
     last = tr.record.last_nonzero_t()
     assert last - t_change <= STIM_OFF_BOUND_S, (last - t_change)
-    # and the supervisor's own share: detected within max_rejects ticks (net of a
-    # whole-machine stall, hw_helpers.device_stalled_s)
-    from hw_helpers import device_stalled_s
-
-    t_fault = tr.fault_t()
-    assert t_fault - t_change - device_stalled_s(tr, t_change, t_fault) <= 0.05
+    # the supervisor's own share: detected within max_rejects ticks, net of a
+    # whole-machine stall (hw_helpers.device_stalled_s)
+    assert fault["t"] - t_change - device_stalled_s(tr, t_change, fault["t"]) <= 0.05

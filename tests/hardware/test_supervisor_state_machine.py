@@ -347,3 +347,18 @@ def test_valid_samples_too_far_apart_for_the_step_check_are_a_fault():
     now[0] += STEP_CHECK_MAX_DT_S + 0.005
     sup.check_sample(AngleSample(now[0], q, 0.0), now[0])
     assert sup.state is State.FAULT and sup.fault.kind == "sensor-gap"
+
+
+@pytest.mark.parametrize("k", [0.5, 0.8, 1.25, 2.0, -1.0])
+def test_a_sample_read_twice_must_not_change_its_angle(k):
+    # The sensor had not updated (same timestamp) and its scale changed between the two
+    # reads: no time passed, so any change beyond the tolerance is rejected (R8 S2)
+    sup, now = _running_supervisor()
+    q, v = math.radians(16.0), math.radians(20.0)
+    now[0] += 0.001
+    s0 = AngleSample(now[0] - 0.007, q, v)  # the encoder's sample is 7 ms old
+    assert sup.check_sample(s0, now[0]) is not None
+    for _ in range(CFG.limits.max_rejects):
+        now[0] += 0.001
+        assert sup.check_sample(AngleSample(s0.t, k * q, k * v), now[0]) is None
+    assert sup.state is State.FAULT and sup.fault.kind == "sensor-rejects"

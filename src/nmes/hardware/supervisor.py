@@ -606,7 +606,12 @@ def _reject_reason(s: AngleSample, last: AngleSample | None, lim) -> str:
         # above depends on how far apart the samples are (8 deg in 10 ms is a plausible
         # 800 deg/s); this does not, so a change of the angle's scale or sign by more
         # than the tolerance is rejected at the change (spacings above the limit are S3).
-        if 0 < dt <= STEP_CHECK_MAX_DT_S:
+        # A sample with the last one's timestamp (or an earlier one) must not have moved
+        # either: a scale applied to a sample read twice before the sensor updated it
+        # changes the angle with no time passing (measured: 8 deg at 0 ms, accepted
+        # by the jump check and missed when only dt > 0 was checked).
+        if dt <= STEP_CHECK_MAX_DT_S:
+            dt = max(dt, 0.0)
             moved = 0.5 * (s.dq + last.dq) * dt
             if abs((s.q - last.q) - moved) > step_tolerance(lim, dt):
                 return "inconsistent velocity"
