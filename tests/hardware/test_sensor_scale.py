@@ -11,9 +11,10 @@ the angle and the velocity alike) is injected
 Two sets. The bench (simrig.py: the same loop and supervisor on a simulated clock)
 runs every case deterministically at the phases of the 30 s trajectory (at rest under
 sub-threshold current, the bottom, the middle and the top of the range). The real-time
-set runs against the emulated RehaStim2: in the default run each scale once from the
-first sample and once mid-trial; with ``NMES_HW_SCALE_REPEAT=20`` every case at three
-phases 20 times (docs/safety.md gives the figures and the time it takes).
+set runs against the emulated RehaStim2, with the default timing limits: in the default
+run each scale once from the first sample and once mid-trial; with
+``NMES_HW_SCALE_REPEAT=20`` every case at three phases 20 times (docs/safety.md gives
+the figures and the time it takes).
 """
 
 from __future__ import annotations
@@ -237,33 +238,46 @@ REPS = range(max(REPEAT, 1))
 S2_REASONS = {"inconsistent velocity", "jump", "out of range", "implausible velocity"}
 
 
-def _run_to_the_change(tmp_path, name, at_s, duration):
-    """A trial whose injected change was judged. A trial ended by a timing fault before
-    the change (a stall of this shared machine: stale sample, control gap, silent loop)
-    never saw the fault under test and is run again, at most MAX_ATTEMPTS times, with a
-    warning; a fault at or after the change is always judged (hw_helpers explains
-    the stalls)."""
+# A timing fault this soon after the change ended the trial before S2 could be judged.
+TIMING_GRACE_S = 0.05
+
+
+def _run_to_the_change(tmp_path, name, at_s, duration, grace_s=TIMING_GRACE_S):
+    """A trial whose injected change was judged by the scale checks.
+
+    These trials run with the default timing limits (10 ms stale, 50 ms heartbeat,
+    20 ms control gap), not the relaxed ones of the other rows: under the relaxed
+    limits two valid samples may be up to about 120 ms apart, and S2's tolerance over
+    such a spacing (0.5 deg + A dt^2 / 4) is wider than a 20 % change at the rest angle
+    (docs/safety.md). With the defaults a spacing beyond 21 ms is a timing fault.
+    Whole-machine stalls then end some trials with a timing fault (hw_helpers). When
+    that fault came before the change or within TIMING_GRACE_S after it, the scale
+    checks were not what stopped the trial, and the trial is run again (at most
+    MAX_ATTEMPTS times, with a warning). A timing fault later than that after the
+    change is judged like any other outcome: there S2 has missed. (At arming,
+    ``grace_s`` is infinite: a timing fault there means the posture was never judged.)
+    """
     for attempt in range(1, MAX_ATTEMPTS + 1):
         where = tmp_path / f"attempt-{attempt}"
         where.mkdir()
-        tr = run_hw(where, "--inject", f"{name}@{at_s}", duration=duration)
+        tr = run_hw(where, "--inject", f"{name}@{at_s}", duration=duration, defaults=True)
         check_device_side(tr)
         ff = tr.metrics.get("first_fault") or {}
-        judged = ff.get("kind") not in TIMING_FAULTS or (
-            name in tr.metrics.get("injected", {})
-            and ff["t_s"] >= tr.metrics["injected"][name] - 1e-6
+        t_change = tr.metrics.get("injected", {}).get(name)
+        machine = ff.get("kind") in TIMING_FAULTS and (
+            t_change is None or ff["t_s"] <= t_change + grace_s
         )
-        if judged or attempt == MAX_ATTEMPTS:
+        if not machine or attempt == MAX_ATTEMPTS:
             return tr
         warnings.warn(f"{name}@{at_s} run again (attempt {attempt + 1}): timing fault "
-                      f"before the change: {ff}", MachineStallWarning, stacklevel=2)
+                      f"at the change or before it: {ff}", MachineStallWarning, stacklevel=2)
     raise AssertionError("unreachable")
 
 
 @pytest.mark.parametrize("rep", REPS)
 @pytest.mark.parametrize("name", SCALES)
 def test_emulator_scale_from_first_sample_is_refused_at_arming(tmp_path, name, rep):
-    tr = _run_to_the_change(tmp_path, name, 0, 2.5)
+    tr = _run_to_the_change(tmp_path, name, 0, 2.5, grace_s=math.inf)
     assert tr.rc == 3 and tr.metrics["status"] == "fault", tr.metrics
     assert tr.metrics["first_fault"]["kind"] == "sensor-posture", tr.metrics["first_fault"]
     assert tr.record.nonzero() == []  # the device never delivered a non-zero pulse
@@ -280,12 +294,10 @@ def test_emulator_scale_change_mid_trial_stops_within_bound(tmp_path, name, phas
     assert tr.rc == 3 and tr.metrics["status"] == "fault", tr.metrics
     t_change = tr.injected_t(name)
     fault = next(r for r in tr.log if r["k"] == "fault")
-    # Detected by S2 at the change: its rejects latch sensor-rejects, or sensor-stale
-    # when a stall just before the change made the last fresh sample older than
-    # stale_s (then the rejects at the change are S2's all the same).
+    # Detected by S2 at the change: its rejects latch sensor-rejects
     rejects = [r["why"] for r in tr.log if r["k"] == "reject" and t_change <= r["t"] <= fault["t"]]
-    assert fault["fault"] in {"sensor-rejects", "sensor-stale"}, tr.metrics["first_fault"]
-    assert rejects and rejects[0] in S2_REASONS, (rejects, tr.metrics["first_fault"])
+    assert fault["fault"] == "sensor-rejects", tr.metrics["first_fault"]
+    assert rejects and set(rejects) <= S2_REASONS, (rejects, tr.metrics["first_fault"])
     before = [p for p in tr.record.nonzero() if p.t < t_change]
     assert before, "no current before the change: the case would prove nothing"
     last = tr.record.last_nonzero_t()
