@@ -184,6 +184,7 @@ class _FaultySensor:
         self.inj = inj
         self._frozen: AngleSample | None = None
         self._spiked = False
+        self._t_drift: float | None = None  # sample time at which angle-limit began
 
     def read(self) -> AngleSample:
         s = self.inner.read()
@@ -210,7 +211,12 @@ class _FaultySensor:
             kq, kdq = SCALE_FAULTS[n]
             return replace(s, q=kq * s.q, dq=kdq * s.dq)
         if n == "angle-limit":
-            drift = min(now - self.inj.fired_at, 1.0) * 90 * DEG  # 90 deg/s, below max jump
+            # 90 deg/s (below the jump limit) in the samples' own time, so that the drift
+            # agrees with the velocity it adds (R8 S2); timed by the read, a sample read
+            # twice would move with no time passing, which S2 rightly rejects
+            if self._t_drift is None:
+                self._t_drift = s.t
+            drift = min(max(s.t - self._t_drift, 0.0), 1.0) * 90 * DEG
             return replace(s, q=s.q + drift, dq=s.dq + 90 * DEG)
         return s
 
