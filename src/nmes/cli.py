@@ -5,22 +5,26 @@
     nmes run SCENARIO [--set K=V ...] [--seed N] [--out DIR]
 
 Further command groups (``hw``, ``reproduce``, ``cohort``, ``tune``) are added by their
-modules' ``register(subparsers)``. Exit status: 0 success, 2 bad input (one line on
-stderr, no traceback), 3 a trial that ended early (aborted) but was recorded.
+modules' ``register(subparsers)``. Exit status: 0 success, 2 bad input or an output
+that cannot be written (one line on stderr, no traceback), 3 a trial that ended early
+(aborted) but was recorded, 130 Ctrl-C, 143 SIGTERM (nothing half-written is left).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
 import time
 from pathlib import Path
 
 from nmes.argtypes import nonneg_int
-from nmes.errors import NmesError
+from nmes.errors import NmesError, Terminated, warn
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_ABORTED = 0, 2, 3
+EXIT_SIGINT, EXIT_SIGTERM, EXIT_INTERNAL = 130, 143, 1
 
 # Modules that add command groups: module -> (commands, optional extra they need).
 PLUGINS = {
@@ -54,13 +58,9 @@ def _cmd_list(args) -> int:
 
 
 def _studies() -> list[dict]:
-    try:
-        mod = importlib.import_module("nmes.experiments.studies")
-    except ModuleNotFoundError as exc:
-        if exc.name != "nmes.experiments.studies":
-            raise
-        return []
-    return mod.list_studies()
+    from nmes.experiments.studies import list_studies
+
+    return list_studies()
 
 
 def _cmd_show(args) -> int:
@@ -94,18 +94,28 @@ def format_metrics(m: dict, unit: str) -> str:
 
 
 def _cmd_run(args) -> int:
-    from nmes.experiments.registry import build, get_scenario
-    from nmes.experiments.run import run_scenario
+    from nmes.experiments.registry import build, get_scenario, settle_note
+    from nmes.experiments.run import run_scenario, seed_note
+    from nmes.io import budget
+    from nmes.io.outputs import OutputClaim
 
     scenario = get_scenario(args.scenario, args.set)
+    built = build(scenario, seed=args.seed)
+    budget.check_single_run(built)
+    note = settle_note(scenario)
+    if note:
+        warn(note)
+    # A default folder is made unique (parallel runs of a sweep start in the same
+    # second); a folder given with --out is claimed or refused, before simulating.
     out = Path(args.out) if args.out else Path("runs") / (
         f"{scenario.name}-seed{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
     )
-    built = build(scenario, seed=args.seed)
-    metrics = run_scenario(built, out, progress=not args.quiet)
-    print(f"{scenario.name} ({scenario.mirrors}), seed {args.seed}, {scenario.sim.duration_s:g} s")
+    claim = OutputClaim(out, unique=not args.out)
+    metrics = run_scenario(built, claim, progress=not args.quiet)
+    print(f"{scenario.name} ({scenario.mirrors or 'custom scenario'}), seed {args.seed} "
+          f"({seed_note(scenario)}), {scenario.sim.duration_s:g} s")
     print(format_metrics(metrics, metrics["input_unit"]))
-    print(f"results in {out}/")
+    print(f"results in {claim.out}/")
     return EXIT_OK if metrics["status"] == "completed" else EXIT_ABORTED
 
 
@@ -156,17 +166,92 @@ def _missing(command: str, extra: str | None, module: str | None):
     return func
 
 
+class _Signals:
+    """SIGTERM is treated like Ctrl-C: :class:`Terminated` (a KeyboardInterrupt) is raised
+    in the main thread, so every ``finally`` runs (pools and clusters are shut down,
+    temporary output removed). A second signal while stopping is ignored, so it cannot
+    cut that cleanup short."""
+
+    def __init__(self):
+        self.fired = None
+        self._old = {}
+
+    def _handler(self, signum, frame):
+        if self.fired is not None:
+            return
+        self.fired = signum
+        if signum == signal.SIGTERM:
+            raise Terminated("SIGTERM")
+        raise KeyboardInterrupt
+
+    def __enter__(self):
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                self._old[s] = signal.signal(s, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _os_error(exc: OSError) -> str:
+    where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+    return f"cannot write or read {where}{exc.strerror or _one_line(exc)}"
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = make_parser()
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except NmesError as exc:
-        sys.stderr.write(f"nmes: error: {exc}\n")
-        return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        sys.stderr.write("nmes: interrupted; no result was written\n")
-        return 130
+    """Run one command; returns the exit status (errors are one line on stderr)."""
+    code = EXIT_INTERNAL
+    with _Signals():
+        try:
+            try:
+                parser = make_parser()
+                args = parser.parse_args(argv)
+                code = int(args.func(args) or 0)
+            except SystemExit as exc:  # argparse: --help, --version, usage errors
+                code = exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
+            except Terminated:
+                sys.stderr.write("nmes: terminated (SIGTERM); no partial result was left\n")
+                code = EXIT_SIGTERM
+            except KeyboardInterrupt:
+                sys.stderr.write("nmes: interrupted; no partial result was left\n")
+                code = EXIT_SIGINT
+            except NmesError as exc:
+                sys.stderr.write(f"nmes: error: {_one_line(exc)}\n")
+                code = EXIT_BAD_INPUT
+            except BrokenPipeError:
+                raise
+            except MemoryError:
+                sys.stderr.write("nmes: error: out of memory (the estimate was too low; "
+                                 "lower sim.duration_s, --subjects or --chunk)\n")
+                code = EXIT_BAD_INPUT
+            except OSError as exc:  # a full disk, a read-only or vanished folder
+                sys.stderr.write(f"nmes: error: {_os_error(exc)}\n")
+                code = EXIT_BAD_INPUT
+            except Exception as exc:
+                if os.environ.get("NMES_TRACEBACK"):
+                    raise
+                sys.stderr.write(f"nmes: internal error: {type(exc).__name__}: "
+                                 f"{_one_line(exc)[:300]} (please report it; NMES_TRACEBACK=1 "
+                                 "shows where)\n")
+                code = EXIT_INTERNAL
+            sys.stdout.flush()
+        except BrokenPipeError:
+            # the reader went away (nmes list | head -1): not an error of ours
+            try:
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, sys.stdout.fileno())
+            except (OSError, ValueError):
+                pass
+            code = EXIT_OK if code == EXIT_INTERNAL else code
+    return code
 
 
 if __name__ == "__main__":

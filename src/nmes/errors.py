@@ -21,3 +21,15 @@ class ConfigError(NmesError, ValueError):
         # Picklable with both arguments, so an error raised in a worker process (nmes
         # reproduce --jobs N, dask) reaches the user as the same one-line error.
         return (type(self), (self.field, self.message))
+
+
+def warn(message: str) -> None:
+    """One line on stderr for an option or value that is accepted but deserves notice."""
+    import sys
+
+    sys.stderr.write(f"nmes: warning: {message}\n")
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread the way Ctrl-C raises KeyboardInterrupt, so the
+    same cleanup runs (CLI exit status 143)."""

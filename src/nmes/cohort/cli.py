@@ -6,7 +6,7 @@ import json
 import time
 from pathlib import Path
 
-from nmes.argtypes import nonneg_int, pos_float, pos_int
+from nmes.argtypes import int_range, nonneg_int, pos_float, pos_int
 
 
 def _common(s):
@@ -19,7 +19,8 @@ def _common(s):
     s.add_argument("--backend", choices=("local", "dask"), default="local")
     s.add_argument("--scheduler", metavar="ADDRESS",
                    help="dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a LocalCluster)")
-    s.add_argument("--chunk", type=pos_int, default=500, help="subjects per chunk (500)")
+    s.add_argument("--chunk", type=int_range(1, 100_000), default=500,
+                   help="subjects per chunk (500)")
     s.add_argument("--engine", choices=("auto", "numba", "numpy"), default="auto",
                    help="simulation engine (auto: numba when installed)")
     s.add_argument("--no-variation", action="store_true",
@@ -29,16 +30,19 @@ def _common(s):
 
 def _cmd_cohort(args) -> int:
     from nmes.cohort.study import run_study
+    from nmes.experiments.registry import get_scenario
 
+    name = get_scenario(args.scenario, args.set).name  # a safe name (no path tricks)
     out = Path(args.out) if args.out else Path("runs") / (
-        f"cohort-{Path(args.scenario).stem}-n{args.subjects}-seed{args.seed}-"
+        f"cohort-{name}-n{args.subjects}-seed{args.seed}-"
         f"{time.strftime('%Y%m%d-%H%M%S')}")
     summary, _ = run_study(
         args.scenario, subjects=args.subjects, seed=args.seed, overrides=args.set,
         backend=args.backend, scheduler=args.scheduler, chunk=args.chunk,
         traces_every_ms=args.traces or 0.0, out=out, variation=not args.no_variation,
-        progress=not args.quiet, engine=args.engine,
+        progress=not args.quiet, engine=args.engine, unique_out=not args.out,
     )
+    out = summary["out"]
     print(f"{summary['scenario']}: {summary['subjects']} subjects, {summary['legs']} legs, "
           f"{summary['completed']} completed, {summary['aborted']} aborted "
           f"({summary['backend']} backend)")
@@ -54,17 +58,28 @@ def _cmd_cohort(args) -> int:
 
 def _cmd_tune(args) -> int:
     from nmes.cohort.tune import run_tune
-    from nmes.io.outputs import atomic_dir, check_out_dir, write_json
+    from nmes.io.outputs import OutputClaim, write_json
 
-    if args.out:
-        check_out_dir(Path(args.out))
-    r = run_tune(
-        args.scenario, params=args.param, subjects=args.subjects, objective=args.objective,
-        constraints=args.constraint, overrides=args.set, seed=args.seed,
-        holdout_subjects=args.holdout, backend=args.backend, scheduler=args.scheduler,
-        chunk=args.chunk, maxiter=args.maxiter, popsize=args.popsize,
-        progress=not args.quiet, engine=args.engine,
-    )
+    claim = None
+
+    def claim_out():  # called by run_tune once the inputs are checked, before searching
+        nonlocal claim
+        if args.out:
+            claim = OutputClaim(Path(args.out))
+
+    try:
+        r = run_tune(
+            args.scenario, params=args.param, subjects=args.subjects,
+            objective=args.objective, constraints=args.constraint, overrides=args.set,
+            seed=args.seed, holdout_subjects=args.holdout, backend=args.backend,
+            scheduler=args.scheduler, chunk=args.chunk, maxiter=args.maxiter,
+            popsize=args.popsize, progress=not args.quiet, engine=args.engine,
+            checked=claim_out, variation=not args.no_variation,
+        )
+    except BaseException:
+        if claim is not None:
+            claim.abandon()
+        raise
     h = r["holdout"]
     print(f"{r['scenario']}: objective mean {r['objective']} over {args.subjects} subjects "
           f"({r['search']['evaluations']} cohort evaluations)")
@@ -79,10 +94,10 @@ def _cmd_tune(args) -> int:
     if h["paired_t_less"]:
         print(f"  paired one-tailed t-test (best < defaults): t = "
               f"{h['paired_t_less']['statistic']:.2f}, p = {h['paired_t_less']['p_value']:.2g}")
-    if args.out:
-        with atomic_dir(Path(args.out)) as tmp:
-            write_json(tmp / "tune.json", r)
-        print(f"results in {args.out}/")
+    if claim is not None:
+        with claim:
+            write_json(claim.tmp / "tune.json", r)
+        print(f"results in {claim.out}/")
     else:
         print(json.dumps({"best_gains": r["best_gains"]}))
     return 0
@@ -105,7 +120,8 @@ def register(subparsers) -> None:
                    metavar="[AGG(]METRIC[)]<=VALUE",
                    help="e.g. max(max_input)<=50; AGG is mean (default), max, p95, median")
     s.add_argument("--holdout", type=pos_int, help="held-out subjects (default --subjects)")
-    s.add_argument("--maxiter", type=pos_int, default=8, help="generations (8)")
-    s.add_argument("--popsize", type=pos_int, default=6, help="population per gain (6)")
+    s.add_argument("--maxiter", type=int_range(1, 1000), default=8, help="generations (8)")
+    s.add_argument("--popsize", type=int_range(1, 100), default=6,
+                   help="population per gain (6; at most 100)")
     s.add_argument("--out", metavar="DIR", help="write DIR/tune.json")
     s.set_defaults(func=_cmd_tune)

@@ -11,6 +11,9 @@ table as the local one. The reference trajectory is built once from the nominal 
 from __future__ import annotations
 
 import dataclasses
+import re
+import signal
+import threading
 import time
 from dataclasses import dataclass
 
@@ -58,6 +61,10 @@ def chunk_spec(task: ChunkTask):
     sc = _scenario(task)
     if not isinstance(sc.plant, KneeConfig):
         raise ConfigError("plant.kind", "cohorts run the knee plant")
+    if sc.sim.input_delay_s == "emd":
+        raise ConfigError("sim.input_delay_s", "'emd' draws a delay per single run; a cohort "
+                                               "draws each subject's delay from the population "
+                                               "(docs/population.md): give a number in s")
     nominal = knee_from_config(sc.plant)
     cohort = generate(task.n, seed=task.seed, first=task.first, nominal_knee=nominal.params,
                       nominal_muscle=nominal.muscle, nominal_delay_s=sc.sim.input_delay_s)
@@ -82,6 +89,15 @@ def chunk_spec(task: ChunkTask):
     built = dataclasses.replace(built, controller=ctrl, reference=ref_built.reference,
                                 sensor=sensor, disturbance=dist)
     return from_built(built, input_delay_s=cohort.delay_s, noise_seeds=seeds), cohort
+
+
+def preflight(task: ChunkTask) -> None:
+    """Everything a chunk checks, on one subject, without simulating: an unsupported
+    scenario is refused here, before a cluster starts or an output folder is claimed."""
+    from nmes.batch.spec import check_supported
+
+    spec, _ = chunk_spec(dataclasses.replace(task, first=0, n=1))
+    check_supported(spec)
 
 
 def run_chunk(task: ChunkTask) -> dict:
@@ -144,23 +160,81 @@ def chunks(subjects: int, chunk: int) -> list[tuple[int, int]]:
     return [(a, min(chunk, subjects - a)) for a in range(0, subjects, chunk)]
 
 
+_SCHEDULER = re.compile(r"^(?:(tcp|tls|ws|wss|ucx)://)?(\[[0-9A-Fa-f:]+\]|[A-Za-z0-9._-]+):"
+                        r"(\d{1,5})$")
+
+
+def check_scheduler(scheduler: str | None, backend: str) -> None:
+    """``--scheduler`` is a dask address and only means something with ``--backend dask``."""
+    if scheduler is None:
+        return
+    if backend != "dask":
+        raise ConfigError("--scheduler", "is only used with --backend dask (the local "
+                                         "backend runs in this process)")
+    m = _SCHEDULER.match(scheduler)
+    if not m or not 0 < int(m.group(3)) < 65536:
+        raise ConfigError("--scheduler", f"must be an address like tcp://HOST:PORT "
+                                         f"(got {scheduler!r})")
+
+
 def dask_client(scheduler: str | None, workers: int | None = None):
-    """A client of the scheduler at ``scheduler``, or of a new LocalCluster on loopback."""
+    """A client of the scheduler at ``scheduler``, or of a new LocalCluster on loopback.
+
+    The LocalCluster's workers ignore SIGINT (Ctrl-C reaches the whole process group;
+    this process stops them, so a Ctrl-C prints one line, not one traceback per worker)
+    and its logging is silenced below errors."""
+    import logging
+
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
         raise ConfigError("--backend", "dask is not installed (pip install nmes[dask])") from None
     if scheduler:
+        check_scheduler(scheduler, "dask")
         try:
             return Client(scheduler, timeout="20s"), None
-        except (OSError, TimeoutError) as exc:
-            raise ConfigError("--scheduler", f"cannot connect to {scheduler} ({exc})") from None
+        except (OSError, TimeoutError, ValueError, TypeError) as exc:
+            msg = " ".join(str(exc).split())[:200]
+            raise ConfigError("--scheduler", f"cannot connect to {scheduler} ({msg})") from None
     import os
 
     n = workers or max(1, min(os.cpu_count() or 1, 4))
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address=None)
+    old = signal.getsignal(signal.SIGINT)
+    main = threading.current_thread() is threading.main_thread()
+    if main:  # inherited by the worker processes started now
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=None,
+                               silence_logs=logging.CRITICAL)
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, old)
     return Client(cluster), cluster
+
+
+def close_dask(client, cluster, *, interrupted: bool) -> None:
+    """Close a client and its LocalCluster. After a signal the worker processes are
+    killed first: a graceful close can take longer than the 2 s a stop may take."""
+    import logging
+    import multiprocessing
+
+    if interrupted and cluster is not None:
+        logging.getLogger("distributed").setLevel(logging.CRITICAL)
+        for p in multiprocessing.active_children():
+            p.kill()
+    try:
+        client.close(timeout=2 if interrupted else None)
+    except Exception:  # noqa: BLE001 - already stopping; the cluster close below matters
+        pass
+    if cluster is not None:
+        try:
+            cluster.close(timeout=2 if interrupted else None)
+        except Exception:  # noqa: BLE001
+            if not interrupted:
+                raise
+    for p in multiprocessing.active_children():
+        p.join(timeout=1)
 
 
 def map_chunks(tasks: list[ChunkTask], *, backend: str = "local", scheduler: str | None = None,
@@ -176,6 +250,7 @@ def map_chunks(tasks: list[ChunkTask], *, backend: str = "local", scheduler: str
     cluster = None
     if own:
         client, cluster = dask_client(scheduler, workers)
+    stopped = True
     try:
         from dask.distributed import as_completed
 
@@ -192,11 +267,10 @@ def map_chunks(tasks: list[ChunkTask], *, backend: str = "local", scheduler: str
             for task in _take(it, 1):
                 pending.add(client.submit(run_chunk, dataclasses.replace(task, threads=False),
                                           pure=False))
+        stopped = False
     finally:
         if own:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+            close_dask(client, cluster, interrupted=stopped)
 
 
 def _take(it, n):

@@ -7,13 +7,14 @@ row groups chunk by chunk, so memory stays flat as the cohort and the duration g
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 
 import numpy as np
 
 from nmes.batch.engine import METRIC_NAMES
-from nmes.cohort.runner import ChunkTask, chunks, map_chunks
+from nmes.cohort.runner import ChunkTask, check_scheduler, chunks, map_chunks, preflight
 from nmes.errors import ConfigError
 
 
@@ -56,12 +57,19 @@ def run_study(
     progress: bool = True,
     engine: str = "auto",
     workers: int | None = None,
+    unique_out: bool = False,
 ) -> dict:
-    """Run the cohort; write ``out`` if given; return the summary (and the table)."""
+    """Run the cohort; write ``out`` if given; return the summary (and the table).
+
+    Everything is checked before any work: the scenario, what the cohort engine
+    supports (on one subject), the memory and time the cohort needs, and the output
+    folder, which is claimed (``unique_out``: a default name, made unique)."""
     from nmes.experiments.registry import get_scenario
-    from nmes.io.outputs import atomic_dir, check_out_dir, write_json
+    from nmes.io import budget
+    from nmes.io.outputs import OutputClaim, write_json
 
     sc = get_scenario(scenario, overrides)  # validate before any work
+    check_scheduler(scheduler, backend)
     every = 0
     if traces_every_ms:
         if traces_every_ms < 0:
@@ -72,16 +80,27 @@ def run_study(
                                           f"({sc.sim.dt_s * 1e3:g} ms)")
         if out is None:
             raise ConfigError("--traces", "needs --out (traces are streamed to Parquet)")
-    if out is not None:
-        check_out_dir(Path(out))
-    tasks = [ChunkTask(scenario=scenario, overrides=tuple(overrides or ()), seed=seed,
-                       first=a, n=n, variation=variation, trace_every=every, engine=engine)
-             for a, n in chunks(subjects, chunk)]
-    if out is None:
+    if chunk < 1:
+        raise ConfigError("--chunk", f"must be >= 1 (got {chunk})")
+    # traces of one chunk are held until written: legs x traced ticks x 9 columns
+    trace_b = 8.0 * 9 * 2 * min(chunk, subjects) * (sc.sim.duration_s / sc.sim.dt_s / every
+                                                     if every else 0.0)
+    b, sec = budget.cohort(subjects, sc.sim.duration_s, chunk, trace_bytes_per_chunk=trace_b)
+    budget.check("--subjects", f"a cohort of {subjects:,} subjects x {sc.sim.duration_s:g} s",
+                 bytes_=b, seconds=sec)
+    first = ChunkTask(scenario=scenario, overrides=tuple(overrides or ()), seed=seed,
+                      first=0, n=1, variation=variation, trace_every=every, engine=engine)
+    preflight(first)
+    claim = None if out is None else OutputClaim(Path(out), unique=unique_out)
+    tasks = [dataclasses.replace(first, first=a, n=n) for a, n in chunks(subjects, chunk)]
+    if claim is None:
         return _run(tasks, sc, None, backend, scheduler, progress, seed, chunk, workers)
-    with atomic_dir(Path(out)) as tmp:
-        summary, table = _run(tasks, sc, tmp, backend, scheduler, progress, seed, chunk, workers)
-        write_json(tmp / "summary.json", summary)  # last: its presence marks completion
+    with claim:
+        summary, table = _run(tasks, sc, claim.tmp, backend, scheduler, progress, seed, chunk,
+                              workers)
+        summary["out"] = str(claim.out)
+        write_json(claim.tmp / "summary.json", summary)  # last: its presence marks completion
+    summary["out"] = str(claim.out)
     return summary, table
 
 
@@ -123,6 +142,8 @@ def _run(tasks, sc, tmp, backend, scheduler, progress, seed, chunk, workers):
         "scenario": sc.name, "mirrors": sc.mirrors, "seed": seed, "backend": backend,
         "chunk_subjects": chunk, "duration_s": sc.sim.duration_s,
         "trial_variation": tasks[0].variation,
+        "seed_note": "the seed selects the subjects (and their trial variation): another "
+                     "seed is another cohort",
     })
     if tmp is not None:
         from nmes.io.outputs import write_parquet

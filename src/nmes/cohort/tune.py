@@ -64,11 +64,11 @@ def parse_param(text: str) -> Param:
     return Param(m.group(1), lo, hi, log)
 
 
-def parse_metric(name: str) -> str:
+def parse_metric(name: str, option: str = "--objective") -> str:
     name = ALIASES.get(name.strip(), name.strip())
     if name not in METRIC_NAMES:
-        raise ConfigError("--objective", f"unknown metric {name!r}; allowed: "
-                                         f"{', '.join(METRIC_NAMES)} (or max_input)")
+        raise ConfigError(option, f"unknown metric {name!r}; allowed: "
+                                  f"{', '.join(METRIC_NAMES)} (or max_input)")
     return name
 
 
@@ -84,7 +84,35 @@ def parse_constraint(text: str) -> Constraint:
         value = float(m.group(5))
     except ValueError:
         raise ConfigError("--constraint", f"value must be a number in {text!r}") from None
-    return Constraint(parse_metric(m.group(2) or m.group(3)), agg, m.group(4), value)
+    if not np.isfinite(value):
+        raise ConfigError("--constraint", f"value must be a finite number in {text!r}")
+    return Constraint(parse_metric(m.group(2) or m.group(3), "--constraint"), agg, m.group(4),
+                      value)
+
+
+def check_params(scenario: str, overrides, ps: list[Param], controller) -> None:
+    """Each --param names a scalar gain once, and both ends of its range pass the same
+    schema as ``--set controller.NAME=VALUE`` (a range cannot reach what --set refuses)."""
+    from nmes.experiments.registry import get_scenario
+
+    seen = set()
+    for p in ps:
+        if p.name in seen:
+            raise ConfigError("--param", f"controller.{p.name} is given twice")
+        seen.add(p.name)
+        if p.name == "kind" or p.name not in type(controller).model_fields:
+            raise ConfigError("--param", f"controller {controller.kind!r} has no gain {p.name!r}")
+        v = getattr(controller, p.name)
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise ConfigError("--param", f"controller.{p.name} is not a single number "
+                                         f"(it is {v!r}); --param tunes scalar gains")
+        for end in (p.lo, p.hi):
+            try:
+                get_scenario(scenario, [*overrides, f"controller.{p.name}={end!r}"])
+            except ConfigError as exc:
+                raise ConfigError("--param", f"controller.{p.name}={p.lo:g}:{p.hi:g} reaches "
+                                             f"{end:g}, which the scenario refuses ({exc})"
+                                  ) from None
 
 
 def aggregate(v: np.ndarray, agg: str) -> float:
@@ -96,14 +124,15 @@ def aggregate(v: np.ndarray, agg: str) -> float:
 
 
 def evaluate(scenario, overrides, gain_sets: list[dict], *, subjects, seed, chunk, backend,
-             scheduler=None, client=None, engine="auto") -> list[dict]:
+             scheduler=None, client=None, engine="auto", variation=True) -> list[dict]:
     """Per-leg metric columns for each gain set (dicts of controller field -> value)."""
     tasks = []
     for gi, gains in enumerate(gain_sets):
         for a, n in chunks(subjects, chunk):
             g = tuple((k, np.full(2 * n, float(v))) for k, v in gains.items())
             tasks.append(ChunkTask(scenario=scenario, overrides=tuple(overrides), seed=seed,
-                                   first=a, n=n, gains=g, engine=engine, tag=gi))
+                                   first=a, n=n, gains=g, engine=engine, tag=gi,
+                                   variation=variation))
     results: dict[tuple[int, int], dict] = {}
 
     def on_result(r):
@@ -121,24 +150,44 @@ def run_tune(scenario: str, *, params: list[str], subjects: int, objective: str,
              constraints: list[str] = (), overrides: list[str] = (), seed: int = 0,
              holdout_subjects: int | None = None, holdout_seed: int | None = None,
              backend: str = "local", scheduler: str | None = None, chunk: int = 500,
-             maxiter: int = 8, popsize: int = 6, progress: bool = True, engine="auto") -> dict:
-    """Search the gains; return the best, its cohort metrics and the held-out comparison."""
+             maxiter: int = 8, popsize: int = 6, progress: bool = True, engine="auto",
+             checked=None, variation: bool = True) -> dict:
+    """Search the gains; return the best, its cohort metrics and the held-out comparison.
+
+    Every input is checked before the search: the ranges against the schema, the metrics,
+    what the cohort engine supports, and the memory and time the search needs; then
+    ``checked()`` is called (the CLI claims its output folder there)."""
     from scipy import optimize, stats
     from tqdm import tqdm
 
+    from nmes.cohort.runner import check_scheduler, preflight
     from nmes.experiments.registry import get_scenario
+    from nmes.io import budget
 
-    sc = get_scenario(scenario, list(overrides))
+    overrides = list(overrides)
+    sc = get_scenario(scenario, overrides)
+    check_scheduler(scheduler, backend)
     ps = [parse_param(p) for p in params]
     if not ps:
         raise ConfigError("--param", "give at least one controller.NAME=LO:HI")
-    for p in ps:
-        if not hasattr(sc.controller, p.name) or p.name == "kind":
-            raise ConfigError("--param", f"controller {sc.controller.kind!r} has no gain "
-                                         f"{p.name!r}")
+    check_params(scenario, overrides, ps, sc.controller)
     obj = parse_metric(objective)
     cons = [parse_constraint(c) for c in constraints]
     defaults = {p.name: float(getattr(sc.controller, p.name)) for p in ps}
+    hs = seed + 1_000_003 if holdout_seed is None else holdout_seed
+    hn = subjects if holdout_subjects is None else holdout_subjects
+    npop = popsize * len(ps)
+    npop = 1 << (npop - 1).bit_length()  # scipy rounds a Sobol population up to 2^m
+    b, sec = budget.cohort(subjects, sc.sim.duration_s, chunk, runs=npop)
+    sec = sec * (maxiter + 1) + budget.cohort(hn, sc.sim.duration_s, chunk, runs=2)[1]
+    budget.check("--popsize", f"{(maxiter + 1) * npop} cohorts of {subjects:,} subjects x "
+                              f"{sc.sim.duration_s:g} s (and 2 held-out ones)",
+                 bytes_=b, seconds=sec)
+    preflight(ChunkTask(scenario=scenario, overrides=tuple(overrides), seed=seed,
+                        gains=tuple((k, np.full(2, v)) for k, v in defaults.items()),
+                        engine=engine, variation=variation))
+    if checked is not None:
+        checked()
 
     def to_gains(z):
         return {p.name: float(10 ** zi if p.log else zi) for p, zi in zip(ps, z)}
@@ -154,8 +203,7 @@ def run_tune(scenario: str, *, params: list[str], subjects: int, objective: str,
         from nmes.cohort.runner import dask_client
 
         client, cluster = dask_client(scheduler)
-    npop = popsize * len(ps)
-    npop = 1 << (npop - 1).bit_length()  # scipy rounds a Sobol population up to 2^m
+    failure: list[BaseException] = []
     bar = tqdm(total=(maxiter + 1) * npop, unit="candidate", desc="tune",
                disable=not progress, leave=False)
     history = []
@@ -163,8 +211,13 @@ def run_tune(scenario: str, *, params: list[str], subjects: int, objective: str,
     def f(Z):
         Z = np.atleast_2d(Z.T).T if Z.ndim == 1 else Z
         gs = [to_gains(Z[:, j]) for j in range(Z.shape[1])]
-        tabs = evaluate(scenario, overrides, gs, subjects=subjects, seed=seed, chunk=chunk,
-                        backend=backend, client=client, engine=engine)
+        try:
+            tabs = evaluate(scenario, overrides, gs, subjects=subjects, seed=seed, chunk=chunk,
+                            backend=backend, client=client, engine=engine,
+                            variation=variation)
+        except BaseException as exc:  # scipy would wrap it in RuntimeError: keep it
+            failure.append(exc)
+            raise
         out = np.array([score(t) for t in tabs])
         history.extend({"gains": g, "score": float(s)} for g, s in zip(gs, out))
         bar.update(len(gs))
@@ -176,23 +229,29 @@ def run_tune(scenario: str, *, params: list[str], subjects: int, objective: str,
     z0 = np.array([np.log10(defaults[p.name]) if p.log and defaults[p.name] > 0
                    else defaults[p.name] for p in ps])
     inside = all(lo <= z <= hi for z, (lo, hi) in zip(z0, bounds))
+    stopped = True
     try:
-        res = optimize.differential_evolution(
-            f, bounds, vectorized=True, updating="deferred", maxiter=maxiter,
-            popsize=popsize, polish=False, seed=seed, tol=1e-3, init="sobol",
-            x0=z0 if inside else None,
-        )
+        try:
+            res = optimize.differential_evolution(
+                f, bounds, vectorized=True, updating="deferred", maxiter=maxiter,
+                popsize=popsize, polish=False, seed=seed, tol=1e-3, init="sobol",
+                x0=z0 if inside else None,
+            )
+        except RuntimeError:
+            if failure:
+                raise failure[0] from None
+            raise
         best = to_gains(res.x)
-        hs = seed + 1_000_003 if holdout_seed is None else holdout_seed
-        hn = subjects if holdout_subjects is None else holdout_subjects
         tabs = evaluate(scenario, overrides, [best, defaults], subjects=hn, seed=hs,
-                        chunk=chunk, backend=backend, client=client, engine=engine)
+                        chunk=chunk, backend=backend, client=client, engine=engine,
+                        variation=variation)
+        stopped = False
     finally:
         bar.close()
         if client is not None:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+            from nmes.cohort.runner import close_dask
+
+            close_dask(client, cluster, interrupted=stopped)
     tb, td = tabs
     a, b = np.asarray(tb[obj], float), np.asarray(td[obj], float)
     ok = np.isfinite(a) & np.isfinite(b)
@@ -204,7 +263,8 @@ def run_tune(scenario: str, *, params: list[str], subjects: int, objective: str,
         "scenario": sc.name, "objective": obj,
         "constraints": [f"{c.agg}({c.metric}){c.op}{c.value:g}" for c in cons],
         "search": {"subjects": subjects, "seed": seed, "evaluations": len(history),
-                   "best_score": float(res.fun), "params": list(params)},
+                   "best_score": float(res.fun), "params": list(params),
+                   "trial_variation": variation},
         "best_gains": best, "default_gains": defaults,
         "holdout": {"subjects": hn, "seed": hs, "metrics": summary,
                     "constraints": {f"{c.agg}({c.metric}){c.op}{c.value:g}": {

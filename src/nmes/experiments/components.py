@@ -32,8 +32,10 @@ DEG = np.pi / 180.0
 
 # Bounds per parameter; everything not listed must be a finite number > 0.
 _BOUNDS = {
-    "load_mass": {"ge": 0},
-    "load_change_kg": {"ge": 0},
+    # A leg-extension machine's weight bar: 4.5 kg, 9 kg after the change (seed); a
+    # knee extensor lifts some tens of kg at most.
+    "load_mass": {"ge": 0, "le": 50},
+    "load_change_kg": {"ge": 0, "le": 50},
     "k1": {"ge": 0},
     "B1": {"ge": 0},
     "B3": {"ge": 0},

@@ -20,13 +20,13 @@ so they are checked exactly like the file.
 
 from __future__ import annotations
 
-import importlib
+import re
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -38,9 +38,11 @@ _COMPONENTS: dict[str, dict[str, tuple[type[BaseModel], Callable]]] = {s: {} for
 
 
 class Strict(BaseModel):
-    """Base for configuration models: unknown keys are errors, values are finite."""
+    """Base for configuration models: unknown keys are errors, values are finite, and
+    types are strict: ``true`` is not the number 1.0, the string ``"20"`` is not 20
+    (an integer is accepted where a float is expected)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, strict=True)
 
 
 def register_component(section: str, kind: str, model: type[BaseModel], factory: Callable):
@@ -63,7 +65,8 @@ class SimConfig(Strict):
         default=0.0, description="physical input delay, s; 'emd' draws one per subject "
         "from the frequency-dependent electromechanical-delay model of ch. 5.5")
     settle_s: float = Field(default=4.0, ge=0, description="start of steady state, s")
-    input_limit: list[float] | None = Field(default=None, description="|u| bounds per input")
+    input_limit: list[Annotated[float, Field(gt=0)]] | None = Field(
+        default=None, min_length=1, max_length=16, description="|u| bounds per input (> 0)")
     limit_policy: Literal["abort", "saturate"] = "abort"
 
     @model_validator(mode="after")
@@ -81,6 +84,17 @@ class SimConfig(Strict):
             )
         if self.duration_s < self.dt_s:
             raise ValueError("duration_s must be at least one sample period dt_s")
+        if self.input_delay_s != "emd":
+            # The delay line holds whole samples: a delay between two would be rounded
+            # while the manifest kept the number the user gave.
+            n = self.input_delay_s / self.dt_s
+            if abs(n - round(n)) > 1e-6:
+                raise ValueError(
+                    f"input_delay_s must be a multiple of dt_s = {self.dt_s:g} s (got "
+                    f"{self.input_delay_s:g} s = {n:.4g} samples)")
+            if self.input_delay_s >= self.duration_s:
+                raise ValueError(f"input_delay_s ({self.input_delay_s:g} s) must be shorter "
+                                 f"than the trial (duration_s = {self.duration_s:g} s)")
         return self
 
 
@@ -106,12 +120,14 @@ class MetricsConfig(Strict):
 class Scenario(Strict):
     """A fully validated scenario; sections hold their kind's validated model."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
-    name: str
-    title: str = ""
-    mirrors: str = ""
+    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True,
+                              strict=True)
+    # The name becomes part of folder names: no path separators, no leading dot.
+    name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9._+-]*$", max_length=100)
+    title: str = Field(default="", max_length=500)
+    mirrors: str = Field(default="", max_length=200)
     chapter: int = Field(default=0, ge=0, le=7)
-    description: str = ""
+    description: str = Field(default="", max_length=10_000)
     sim: SimConfig
     plant: Any
     controller: Any
@@ -130,22 +146,12 @@ class Scenario(Strict):
 
 # ----------------------------------------------------------------------------- loading
 
-_CATALOGS = ("nmes.experiments.components", "nmes.experiments.catalog_ch3_6",
-             "nmes.experiments.catalog_hybrid")
-_loaded = False
-
 
 def _load_catalogs():
-    global _loaded
-    if _loaded:
-        return
-    for mod in _CATALOGS:
-        try:
-            importlib.import_module(mod)
-        except ModuleNotFoundError as exc:
-            if exc.name != mod:
-                raise
-    _loaded = True
+    """Register the built-in components. Explicit imports (as dm_control's suite does):
+    a catalog that fails to import is an error, never silently absent. They import this
+    module, hence the import here rather than at the top."""
+    from nmes.experiments import catalog_ch3_6, catalog_hybrid, components  # noqa: F401
 
 
 def scenario_dir():
@@ -155,20 +161,19 @@ def scenario_dir():
 def list_scenarios() -> list[dict]:
     """Built-in scenarios: name, mirrors, title, chapter (sorted by chapter, name)."""
     out = []
+    for name in _builtin_files():
+        raw = load_raw(name)
+        out.append({"name": raw["name"], "mirrors": raw.get("mirrors", ""),
+                    "title": raw.get("title", ""), "chapter": raw.get("chapter", 0)})
+    return sorted(out, key=lambda r: (r["chapter"], r["name"]))
+
+
+def _builtin_files() -> dict:
+    names = {}
     for f in scenario_dir().iterdir():
         if f.name.endswith(".toml"):
-            raw = tomllib.loads(f.read_text())
-            if "extends" in raw:
-                raw = load_raw(raw["name"])
-            out.append(
-                {
-                    "name": raw.get("name", f.name[:-5]),
-                    "mirrors": raw.get("mirrors", ""),
-                    "title": raw.get("title", ""),
-                    "chapter": raw.get("chapter", 0),
-                }
-            )
-    return sorted(out, key=lambda r: (r["chapter"], r["name"]))
+            names[tomllib.loads(f.read_text()).get("name", f.name[:-5])] = f
+    return names
 
 
 def _merge(base: dict, top: dict) -> dict:
@@ -182,40 +187,89 @@ def _merge(base: dict, top: dict) -> dict:
     return out
 
 
-def load_raw(name_or_path: str, _depth: int = 0) -> dict:
+# What a scenario says about itself is never inherited: a file that extends
+# rise-dual-period with another load is not "Table 3-2".
+METADATA = ("name", "title", "mirrors", "chapter", "description")
+MAX_EXTENDS = 8
+
+
+def load_raw(name_or_path: str, _depth: int = 0, _base: Path | None = None,
+             _by: str | None = None) -> dict:
     """Raw scenario data from a built-in name or a TOML file path.
 
-    A scenario may say ``extends = "other-name"``: it is then the other scenario with
-    this file's values laid over it (a section with a different ``kind`` replaces the
-    base section whole).
+    A scenario may say ``extends = "other"`` (a built-in name, or a .toml path relative to
+    the extending file's folder): it is then the other scenario with this file's values
+    laid over it (a section with a different ``kind`` replaces the base section whole).
+    Name, title, mirrors, chapter and description come from this file only; a file
+    without ``name`` is named after the file.
     """
-    raw = _load_raw_file(name_or_path)
+    raw, where = _load_raw_file(name_or_path, _base, _by)
     base = raw.pop("extends", None)
     if base is None:
         return raw
-    if _depth > 8 or not isinstance(base, str):
-        raise ConfigError("extends", "must name a scenario (and not form a cycle)")
-    return _merge(load_raw(base, _depth + 1), raw)
+    if not isinstance(base, str) or not base:
+        raise ConfigError("extends", f"must name a scenario or a .toml file (in {where})")
+    if _depth >= MAX_EXTENDS:
+        raise ConfigError("extends", f"more than {MAX_EXTENDS} levels of extends (a cycle?) "
+                                     f"at {where}")
+    here = Path(where).parent if isinstance(where, Path) else None
+    merged = _merge(load_raw(base, _depth + 1, here, str(where)), raw)
+    for k in METADATA:
+        if k in raw:
+            merged[k] = raw[k]
+        else:
+            merged.pop(k, None)
+    if "name" not in merged:
+        merged["name"] = Path(where).stem if isinstance(where, Path) else str(where)
+    return merged
 
 
-def _load_raw_file(name_or_path: str) -> dict:
-    p = Path(name_or_path)
-    if p.suffix == ".toml" and p.exists():
+def _looks_like_path(text: str) -> bool:
+    # Built-in names have no dots or slashes; anything with a file suffix is a file.
+    return ("/" in text or "\\" in text or text.startswith(".")
+            or re.search(r"\.[A-Za-z0-9]{1,8}$", text) is not None or Path(text).exists())
+
+
+def _load_raw_file(name_or_path: str, base: Path | None, by: str | None) -> tuple[dict, object]:
+    """(raw data, where it came from): a Path for files, the name for built-ins."""
+    if not isinstance(name_or_path, str) or "\x00" in name_or_path:
+        raise ConfigError("scenario", f"not a scenario name or path: {name_or_path!r}")
+    via = f" (extended by {by})" if by else ""
+    if _looks_like_path(name_or_path):
+        p = Path(name_or_path)
+        if base is not None and not p.is_absolute():
+            p = base / p
         try:
-            return tomllib.loads(p.read_text())
+            if not p.exists():
+                raise ConfigError("scenario", f"file not found: {p}{via}")
+            if p.is_dir():
+                raise ConfigError("scenario", f"{p} is a directory, not a .toml file{via}")
+            if p.suffix != ".toml":
+                raise ConfigError("scenario", f"{p}: a scenario file must end in .toml{via}")
+            data = p.read_bytes()
+        except OSError as exc:
+            raise ConfigError("scenario", f"cannot read {p} ({exc.strerror}){via}") from None
+        try:
+            raw = tomllib.loads(data.decode("utf-8"))
+        except UnicodeDecodeError:
+            raise ConfigError("scenario", f"{p} is not UTF-8 text{via}") from None
         except tomllib.TOMLDecodeError as exc:
-            raise ConfigError("scenario", f"{p} is not valid TOML ({exc})") from None
-    names = {}
-    for f in scenario_dir().iterdir():
-        if f.name.endswith(".toml"):
-            names[tomllib.loads(f.read_text()).get("name", f.name[:-5])] = f
+            raise ConfigError("scenario", f"{p} is not valid TOML ({exc}){via}") from None
+        if "name" not in raw:
+            raw["name"] = p.stem
+        return raw, p
+    names = _builtin_files()
     if name_or_path not in names:
         raise ConfigError(
             "scenario",
-            f"unknown scenario {name_or_path!r}; built-in ones are: {', '.join(sorted(names))}"
-            " (or give a path to a .toml file)",
+            f"unknown scenario {name_or_path!r}{via}; built-in ones are: "
+            f"{', '.join(sorted(names))} (or give a path to a .toml file)",
         )
-    return tomllib.loads(names[name_or_path].read_text())
+    return tomllib.loads(names[name_or_path].read_text()), name_or_path
+
+
+OPTIONAL_SECTIONS = {"sensor": {"kind": "ideal"}, "disturbance": {"kind": "none"},
+                     "stimulation": {}}
 
 
 def parse_value(text: str):
@@ -232,12 +286,17 @@ def apply_overrides(raw: dict, overrides: list[str] | None) -> dict:
 
     out = copy.deepcopy(raw)
     for item in overrides or []:
+        if not isinstance(item, str):
+            raise ConfigError("--set", f"expected KEY=VALUE, got {item!r}")
         if "=" not in item:
             raise ConfigError("--set", f"expected KEY=VALUE, got {item!r}")
         key, text = item.split("=", 1)
         parts = key.strip().split(".")
         if not all(parts):
             raise ConfigError("--set", f"malformed key {key!r}")
+        if parts[0] in OPTIONAL_SECTIONS and parts[0] not in out and len(parts) > 1:
+            # `nmes show` prints these sections with their defaults: they are settable.
+            out[parts[0]] = dict(OPTIONAL_SECTIONS[parts[0]])
         node = out
         for p in parts[:-1]:
             if p not in node or not isinstance(node[p], dict):
@@ -330,7 +389,34 @@ def validate_scenario(raw: dict) -> Scenario:
 
 def get_scenario(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
     """Load, override and validate a scenario."""
-    return validate_scenario(apply_overrides(load_raw(name_or_path), overrides))
+    sc = validate_scenario(apply_overrides(load_raw(name_or_path), overrides))
+    if sc.sim.settle_s >= sc.sim.duration_s:
+        msg = (f"steady state starts at {sc.sim.settle_s:g} s, not inside the "
+               f"{sc.sim.duration_s:g} s trial")
+        if any(str(o).split("=", 1)[0].strip() == "sim.settle_s" for o in overrides or ()):
+            raise ConfigError("sim.settle_s", msg + "; give a value below sim.duration_s")
+    return sc
+
+
+def settle_note(sc: Scenario) -> str | None:
+    """Why the steady-state metrics of ``sc`` are empty, or None when they are not."""
+    if sc.sim.settle_s >= sc.sim.duration_s:
+        return (f"sim.settle_s = {sc.sim.settle_s:g} s is not inside the {sc.sim.duration_s:g}"
+                " s trial: no steady-state metrics (set sim.settle_s to get them)")
+    return None
+
+
+def random_elements(sc: Scenario) -> list[str]:
+    """The parts of ``sc`` that draw from the seed (empty: every seed gives the same
+    numbers)."""
+    out = []
+    if sc.sim.input_delay_s == "emd":
+        out.append("sim.input_delay_s = 'emd'")
+    if getattr(sc.disturbance, "kind", "none") != "none":
+        out.append(f"disturbance ({sc.disturbance.kind})")
+    if getattr(sc.sensor, "noise_deg", 0.0):
+        out.append("sensor noise")
+    return out
 
 
 # ----------------------------------------------------------------------------- building
@@ -420,6 +506,10 @@ def build(scenario: Scenario, *, batch: int = 1, seed: int = 0, plant=None) -> B
     plant = nominal if plant is None else plant
     reference = make("reference", BuildContext(**{**_asdict(ctx), "plant": nominal}))
     ctx = BuildContext(**{**_asdict(ctx), "plant": plant, "reference": reference})
+    _check_reference(scenario, nominal, reference)
+    if sim.input_limit is not None and len(sim.input_limit) not in (1, nominal.n_u):
+        raise ConfigError("sim.input_limit", f"needs 1 or {nominal.n_u} bounds for this plant "
+                                             f"(got {len(sim.input_limit)})")
     controller = make("controller", ctx)
     sensor = make("sensor", ctx)
     disturbance = make("disturbance", ctx)
@@ -451,6 +541,30 @@ def build(scenario: Scenario, *, batch: int = 1, seed: int = 0, plant=None) -> B
         batch=batch,
         seed=seed,
     )
+
+
+# Grid on which a reference is checked: fine enough for the fastest built-in motion.
+_CHECK_POINTS = 20_001
+
+
+def _check_reference(scenario: Scenario, plant, reference) -> None:
+    """The reference has the plant's joints and, for the knee, stays between its
+    mechanical stops (a physiological range: flexion stop to hyperextension stop)."""
+    n = getattr(reference, "n", plant.n_q)
+    if n != plant.n_q:
+        raise ConfigError("reference.joints", f"must be {plant.n_q} for the {scenario.plant.kind}"
+                                              f" plant (got {n})")
+    if scenario.plant.kind != "knee":
+        return
+    t = np.linspace(0.0, scenario.sim.duration_s, _CHECK_POINTS)
+    q = reference.sample_many(t)[:, 0, :]
+    lo, hi = float(np.min(q)), float(np.max(q))
+    stop_lo, stop_hi = float(scenario.plant.stop_flexion), float(scenario.plant.stop_extension)
+    if not (np.isfinite(lo) and np.isfinite(hi)) or lo < stop_lo - 1e-9 or hi > stop_hi + 1e-9:
+        raise ConfigError("reference", (
+            f"the desired knee angle spans {np.rad2deg(lo):.1f} to {np.rad2deg(hi):.1f} deg; "
+            f"the knee moves between plant.stop_flexion = {np.rad2deg(stop_lo):.1f} and "
+            f"plant.stop_extension = {np.rad2deg(stop_hi):.1f} deg"))
 
 
 def _asdict(ctx: BuildContext) -> dict:

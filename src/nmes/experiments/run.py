@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from nmes.analysis.gains import check_built
 from nmes.analysis.metrics import result_metrics
+from nmes.experiments.registry import random_elements, settle_note
 from nmes.io.outputs import (
-    atomic_dir,
-    check_out_dir,
+    OutputClaim,
     command_line,
     timeseries_frame,
     versions,
@@ -16,25 +17,37 @@ from nmes.io.outputs import (
 )
 
 
-def gain_conditions(built) -> list[dict] | None:
-    """The controller's sufficient gain conditions for this scenario, if it has a check."""
-    try:
-        from nmes.analysis import gains
-    except ImportError:
-        return None
-    check = getattr(gains, "check_built", None)
-    if check is None:
-        return None
-    return [r if isinstance(r, dict) else r.as_dict() for r in check(built)]
+def gain_conditions(built) -> list[dict]:
+    """The controller's sufficient gain conditions for this scenario ([] without a theorem)."""
+    return [r if isinstance(r, dict) else r.as_dict() for r in check_built(built)]
 
 
-def run_scenario(built, out: Path, *, progress: bool = True) -> dict:
-    """Simulate, then write metrics.json, timeseries.parquet, figure.png, manifest.json."""
+def seed_note(sc) -> str:
+    """What the seed changes in ``sc``: the summary says so, since the folder name has it."""
+    rand = random_elements(sc)
+    if not rand:
+        return "no random element is on: every seed gives the same numbers"
+    return "the seed draws: " + ", ".join(rand)
+
+
+def run_scenario(built, out: Path | OutputClaim, *, progress: bool = True) -> dict:
+    """Simulate, then write metrics.json, timeseries.parquet, figure.png, manifest.json.
+
+    ``out`` is claimed before the simulation starts (a folder another process is
+    writing, or a non-empty one, is refused at once); pass an :class:`OutputClaim` to
+    claim it earlier. The folder appears, complete, only at the end."""
+    claim = out if isinstance(out, OutputClaim) else OutputClaim(Path(out))
+    with claim:
+        metrics = _run(built, claim.tmp, progress)
+    return metrics
+
+
+def _run(built, tmp: Path, progress: bool) -> dict:
     from nmes.report.figures import trial_figure
 
-    check_out_dir(Path(out))  # fail before spending time on the simulation
     sc = built.scenario
     bar = None
+    cb = None
     if progress:
         from tqdm import tqdm
 
@@ -44,23 +57,29 @@ def run_scenario(built, out: Path, *, progress: bool = True) -> dict:
         def cb(k, total):
             bar.n = k
             bar.refresh()
-    else:
-        cb = None
-    res = built.simulate(progress=cb)
-    if bar is not None:
-        bar.close()
+
+    try:
+        res = built.simulate(progress=cb)
+    finally:
+        if bar is not None:
+            bar.close()
     m = result_metrics(res, settle_s=built.settle_s)[0]
     metrics = {
         "scenario": sc.name,
         "mirrors": sc.mirrors,
         "seed": built.seed,
+        "seed_note": seed_note(sc),
         "duration_s": round(float(res.end_index[0]) * built.dt, 9),
         "input_unit": res.input_unit,
         **m,
     }
-    gc = gain_conditions(built)
-    if gc is not None:
-        metrics["gain_conditions"] = gc
+    note = settle_note(sc)
+    if note:
+        metrics["settle_note"] = note
+    # The checks take derivative bounds from q_d sampled every 10 ms (analysis.gains):
+    # a trial shorter than three such samples has none (it raised IndexError).
+    if built.duration_s >= 0.03:
+        metrics["gain_conditions"] = gain_conditions(built)
     manifest = {
         "scenario": sc.to_dict(),
         "seed": built.seed,
@@ -69,12 +88,11 @@ def run_scenario(built, out: Path, *, progress: bool = True) -> dict:
         "delay_samples": res.extras.get("delay_samples"),
         "integration_substeps": res.extras.get("substeps"),
     }
-    with atomic_dir(Path(out)) as tmp:
-        frame = timeseries_frame(res)
-        write_parquet(tmp / "timeseries.parquet", frame,
-                      {"nmes.scenario": sc.name, "nmes.seed": built.seed,
-                       "nmes.units": "angles in deg, time in s, input in " + res.input_unit})
-        trial_figure(res, tmp / "figure.png", title=f"{sc.name} ({sc.mirrors})")
-        write_json(tmp / "manifest.json", manifest)
-        write_json(tmp / "metrics.json", metrics)  # last: its presence marks completion
+    frame = timeseries_frame(res)
+    write_parquet(tmp / "timeseries.parquet", frame,
+                  {"nmes.scenario": sc.name, "nmes.seed": built.seed,
+                   "nmes.units": "angles in deg, time in s, input in " + res.input_unit})
+    trial_figure(res, tmp / "figure.png", title=f"{sc.name} ({sc.mirrors})")
+    write_json(tmp / "manifest.json", manifest)
+    write_json(tmp / "metrics.json", metrics)  # last: its presence marks completion
     return metrics

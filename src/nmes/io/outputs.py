@@ -1,25 +1,29 @@
 """Writing a run's results: complete or not at all.
 
-Files are written into a temporary sibling directory and moved into place with one
-``os.rename`` when everything is written, so an interrupted run never leaves a
-directory that looks complete. An existing non-empty directory is never overwritten.
+The output folder is claimed atomically before any work (:class:`OutputClaim`), files
+are written into a hidden sibling folder and moved into place with one ``os.rename``
+when everything is written, so an interrupted run never leaves a folder that looks
+complete. An existing non-empty folder is never overwritten.
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import platform
+import secrets
 import shutil
+import socket
+import stat
 import sys
-import tempfile
 from contextlib import contextmanager
 from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 
-from nmes.errors import ConfigError
+from nmes.errors import ConfigError, warn
 
 DEPENDENCIES = ("numpy", "scipy", "pandas", "pyarrow", "matplotlib", "pydantic", "numba", "tqdm")
 
@@ -34,9 +38,15 @@ def versions() -> dict:
     return out
 
 
+# Names we add next to an output folder: ".<name>.nmes-lock", ".<name>.partial-<8 hex>".
+_EXTRA_NAME_BYTES = 24
+
+
 def check_out_dir(out: Path) -> Path:
     """Refuse an output directory that exists and is not empty, or cannot be created."""
     out = Path(out)
+    if not out.name or out.name in (".", ".."):
+        raise ConfigError("--out", f"{str(out)!r} does not name a folder")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ConfigError("--out", f"{out} exists and is not an empty directory; give a new one")
     parent = out.parent if str(out.parent) else Path(".")
@@ -44,24 +54,150 @@ def check_out_dir(out: Path) -> Path:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigError("--out", f"cannot create {parent} ({exc.strerror})") from None
+    if not parent.is_dir():
+        raise ConfigError("--out", f"{parent} is not a directory")
+    try:
+        name_max = os.pathconf(parent, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        name_max = 255
+    n = len(os.fsencode(out.name))
+    if n + _EXTRA_NAME_BYTES > name_max:
+        raise ConfigError("--out", f"the folder name is {n} bytes long; at most "
+                                   f"{name_max - _EXTRA_NAME_BYTES} are allowed here")
     if not os.access(parent, os.W_OK):
         raise ConfigError("--out", f"{parent} is not writable")
     return out
 
 
+class OutputClaim:
+    """An output folder claimed for one process, and the hidden folder its files go to.
+
+    The claim is a lock file created with ``O_EXCL`` next to the folder, so of two
+    processes given the same folder exactly one wins, before either has done any work;
+    the other gets a one-line error (exit 2). Files are written into ``tmp``; ``commit``
+    renames it onto ``out`` in one step, ``abandon`` removes it. Folders are created
+    with the user's umask (an existing empty folder keeps its mode).
+    """
+
+    def __init__(self, out: Path, *, unique: bool = False):
+        out = Path(out)
+        for k in range(1, 1000 if unique else 2):
+            cand = out if k == 1 else out.with_name(f"{out.name}-{k}")
+            try:
+                self._claim(cand)
+                return
+            except _Taken as exc:
+                if not unique:
+                    raise ConfigError("--out", str(exc)) from None
+        raise ConfigError("--out", f"no free folder name like {out}")  # pragma: no cover
+
+    def _claim(self, out: Path) -> None:
+        if out.exists() and (not out.is_dir() or any(out.iterdir())):
+            raise _Taken(f"{out} exists and is not an empty directory; give a new one")
+        check_out_dir(out)
+        parent = out.parent
+        lock = parent / f".{out.name}.nmes-lock"
+        for _ in range(2):
+            try:
+                fd = os.open(lock, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+                break
+            except FileExistsError:
+                if not _stale(lock):
+                    raise _Taken(f"{out} is being written by another nmes process "
+                                 f"(lock {lock})") from None
+                lock.unlink(missing_ok=True)
+            except OSError as exc:
+                raise ConfigError("--out", f"cannot write in {parent} ({exc.strerror})") from None
+        else:  # pragma: no cover
+            raise _Taken(f"{out} is being written by another nmes process (lock {lock})")
+        with os.fdopen(fd, "w") as f:
+            f.write(f"{socket.gethostname()} {os.getpid()}\n")
+        self.out, self.lock = out, lock
+        try:
+            # claimed: now (and only now) the folder may be taken by a late non-empty check
+            if out.exists() and (not out.is_dir() or any(out.iterdir())):
+                raise _Taken(f"{out} exists and is not an empty directory; give a new one")
+            self.tmp = _mkdir_hidden(parent, f".{out.name}.partial-")
+            if out.is_dir():
+                os.chmod(self.tmp, stat.S_IMODE(out.stat().st_mode))
+        except BaseException:
+            lock.unlink(missing_ok=True)
+            raise
+
+    def commit(self) -> Path:
+        """Move the written files into place (one rename); returns the final folder."""
+        try:
+            os.rename(self.tmp, self.out)
+        except OSError as exc:
+            if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST, errno.ENOTDIR):
+                raise
+            # Something else filled ``out`` meanwhile: keep the result under a new name.
+            for k in range(2, 1000):  # pragma: no branch
+                alt = self.out.with_name(f"{self.out.name}-{k}")
+                if not alt.exists():
+                    os.rename(self.tmp, alt)
+                    warn(f"{self.out} was filled by another program; results are in {alt}")
+                    self.out = alt
+                    break
+        finally:
+            self.lock.unlink(missing_ok=True)
+        return self.out
+
+    def abandon(self) -> None:
+        shutil.rmtree(self.tmp, ignore_errors=True)
+        self.lock.unlink(missing_ok=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, typ, exc, tb):
+        if typ is None:
+            self.commit()
+        else:
+            self.abandon()
+        return False
+
+
+class _Taken(Exception):
+    pass
+
+
+def _stale(lock: Path) -> bool:
+    """A lock left by a process of this host that no longer exists."""
+    try:
+        host, pid = lock.read_text().split()
+        pid = int(pid)
+    except (OSError, ValueError):
+        return False  # being written just now, or not ours: not stale
+    if host != socket.gethostname():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    return False
+
+
+def _mkdir_hidden(parent: Path, prefix: str) -> Path:
+    # os.mkdir applies the umask (tempfile.mkdtemp would force 0700)
+    for _ in range(100):
+        p = parent / f"{prefix}{secrets.token_hex(4)}"
+        try:
+            os.mkdir(p, 0o777)
+            return p
+        except FileExistsError:
+            continue
+    raise OSError(errno.EEXIST, "no free temporary name", str(parent))  # pragma: no cover
+
+
 @contextmanager
 def atomic_dir(out: Path):
-    """Yield a temporary directory; on success it becomes ``out``, on failure it is removed."""
-    out = check_out_dir(Path(out))
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent or "."))
-    try:
-        yield tmp
-        if out.exists():
-            out.rmdir()  # empty, checked above
-        os.rename(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    """Claim ``out`` and yield a hidden folder; on success it becomes ``out``, on any
+    failure (an error, Ctrl-C, SIGTERM) it is removed."""
+    with OutputClaim(Path(out)) as claim:
+        yield claim.tmp
 
 
 def _json_default(o):
