@@ -251,7 +251,25 @@ def main(argv: list[str] | None = None) -> int:
             except (OSError, ValueError):
                 pass
             code = EXIT_OK if code == EXIT_INTERNAL else code
+    if argv is None and code in (EXIT_SIGINT, EXIT_SIGTERM):
+        _exit_now(code)
     return code
+
+
+def _exit_now(code: int) -> None:
+    """After a signal, leave at once: every cleanup ran in ``finally`` blocks above, and
+    the interpreter's exit handlers (dask's among them) took several seconds more than
+    the 2 s a stop may take."""
+    import multiprocessing
+
+    for p in multiprocessing.active_children():
+        p.kill()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
 
 
 if __name__ == "__main__":

@@ -7,30 +7,24 @@ figures (PNG) and tables (CSV).
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
-
-def _jobs(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive integer (got {text!r})") from None
-    if v < 1 or v > 64:
-        raise argparse.ArgumentTypeError(f"must be an integer from 1 to 64 (got {v})")
-    return v
+from nmes.argtypes import int_range
 
 
 def _cmd(args) -> int:
     from nmes.experiments.studies.runner import reproduce, resolve
+    from nmes.io.outputs import OutputClaim
 
     names = args.studies or ["all"]
     resolve(names)  # unknown names fail here, with the allowed ones listed
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out else Path("runs") / f"reproduce-{stamp}"
+    claim = OutputClaim(out, unique=not args.out)  # before any trial runs
+    out = claim.out
     t0 = time.perf_counter()
-    doc = reproduce(names, out, jobs=args.jobs, progress=not args.quiet)
+    doc = reproduce(names, claim, jobs=args.jobs, progress=not args.quiet)
     wall = time.perf_counter() - t0
     n = sum(len(s["claims"]) for s in doc["studies"])
     held = sum(c["holds"] for s in doc["studies"] for c in s["claims"])
@@ -49,6 +43,7 @@ def register(subparsers) -> None:
         description="Run studies (names from 'nmes list', or 'all') and write a report.")
     s.add_argument("studies", nargs="*", metavar="STUDY", help="study names, or 'all' (default)")
     s.add_argument("--out", help="output directory (default runs/reproduce-<time>)")
-    s.add_argument("--jobs", type=_jobs, default=1, help="parallel processes (default 1)")
+    s.add_argument("--jobs", type=int_range(1, 64), default=1,
+                   help="parallel processes (default 1)")
     s.add_argument("--quiet", action="store_true", help="no progress bars")
     s.set_defaults(func=_cmd)

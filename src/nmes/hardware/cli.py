@@ -17,8 +17,6 @@ import argparse
 import importlib
 import json
 import math
-import os
-import shutil
 import signal
 import sys
 import time
@@ -26,7 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from nmes.argtypes import nonneg_int
 from nmes.errors import ConfigError, NmesError
+from nmes.io.outputs import OutputClaim
 
 from .config import HardwareConfig, dose, load_config
 from .faults import describe_faults, make_injectors, parse_inject
@@ -54,7 +54,7 @@ def register(subparsers) -> None:
     r.add_argument("--encoder", help="MODULE:CALLABLE returning an AngleSensor (real device)")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value (repeatable)")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seed", type=nonneg_int, default=0, help="random seed (default 0)")
     r.set_defaults(func=cmd_run)
     f = sub.add_parser("faults", help="list the injectable faults")
     f.set_defaults(func=cmd_faults)
@@ -109,14 +109,18 @@ def _load_encoder(spec: str | None):
     if not sep:
         raise ConfigError("--encoder", f"expected MODULE:CALLABLE (got {spec!r})")
     try:
-        return getattr(importlib.import_module(mod), fn)()
-    except (ImportError, AttributeError) as e:
+        factory = getattr(importlib.import_module(mod), fn)
+    except (ImportError, AttributeError, ValueError, TypeError) as e:
         raise ConfigError("--encoder", f"cannot load {spec!r}: {e}") from None
-
-
-def _check_out(out: Path) -> None:
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise ConfigError("--out", f"{out} exists and is not an empty directory")
+    try:
+        sensor = factory()
+    except Exception as e:  # noqa: BLE001 - user code: report it in one line
+        raise ConfigError("--encoder", f"{spec} raised {type(e).__name__}: "
+                                       f"{' '.join(str(e).split())[:200]}") from None
+    if not callable(getattr(sensor, "read", None)):
+        raise ConfigError("--encoder", f"{spec} returned {type(sensor).__name__}, not an "
+                                       "AngleSensor")
+    return sensor
 
 
 def cmd_run(args) -> int:
@@ -143,22 +147,41 @@ def cmd_run(args) -> int:
     for name, t in injects:
         if t > duration:
             raise ConfigError("--inject", f"{name}@{t}: after the end of the trial ({duration} s)")
+    if device == "emulator" and args.encoder:
+        raise ConfigError("--encoder", "is for a real device; the emulator has its own encoder")
     out = Path(args.out or f"runs/hw-{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}")
-    _check_out(out)
-    sensor = None if device == "emulator" else _load_encoder(args.encoder)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
+    # Claimed before the device is touched: a second trial given the same folder is
+    # refused (exit 2) instead of running and leaving its log hidden.
+    claim = OutputClaim(out, unique=not args.out)
     try:
-        return _run_trial(args, cfg, built, device, port, sensor, injects, duration, out, tmp)
-    except NmesError:
-        shutil.rmtree(tmp, ignore_errors=True)  # bad input: leave nothing behind
+        sensor = None if device == "emulator" else _load_encoder(args.encoder)
+        return _run_trial(args, cfg, built, device, port, sensor, injects, duration,
+                          claim.out, claim.tmp, claim)
+    except BaseException:
+        if claim.tmp.exists() and any(claim.tmp.iterdir()) and \
+                (claim.tmp / "trial.log.jsonl").exists() and _log_has_trial(claim.tmp):
+            # A trial was started: its log is a record of stimulation, never hidden or
+            # deleted. It is moved into place without metrics.json (so not "complete").
+            (claim.tmp / "INCOMPLETE").write_text("the trial did not finish; see "
+                                                  "trial.log.jsonl\n")
+            final = claim.commit()
+            sys.stderr.write(f"nmes: the trial log is in {final}/ (incomplete)\n")
+        elif claim.tmp.exists():
+            claim.abandon()
         raise
 
 
-def _run_trial(args, cfg, built, device, port, sensor, injects, duration, out, tmp) -> int:
+def _log_has_trial(tmp: Path) -> bool:
+    """More than the 'meta' line: the device was opened."""
+    try:
+        with open(tmp / "trial.log.jsonl") as f:
+            return sum(1 for _ in f) > 1
+    except OSError:
+        return False
+
+
+def _run_trial(args, cfg, built, device, port, sensor, injects, duration, out, tmp,
+               claim) -> int:
     from .rehastim2 import Rehastim2
 
     log = TrialLog(tmp / "trial.log.jsonl")
@@ -240,7 +263,7 @@ def _run_trial(args, cfg, built, device, port, sensor, injects, duration, out, t
         (tmp / "metrics.json").write_text(
             json.dumps(_finite(metrics), indent=2, default=_json_default, allow_nan=False)
         )
-        os.replace(tmp, out)  # atomic: the directory appears complete or not at all
+        out = claim.commit()  # atomic: the directory appears complete or not at all
     except BaseException:
         log.close()
         raise

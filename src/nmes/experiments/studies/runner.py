@@ -82,14 +82,39 @@ def run_trials(trials: dict[str, Trial], *, jobs: int = 1, progress: bool = True
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")  # fresh interpreters: nothing inherited by accident
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as ex:
+        ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init)
+        try:
             for key, res, sec in ex.map(_run_one, todo, chunksize=1):
                 out[key] = res
                 if timings is not None:
                     timings[key] = sec
                 bar.update(1)
+        except BaseException:
+            _stop_pool(ex)  # Ctrl-C, SIGTERM or a failed trial: stop computing now
+            raise
+        finally:
+            ex.shutdown(wait=True, cancel_futures=True)
     bar.close()
     return out
+
+
+def _worker_init() -> None:
+    # Ctrl-C reaches the whole process group; the main process stops the workers, so
+    # they must not each print a KeyboardInterrupt traceback.
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_pool(ex: ProcessPoolExecutor) -> None:
+    """Kill the pool's workers (a graceful shutdown waits for the running trials)."""
+    procs = list((getattr(ex, "_processes", None) or {}).values())
+    ex.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.kill()
+    for p in procs:
+        p.join(timeout=1)
 
 
 def analyze(studies: list[Study], results: dict, *, progress: bool = True) -> dict[str,
@@ -104,20 +129,22 @@ def analyze(studies: list[Study], results: dict, *, progress: bool = True) -> di
     return outs
 
 
-def reproduce(names: list[str], out: Path, *, jobs: int = 1, progress: bool = True) -> dict:
-    """Run, analyse and write the report; returns the reproduction.json content."""
-    from nmes.io.outputs import atomic_dir, check_out_dir
+def reproduce(names: list[str], out, *, jobs: int = 1, progress: bool = True) -> dict:
+    """Run, analyse and write the report; returns the reproduction.json content.
+
+    ``out`` (a Path, or an :class:`~nmes.io.outputs.OutputClaim` claimed by the caller)
+    is claimed before any trial runs and appears, complete, only at the end."""
+    from nmes.io.outputs import OutputClaim
     from nmes.report.reproduction import write_all
 
-    out = Path(out)
-    check_out_dir(out)  # refuse a non-empty directory before spending time
     studies = resolve(names)
-    t0 = time.perf_counter()
-    timings: dict[str, float] = {}
-    results = run_trials(collect_trials(studies), jobs=jobs, progress=progress,
-                         timings=timings)
-    outputs = analyze(studies, results, progress=progress)
-    wall = time.perf_counter() - t0
-    with atomic_dir(out) as tmp:
-        doc = write_all(tmp, studies, outputs, wall_s=wall, jobs=jobs, timings=timings)
+    claim = out if isinstance(out, OutputClaim) else OutputClaim(Path(out))
+    with claim:
+        t0 = time.perf_counter()
+        timings: dict[str, float] = {}
+        results = run_trials(collect_trials(studies), jobs=jobs, progress=progress,
+                             timings=timings)
+        outputs = analyze(studies, results, progress=progress)
+        wall = time.perf_counter() - t0
+        doc = write_all(claim.tmp, studies, outputs, wall_s=wall, jobs=jobs, timings=timings)
     return doc
