@@ -85,7 +85,7 @@ def run_study(
     # traces of one chunk are held until written: legs x traced ticks x 9 columns
     trace_b = 8.0 * 9 * 2 * min(chunk, subjects) * (sc.sim.duration_s / sc.sim.dt_s / every
                                                      if every else 0.0)
-    b, sec = budget.cohort(subjects, sc.sim.duration_s, chunk, trace_bytes_per_chunk=trace_b)
+    b, sec = budget.cohort(subjects, sc.sim, chunk, trace_bytes_per_chunk=trace_b)
     budget.check("--subjects", f"a cohort of {subjects:,} subjects x {sc.sim.duration_s:g} s",
                  bytes_=b, seconds=sec)
     first = ChunkTask(scenario=scenario, overrides=tuple(overrides or ()), seed=seed,

@@ -115,6 +115,13 @@ def check_params(scenario: str, overrides, ps: list[Param], controller) -> None:
                                   ) from None
 
 
+def _sd(v) -> float | None:
+    """Sample standard deviation of the finite values (None for fewer than two)."""
+    v = np.asarray(v, float)
+    v = v[np.isfinite(v)]
+    return float(np.std(v, ddof=1)) if v.size > 1 else None
+
+
 def aggregate(v: np.ndarray, agg: str) -> float:
     v = np.asarray(v, float)
     if v.size == 0 or not np.all(np.isfinite(v)):
@@ -178,8 +185,8 @@ def run_tune(scenario: str, *, params: list[str], subjects: int, objective: str,
     hn = subjects if holdout_subjects is None else holdout_subjects
     npop = popsize * len(ps)
     npop = 1 << (npop - 1).bit_length()  # scipy rounds a Sobol population up to 2^m
-    b, sec = budget.cohort(subjects, sc.sim.duration_s, chunk, runs=npop)
-    sec = sec * (maxiter + 1) + budget.cohort(hn, sc.sim.duration_s, chunk, runs=2)[1]
+    b, sec = budget.cohort(subjects, sc.sim, chunk, runs=npop)
+    sec = sec * (maxiter + 1) + budget.cohort(hn, sc.sim, chunk, runs=2)[1]
     budget.check("--popsize", f"{(maxiter + 1) * npop} cohorts of {subjects:,} subjects x "
                               f"{sc.sim.duration_s:g} s (and 2 held-out ones)",
                  bytes_=b, seconds=sec)
@@ -257,8 +264,7 @@ def run_tune(scenario: str, *, params: list[str], subjects: int, objective: str,
     ok = np.isfinite(a) & np.isfinite(b)
     t = stats.ttest_rel(a[ok], b[ok], alternative="less") if ok.sum() > 1 else None
     summary = {k: {"best": aggregate(tb[k], "mean"), "defaults": aggregate(td[k], "mean"),
-                   "best_sd": float(np.nanstd(tb[k], ddof=1)),
-                   "defaults_sd": float(np.nanstd(td[k], ddof=1))} for k in METRIC_NAMES}
+                   "best_sd": _sd(tb[k]), "defaults_sd": _sd(td[k])} for k in METRIC_NAMES}
     return {
         "scenario": sc.name, "objective": obj,
         "constraints": [f"{c.agg}({c.metric}){c.op}{c.value:g}" for c in cons],

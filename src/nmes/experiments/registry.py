@@ -343,7 +343,7 @@ def validate_component(section: str, data: Any, prefix: str, *, exclude=()):
         raise ConfigError(prefix, "must be a table with a 'kind'")
     kinds = {k: v for k, v in _COMPONENTS[section].items() if k not in exclude}
     kind = data.get("kind")
-    if kind not in kinds:
+    if not isinstance(kind, str) or kind not in kinds:
         raise ConfigError(".".join(x for x in (prefix, "kind") if x),
                           f"unknown kind {kind!r}; allowed: {', '.join(sorted(kinds))}")
     return _validate(kinds[kind][0], data, prefix)
@@ -370,7 +370,7 @@ def validate_scenario(raw: dict) -> Scenario:
             raise ConfigError(section, "must be a table with a 'kind'")
         kind = val.get("kind")
         kinds = _COMPONENTS[section]
-        if kind not in kinds:
+        if not isinstance(kind, str) or kind not in kinds:
             raise ConfigError(
                 f"{section}.kind", f"unknown kind {kind!r}; allowed: {', '.join(sorted(kinds))}"
             )

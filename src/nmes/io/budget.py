@@ -102,7 +102,8 @@ def single_run(built) -> tuple[float, float]:
     nsub = max(1, round(built.dt / built.integration_step_s))
     if getattr(built.plant, "state_delay_s", 0) > 0:  # the state history, every substep
         per_tick += 8.0 * nsub * built.batch * n_x
-    return T * per_tick, T * built.batch / SINGLE_TICKS_PER_S
+    # a tick costs about as much as two RK4 substeps
+    return T * per_tick, T * built.batch * (1 + nsub) / 2 / SINGLE_TICKS_PER_S
 
 
 def check_single_run(built, field: str = "sim.duration_s") -> None:
@@ -111,11 +112,14 @@ def check_single_run(built, field: str = "sim.duration_s") -> None:
           seconds=s)
 
 
-def cohort(subjects: int, duration_s: float, chunk: int, runs: int = 1,
+def cohort(subjects: int, sim, chunk: int, runs: int = 1,
            trace_bytes_per_chunk: float = 0.0) -> tuple[float, float]:
-    """(bytes, seconds) of ``runs`` cohorts of ``subjects`` (two legs each)."""
+    """(bytes, seconds) of ``runs`` cohorts of ``subjects`` (two legs each) of the
+    scenario's ``sim`` section (the rate is for dt = 1 ms, one RK4 step per tick)."""
     legs = 2.0 * subjects
     ntasks = runs * -(-subjects // chunk)
     b = legs * runs * _COHORT_BYTES_PER_LEG + ntasks * _CHUNK_DESCRIPTOR_BYTES
     b += trace_bytes_per_chunk
-    return b, runs * legs * duration_s / COHORT_SUBJECT_S_PER_S
+    h = sim.integration_step_s or sim.dt_s
+    cost = (1e-3 / sim.dt_s) * (1 + round(sim.dt_s / h)) / 2
+    return b, runs * legs * sim.duration_s * cost / COHORT_SUBJECT_S_PER_S
