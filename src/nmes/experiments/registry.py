@@ -20,6 +20,7 @@ so they are checked exactly like the file.
 
 from __future__ import annotations
 
+import functools
 import re
 import tomllib
 from collections.abc import Callable
@@ -168,7 +169,9 @@ def list_scenarios() -> list[dict]:
     return sorted(out, key=lambda r: (r["chapter"], r["name"]))
 
 
+@functools.cache
 def _builtin_files() -> dict:
+    """Built-in scenario name -> its file (read once per process)."""
     names = {}
     for f in scenario_dir().iterdir():
         if f.name.endswith(".toml"):

@@ -21,6 +21,7 @@ import signal
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,12 +29,11 @@ from nmes.argtypes import nonneg_int
 from nmes.errors import ConfigError, NmesError
 from nmes.io.outputs import OutputClaim
 
-from .config import HardwareConfig, dose, load_config
-from .faults import describe_faults, make_injectors, parse_inject
-from .interfaces import DeviceError
-from .rtloop import Interrupted, RealTimeLoop, set_realtime_priority
-from .supervisor import Supervisor
-from .triallog import TrialLog
+if TYPE_CHECKING:
+    from .config import HardwareConfig
+
+# The device modules are imported by the commands, not here: every ``nmes`` command
+# builds this parser, and importing them took 0.7 s of each start.
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_SAFE_FAULT = 0, 2, 3
 DEFAULT_SCENARIO = "rise-dual-period"
@@ -61,6 +61,8 @@ def register(subparsers) -> None:
 
 
 def cmd_faults(args) -> int:
+    from .faults import describe_faults
+
     print(describe_faults())
     return EXIT_OK
 
@@ -76,6 +78,8 @@ class _Signals:
         self.fired = ""
 
     def _handler(self, signum, frame):
+        from .rtloop import Interrupted
+
         if self.fired:
             return  # already stopping: a second signal must not abort the Stop
         self.fired = signal.Signals(signum).name
@@ -124,6 +128,9 @@ def _load_encoder(spec: str | None):
 
 
 def cmd_run(args) -> int:
+    from .config import load_config
+    from .faults import parse_inject
+
     cfg = load_config(Path(args.config)) if args.config else load_config(None)
     device, port = _parse_device(args.device)
     injects = [parse_inject(s) for s in args.inject]
@@ -182,7 +189,13 @@ def _log_has_trial(tmp: Path) -> bool:
 
 def _run_trial(args, cfg, built, device, port, sensor, injects, duration, out, tmp,
                claim) -> int:
+    from .config import dose
+    from .faults import make_injectors
+    from .interfaces import DeviceError
     from .rehastim2 import Rehastim2
+    from .rtloop import Interrupted, RealTimeLoop
+    from .supervisor import Supervisor
+    from .triallog import TrialLog
 
     log = TrialLog(tmp / "trial.log.jsonl")
     t_launch = time.monotonic()
@@ -281,6 +294,8 @@ def _hurry(cfg: HardwareConfig) -> None:
     interpreter's exit) is bounded work, but at normal priority the whole exit once took
     1.15 s on a 2-core machine at a load average of 9. It runs at the loop's real-time
     priority (where permitted)."""
+    from .rtloop import set_realtime_priority
+
     set_realtime_priority(cfg.loop.realtime_priority)
 
 

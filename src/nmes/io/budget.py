@@ -86,11 +86,15 @@ def check(field: str, what: str, *, bytes_: float, seconds: float) -> None:
     mem, tl = memory_limit_bytes(), time_limit_s()
     est = f"about {fmt_bytes(bytes_)} of memory and {fmt_seconds(seconds)}"
     if bytes_ > mem:
+        why = ("set by NMES_MEMORY_LIMIT_MB" if os.environ.get("NMES_MEMORY_LIMIT_MB")
+               else "80% of the available memory; NMES_MEMORY_LIMIT_MB sets it")
         raise ConfigError(field, f"{what} needs {est}; the memory limit is {fmt_bytes(mem)} "
-                                 "(80% of the available memory, NMES_MEMORY_LIMIT_MB)")
+                                 f"({why})")
     if seconds > tl:
+        why = ("set by NMES_TIME_LIMIT_S" if os.environ.get("NMES_TIME_LIMIT_S")
+               else "NMES_TIME_LIMIT_S sets it")
         raise ConfigError(field, f"{what} needs {est}; the time limit is {fmt_seconds(tl)} "
-                                 "(NMES_TIME_LIMIT_S)")
+                                 f"({why})")
 
 
 def single_run(built) -> tuple[float, float]:

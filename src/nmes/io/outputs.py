@@ -47,23 +47,27 @@ def check_out_dir(out: Path) -> Path:
     out = Path(out)
     if not out.name or out.name in (".", ".."):
         raise ConfigError("--out", f"{str(out)!r} does not name a folder")
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise ConfigError("--out", f"{out} exists and is not an empty directory; give a new one")
     parent = out.parent if str(out.parent) else Path(".")
+    anc = parent
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
     try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError("--out", f"cannot create {parent} ({exc.strerror})") from None
-    if not parent.is_dir():
-        raise ConfigError("--out", f"{parent} is not a directory")
-    try:
-        name_max = os.pathconf(parent, "PC_NAME_MAX")
+        name_max = os.pathconf(anc, "PC_NAME_MAX")
     except (OSError, ValueError):
         name_max = 255
     n = len(os.fsencode(out.name))
     if n + _EXTRA_NAME_BYTES > name_max:
         raise ConfigError("--out", f"the folder name is {n} bytes long; at most "
                                    f"{name_max - _EXTRA_NAME_BYTES} are allowed here")
+    try:
+        if out.exists() and (not out.is_dir() or any(out.iterdir())):
+            raise ConfigError("--out", f"{out} exists and is not an empty directory; "
+                                       "give a new one")
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError("--out", f"cannot create {out} ({exc.strerror})") from None
+    if not parent.is_dir():
+        raise ConfigError("--out", f"{parent} is not a directory")
     if not os.access(parent, os.W_OK):
         raise ConfigError("--out", f"{parent} is not writable")
     return out
@@ -92,9 +96,12 @@ class OutputClaim:
         raise ConfigError("--out", f"no free folder name like {out}")  # pragma: no cover
 
     def _claim(self, out: Path) -> None:
-        if out.exists() and (not out.is_dir() or any(out.iterdir())):
-            raise _Taken(f"{out} exists and is not an empty directory; give a new one")
-        check_out_dir(out)
+        try:
+            check_out_dir(out)
+        except ConfigError as exc:
+            if "not an empty directory" in exc.message:
+                raise _Taken(exc.message) from None
+            raise
         parent = out.parent
         lock = parent / f".{out.name}.nmes-lock"
         for _ in range(2):

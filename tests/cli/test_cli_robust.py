@@ -1,0 +1,445 @@
+"""Issue 14, defect by defect: parallel runs, the memory and time estimate, signals,
+inputs that passed validation, nonsense that was accepted, paths and names, options
+that were silently ignored, and what the seed means."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import stat
+import subprocess
+import sys
+import time
+
+import pytest
+from cli_harness import check_contract, leftovers, run_inprocess, run_process
+
+from nmes.io.outputs import OutputClaim
+
+SHORT = ["--set", "sim.duration_s=0.3", "--quiet"]
+
+
+def _ok(o):
+    assert o.code == 0, o.err
+
+
+# ------------------------------------------------------------------- 1. parallel runs
+
+
+def test_parallel_runs_with_the_default_folder_all_keep_their_results(tmp_path):
+    """A sweep started in one second: every run gets its own folder."""
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    procs = [subprocess.Popen([sys.executable, "-m", "nmes.cli", "run", "rise-dual-period",
+                               "--set", f"controller.ks={ks}", *SHORT], cwd=tmp_path,
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for ks in (8, 10, 12)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0, 0], [e for _, e in outs]
+    folders = sorted((tmp_path / "runs").iterdir())
+    assert len(folders) == 3 and not leftovers(tmp_path)
+    ks = sorted(json.loads((f / "manifest.json").read_text())["scenario"]["controller"]["ks"]
+                for f in folders)
+    assert ks == [8.0, 10.0, 12.0]
+    for f in folders:
+        assert (f / "metrics.json").exists()
+
+
+def test_two_runs_with_the_same_out_one_wins_the_other_exits_2(tmp_path):
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    argv = [sys.executable, "-m", "nmes.cli", "run", "rise-dual-period", *SHORT, "--out", "same"]
+    procs = [subprocess.Popen(argv, cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    codes = sorted(p.returncode for p in procs)
+    assert codes == [0, 2], outs
+    loser = outs[[p.returncode for p in procs].index(2)][1]
+    assert loser.count("\n") == 1 and "--out" in loser and "Traceback" not in loser
+    assert (tmp_path / "same" / "metrics.json").exists() and not leftovers(tmp_path)
+
+
+@pytest.mark.parametrize("argv", [
+    ["run", "rise-dual-period", *SHORT],
+    ["cohort", "rise-dual-period", "--subjects", "1", *SHORT],
+    ["tune", "rise-dual-period", "--subjects", "1", "--param", "controller.ks=1:20",
+     "--maxiter", "1", "--popsize", "1", *SHORT],
+    ["reproduce", "table-3-2", "--quiet"],
+    ["hw", "run", "rise-dual-period", "--device", "emulator", "--duration", "0.2"],
+])
+def test_a_claimed_out_is_refused_before_any_simulation(argv, tmp_path, monkeypatch):
+    """The loser of a race on --out exits 2 before simulating (or touching a device)."""
+    import nmes.cohort.runner as runner
+    import nmes.experiments.registry as registry
+    import nmes.experiments.studies.runner as studies_runner
+    import nmes.hardware.rtloop as rtloop
+
+    called = []
+
+    def spy(*a, **k):
+        called.append(a)
+        raise AssertionError("simulated although the folder was taken")
+
+    monkeypatch.setattr(registry.Built, "simulate", spy)
+    monkeypatch.setattr(runner, "run_chunk", spy)
+    monkeypatch.setattr(studies_runner, "run_trials", spy)
+    monkeypatch.setattr(rtloop.RealTimeLoop, "run", spy)
+    with OutputClaim(tmp_path / "same"):  # another process is writing it
+        o = run_inprocess([*argv, "--out", "same"], tmp_path)
+        assert o.code == 2 and not called, o.err
+        assert len(o.error_lines) == 1 and "being written by another nmes process" in o.err
+
+
+def test_a_stale_lock_of_a_dead_process_does_not_block(tmp_path):
+    lock = tmp_path / ".o.nmes-lock"
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    import socket
+
+    lock.write_text(f"{socket.gethostname()} {dead}\n")
+    _ok(run_inprocess(["run", "rise-dual-period", *SHORT, "--out", "o"], tmp_path))
+    assert (tmp_path / "o" / "metrics.json").exists() and not lock.exists()
+
+
+# ------------------------------------------------------------ 2. memory and time
+
+
+@pytest.mark.parametrize("argv, what", [
+    (["cohort", "rise-dual-period", "--subjects", "1000000000000"], "--subjects"),
+    (["run", "rise-dual-period", "--set", "sim.duration_s=86400"], "sim.duration_s"),
+])
+def test_the_estimate_refuses_what_cannot_fit(argv, what, tmp_path):
+    # The limit is fixed so that the test does not depend on this machine's memory
+    # (by default it is 80% of the memory available).
+    t0 = time.perf_counter()
+    o = run_process([*argv, "--quiet"], tmp_path, env={"NMES_MEMORY_LIMIT_MB": "16000"},
+                    timeout=120)
+    wall = time.perf_counter() - t0
+    print(f"{argv[0]}: refused in {wall:.2f} s (process start to exit)")
+    assert o.code == 2, o.err
+    assert len(o.error_lines) == 1 and "Traceback" not in o.err
+    line = o.error_lines[0]
+    assert what in line and "needs about" in line and "the memory limit is 16.0 GB" in line
+    assert not any(tmp_path.iterdir())
+
+
+def test_the_estimate_refuses_a_search_that_would_take_years(tmp_path):
+    o = run_inprocess(["tune", "rise-dual-period", "--subjects", "100000", "--param",
+                       "controller.ks=1:20", "--param", "controller.beta=0.1:10",
+                       "--popsize", "100", "--maxiter", "1000", "--quiet"], tmp_path)
+    assert o.code == 2 and "--popsize" in o.err and "time limit" in o.err, o.err
+
+
+def test_a_single_trial_memory_estimate_matches_the_measured_rate():
+    """354 B per tick measured for the knee (io/budget.py); the formula gives 312."""
+    from nmes.experiments.registry import build, get_scenario
+    from nmes.io.budget import single_run
+
+    b, _ = single_run(build(get_scenario("rise-dual-period", ["sim.duration_s=20"])))
+    assert 250 <= b / 20_000 <= 450
+
+
+# ----------------------------------------------------------------------- 3. signals
+
+
+def _session_alive(sid: int) -> list[str]:
+    out = subprocess.run(["ps", "-e", "-o", "pid=,sid=,stat=,args="], capture_output=True,
+                         text=True).stdout
+    rows = [ln.split(None, 3) for ln in out.splitlines()]
+    return [r[3] for r in rows if len(r) == 4 and r[1] == str(sid) and not r[2].startswith("Z")]
+
+
+def _stop_midway(argv, tmp_path, sig, *, ready, env=None):
+    """Start ``nmes ARGV`` in its own session, wait until ``ready(tmp_path, sid)``, send
+    ``sig``; return (exit status, seconds to exit, stderr, processes left)."""
+    e = {**os.environ, "MPLBACKEND": "Agg", **(env or {})}
+    p = subprocess.Popen([sys.executable, "-m", "nmes.cli", *argv], cwd=tmp_path, env=e,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    t_end = time.monotonic() + 240
+    while not ready(tmp_path, p.pid):
+        assert p.poll() is None, p.communicate()
+        assert time.monotonic() < t_end, "the command never got going"
+        time.sleep(0.2)
+    t0 = time.monotonic()
+    if sig == signal.SIGINT:
+        os.killpg(p.pid, sig)  # Ctrl-C reaches the whole process group
+    else:
+        p.send_signal(sig)
+    _, err = p.communicate(timeout=60)
+    wall = time.monotonic() - t0
+    left = _session_alive(p.pid)
+    for _ in range(15):  # reaping may lag the exit a little
+        if not left:
+            break
+        time.sleep(0.2)
+        left = _session_alive(p.pid)
+    return p.returncode, wall, err, left
+
+
+def _partial_exists(root, pid):
+    return any(".partial-" in q.name for q in root.rglob("*"))
+
+
+def _workers_running(n):
+    def ready(root, pid):
+        return _partial_exists(root, pid) and len(_session_alive(pid)) >= n + 1
+
+    return ready
+
+
+def _after(delay, ready):
+    seen = {}
+
+    def r(root, pid):
+        if not ready(root, pid):
+            return False
+        seen.setdefault("t", time.monotonic())
+        return time.monotonic() - seen["t"] >= delay
+
+    return r
+
+
+@pytest.mark.parametrize("name, argv, sig, ready, code", [
+    ("run", ["run", "rise-dual-period", "--quiet", "--out", "o"], signal.SIGTERM,
+     _after(1.0, _partial_exists), 143),
+    ("cohort local", ["cohort", "rise-dual-period", "--subjects", "20000", "--chunk", "50",
+                      "--quiet", "--out", "o"], signal.SIGTERM, _after(3.0, _partial_exists),
+     143),
+    ("cohort dask", ["cohort", "rise-dual-period", "--subjects", "20000", "--chunk", "50",
+                     "--backend", "dask", "--quiet", "--out", "o"], signal.SIGTERM,
+     _after(3.0, _workers_running(2)), 143),
+    ("cohort dask ctrl-c", ["cohort", "rise-dual-period", "--subjects", "20000", "--chunk",
+                            "50", "--backend", "dask", "--quiet", "--out", "o"],
+     signal.SIGINT, _after(3.0, _workers_running(2)), 130),
+    ("reproduce --jobs 2", ["reproduce", "table-3-2", "table-3-3", "--jobs", "2", "--quiet",
+                            "--out", "o"], signal.SIGTERM, _after(3.0, _workers_running(2)),
+     143),
+])
+def test_a_signal_stops_everything_and_leaves_nothing(name, argv, sig, ready, code, tmp_path):
+    rc, wall, err, left = _stop_midway(argv, tmp_path, sig, ready=ready)
+    print(f"{name}: exit {rc} {wall:.2f} s after the signal")
+    assert rc == code, err
+    assert not left, f"processes of the run still alive: {left}"
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in err, err  # one line, no worker tracebacks
+    assert not (tmp_path / "o").exists() and not leftovers(tmp_path)
+
+
+@pytest.mark.parametrize("command, target", [
+    (["run", "rise-dual-period", *SHORT], "nmes.report.figures.trial_figure"),
+    (["cohort", "rise-dual-period", "--subjects", "2", *SHORT], "nmes.io.outputs.write_parquet"),
+])
+def test_sigterm_in_the_write_phase_leaves_no_partial_folder(command, target, tmp_path,
+                                                             monkeypatch):
+    import importlib
+
+    mod_name, fn = target.rsplit(".", 1)
+    mod = importlib.import_module(mod_name)
+    real = getattr(mod, fn)
+
+    def then_sigterm(*a, **k):
+        real(*a, **k)
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(1.0)  # the handler raises here
+
+    monkeypatch.setattr(mod, fn, then_sigterm)
+    o = run_inprocess([*command, "--out", "o"], tmp_path)
+    assert o.code == 143 and "SIGTERM" in o.err
+    assert not (tmp_path / "o").exists() and not leftovers(tmp_path)
+
+
+# --------------------------------------------- 4-8. one-line refusals, item by item
+
+REFUSED = [
+    # 4. ranges that bypassed the schema
+    (["tune", "rise-dual-period", "--subjects", "1", "--param", "controller.ks=-10:-1"],
+     "--param: controller.ks=-10:-1 reaches -10"),
+    (["tune", "rise-dual-period", "--subjects", "1", "--param", "controller.ks=1:20",
+      "--param", "controller.ks=2:3"], "given twice"),
+    (["tune", "rise-dual-period", "--subjects", "1", "--param", "controller.ks=1:20",
+      "--constraint", "rms_input<=nan"], "--constraint: value must be a finite number"),
+    (["tune", "rise-dual-period", "--subjects", "1", "--param", "controller.ks=1:20",
+      "--constraint", "foo<=1"], "--constraint: unknown metric 'foo'"),
+    (["tune", "knee-pd-2s", "--subjects", "1", "--param", "controller.kp=1:20"],
+     "controller.kind"),
+    (["tune", "rise-dual-period", "--subjects", "1", "--param", "controller.ks=1:20",
+      "--popsize", "1000000"], "--popsize"),
+    # 5. tracebacks on input that had passed validation
+    (["cohort", "rise-dual-period", "--subjects", "1", "--set", "sim.input_delay_s=emd"],
+     "sim.input_delay_s"),
+    (["run", "rise-dual-period", "--set", "sim.input_limit=[]"], "sim.input_limit"),
+    (["run", "rise-dual-period", "--set", "reference.joints=2"], "reference.joints"),
+    (["hw", "run", "rise-dual-period", "--device", "emulator", "--seed", "-1"], "--seed"),
+    (["cohort", "rise-dual-period", "--subjects", "1", "--backend", "dask", "--scheduler",
+      "notaurl"], "--scheduler"),
+    (["run", "rise-dual-period", "--out", "/proc/x"], "--out"),
+    (["run", "rise-dual-period", "--out", "x" * 256], "--out"),
+    (["hw", "run", "rise-dual-period", "--device", "emulator", "--out", "/proc/x"], "--out"),
+    (["hw", "run", "rise-dual-period", "--device", "rehastim2:/dev/null", "--encoder",
+      "json:loads"], "--encoder: json:loads raised TypeError"),
+    # 6. accepted nonsense
+    (["run", "rise-dual-period", "--set", "sim.input_delay_s=3", "--set", "sim.duration_s=2"],
+     "shorter than the trial"),
+    (["run", "rise-dual-period", "--set", "sim.settle_s=10", "--set", "sim.duration_s=2"],
+     "sim.settle_s"),
+    (["run", "rise-dual-period", "--set", "sim.input_limit=[-1]"], "sim.input_limit"),
+    (["run", "rise-dual-period", "--set", "reference.amplitudes_deg=[500,500]"],
+     "desired knee angle spans"),
+    (["run", "rise-dual-period", "--set", "plant.load_mass=1e12"], "plant.load_mass"),
+    (["run", "rise-dual-period", "--set", "sim.input_delay_s=0.0705"], "multiple of dt_s"),
+    (["run", "rise-dual-period", "--set", "controller.ks=true"], "controller.ks"),
+    (["run", "rise-dual-period", "--set", 'controller.ks="20"'], "controller.ks"),
+    # 7. paths and names
+    (["run", "rise-dual-period", "--set", "name=../../evil"], "scenario.name"),
+    (["run", "missing.toml"], "file not found: missing.toml"),
+    (["run", "notes.txt"], "file not found"),
+    (["run", "."], "is a directory"),
+    # 8. options that were silently ignored
+    (["cohort", "rise-dual-period", "--subjects", "1", "--scheduler", "tcp://h:8786"],
+     "--scheduler: is only used with --backend dask"),
+    (["hw", "run", "rise-dual-period", "--device", "emulator", "--encoder", "os:getcwd"],
+     "--encoder: is for a real device"),
+]
+
+
+@pytest.mark.parametrize("argv, says", REFUSED, ids=[" ".join(a)[:60] for a, _ in REFUSED])
+def test_refused_in_one_line(argv, says, tmp_path):
+    o = run_inprocess(argv, tmp_path)
+    check_contract(o, tmp_path, argv)
+    assert o.code == 2, o.err
+    assert says in o.error_lines[0], o.err
+    # nothing written (an empty runs/, the parent of a default folder, may be created)
+    assert not [p for p in tmp_path.rglob("*") if p.name != "notes.txt" and not p.is_dir()]
+
+
+def test_a_very_short_trial_runs_without_the_gain_check_crash(tmp_path):
+    o = run_inprocess(["run", "rise-dual-period", "--set", "sim.duration_s=0.001", "--set",
+                       "sim.input_delay_s=0", "--quiet", "--out", "o"], tmp_path)
+    _ok(o)
+    assert "gain_conditions" not in json.loads((tmp_path / "o" / "metrics.json").read_text())
+
+
+def test_a_closed_pipe_is_not_an_error(tmp_path):
+    for argv in (["list"], ["show", "rise-dual-period"]):
+        p = subprocess.Popen([sys.executable, "-m", "nmes.cli", *argv], cwd=tmp_path,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        p.stdout.readline()
+        p.stdout.close()  # as `| head -1` does
+        err = p.stderr.read().decode()
+        assert p.wait(timeout=120) == 0 and err == "", err
+
+
+def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path, monkeypatch):
+    import errno
+
+    import nmes.experiments.run as run
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device", "timeseries.parquet")
+
+    monkeypatch.setattr(run, "write_parquet", full)
+    o = run_inprocess(["run", "rise-dual-period", *SHORT, "--out", "o"], tmp_path)
+    check_contract(o, tmp_path, ["run"])
+    assert o.code == 2 and "No space left on device" in o.err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_non_utf8_scenario_file_is_one_line(tmp_path):
+    (tmp_path / "bad.toml").write_bytes(b"name = \"\xff\xfe\"\n")
+    o = run_inprocess(["show", "bad.toml"], tmp_path)
+    assert o.code == 2 and "not UTF-8" in o.err
+
+
+def test_strict_numbers_in_a_file(tmp_path):
+    (tmp_path / "s.toml").write_text('extends = "rise-dual-period"\n[controller]\nks = "20"\n')
+    o = run_inprocess(["show", "s.toml"], tmp_path)
+    assert o.code == 2 and "controller.ks" in o.err and "'20'" in o.err
+
+
+# ------------------------------------------------------------- 7. paths and names
+
+
+def test_extends_is_resolved_from_the_extending_files_folder(tmp_path):
+    sub = tmp_path / "sub"
+    sub.mkdir()
+    (sub / "a.toml").write_text('name = "a"\nextends = "b.toml"\n[controller]\nks = 7.5\n')
+    (sub / "b.toml").write_text('extends = "rise-dual-period"\n[plant]\nload_mass = 9.0\n')
+    (tmp_path / "b.toml").write_text('this would be the wrong file = [\n')
+    o = run_inprocess(["show", "sub/a.toml"], tmp_path)
+    _ok(o)
+    sc = json.loads(o.out)
+    assert sc["controller"]["ks"] == 7.5 and sc["plant"]["load_mass"] == 9.0
+    (sub / "a.toml").write_text('extends = "gone.toml"\n')
+    o = run_inprocess(["show", "sub/a.toml"], tmp_path)
+    assert o.code == 2 and "file not found" in o.err and "extended by sub/a.toml" in o.err
+
+
+def test_a_custom_file_does_not_inherit_the_builtins_labels(tmp_path):
+    (tmp_path / "heavier.toml").write_text('extends = "rise-dual-period"\n'
+                                           '[plant]\nload_mass = 9.0\n')
+    o = run_inprocess(["show", "heavier.toml"], tmp_path)
+    _ok(o)
+    sc = json.loads(o.out)
+    assert sc["name"] == "heavier" and sc["mirrors"] == "" and sc["title"] == ""
+
+
+def test_a_deep_or_cyclic_extends_chain_is_refused(tmp_path):
+    (tmp_path / "a.toml").write_text('extends = "b.toml"\n')
+    (tmp_path / "b.toml").write_text('extends = "a.toml"\n')
+    o = run_inprocess(["show", "a.toml"], tmp_path)
+    assert o.code == 2 and "levels of extends" in o.err
+
+
+@pytest.mark.parametrize("umask, mode", [(0o022, 0o755), (0o077, 0o700)])
+def test_result_folders_follow_the_umask(umask, mode, tmp_path):
+    code = (f"import os, sys; os.umask({umask}); from nmes.cli import main; "
+            "sys.exit(main(['run', 'rise-dual-period', '--set', 'sim.duration_s=0.3', "
+            "'--quiet', '--out', 'o']))")
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                       text=True, timeout=300, env={**os.environ, "MPLBACKEND": "Agg"})
+    assert r.returncode == 0, r.stderr
+    assert stat.S_IMODE((tmp_path / "o").stat().st_mode) == mode
+
+
+def test_an_empty_out_folder_keeps_its_mode(tmp_path):
+    (tmp_path / "o").mkdir()
+    os.chmod(tmp_path / "o", 0o751)
+    _ok(run_inprocess(["run", "rise-dual-period", *SHORT, "--out", "o"], tmp_path))
+    assert stat.S_IMODE((tmp_path / "o").stat().st_mode) == 0o751
+    assert (tmp_path / "o" / "metrics.json").exists()
+
+
+# ------------------------------------------------------------ 8. settable sections
+
+
+def test_what_show_prints_is_settable(tmp_path):
+    o = run_inprocess(["show", "rise-dual-period", "--set", "disturbance.kind=spasticity",
+                       "--set", "disturbance.rms_nm=0.5", "--set", "sensor.kind=encoder"],
+                      tmp_path)
+    _ok(o)
+    sc = json.loads(o.out)
+    assert sc["disturbance"]["kind"] == "spasticity" and sc["disturbance"]["rms_nm"] == 0.5
+    assert sc["sensor"]["kind"] == "encoder"
+
+
+def test_tune_honours_no_variation(tmp_path):
+    o = run_inprocess(["tune", "rise-dual-period", "--subjects", "1", "--param",
+                       "controller.ks=5:15", "--maxiter", "1", "--popsize", "1",
+                       "--no-variation", *SHORT, "--out", "t"], tmp_path)
+    _ok(o)
+    assert json.loads((tmp_path / "t" / "tune.json").read_text())["search"][
+        "trial_variation"] is False
+
+
+# ------------------------------------------------------------------ 9. the seed
+
+
+def test_the_summary_says_what_the_seed_changes(tmp_path):
+    o = run_inprocess(["run", "rise-dual-period", *SHORT, "--seed", "5", "--out", "a"], tmp_path)
+    _ok(o)
+    assert "every seed gives the same numbers" in o.out
+    m = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    assert m["seed"] == 5 and "every seed gives the same numbers" in m["seed_note"]
+    o = run_inprocess(["run", "rise-trial-15s", *SHORT, "--out", "b"], tmp_path)
+    _ok(o)
+    assert "the seed draws: disturbance (spasticity), sensor noise" in o.out
