@@ -260,10 +260,9 @@ def _exit_now(code: int) -> None:
     """After a signal, leave at once: every cleanup ran in ``finally`` blocks above, and
     the interpreter's exit handlers (dask's among them) took several seconds more than
     the 2 s a stop may take."""
-    import multiprocessing
+    from nmes.io.processes import kill_children
 
-    for p in multiprocessing.active_children():
-        p.kill()
+    kill_children()
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()

@@ -17,7 +17,7 @@ from cli_harness import check_contract, leftovers, run_inprocess, run_process
 
 from nmes.io.outputs import OutputClaim
 
-SHORT = ["--set", "sim.duration_s=0.3", "--quiet"]
+SHORT = ["--set", "sim.duration_s=0.3", "--set", "sim.settle_s=0.1", "--quiet"]
 
 
 def _ok(o):

@@ -198,14 +198,17 @@ def dask_client(scheduler: str | None, workers: int | None = None):
             raise ConfigError("--scheduler", f"cannot connect to {scheduler} ({msg})") from None
     import os
 
+    from nmes.io.processes import quiet_resource_tracker
+
     n = workers or max(1, min(os.cpu_count() or 1, 4))
+    quiet_resource_tracker()
     old = signal.getsignal(signal.SIGINT)
     main = threading.current_thread() is threading.main_thread()
     if main:  # inherited by the worker processes started now
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None,
+                               host="127.0.0.1", dashboard_address=":0",
                                silence_logs=logging.CRITICAL)
     finally:
         if main:
@@ -214,27 +217,36 @@ def dask_client(scheduler: str | None, workers: int | None = None):
 
 
 def close_dask(client, cluster, *, interrupted: bool) -> None:
-    """Close a client and its LocalCluster. After a signal the worker processes are
-    killed first: a graceful close can take longer than the 2 s a stop may take."""
+    """Close a client and its LocalCluster. After a signal (or an error) the worker
+    processes are killed first and the graceful close is given at most 0.5 s: it once
+    took 15 s, and a stop must take under 2."""
     import logging
-    import multiprocessing
 
-    if interrupted and cluster is not None:
-        logging.getLogger("distributed").setLevel(logging.CRITICAL)
-        for p in multiprocessing.active_children():
-            p.kill()
-    try:
-        client.close(timeout=2 if interrupted else None)
-    except Exception:  # noqa: BLE001 - already stopping; the cluster close below matters
-        pass
-    if cluster is not None:
+    from nmes.io.processes import kill_children
+
+    def close():
         try:
-            cluster.close(timeout=2 if interrupted else None)
-        except Exception:  # noqa: BLE001
-            if not interrupted:
-                raise
-    for p in multiprocessing.active_children():
-        p.join(timeout=1)
+            client.close()
+        finally:
+            if cluster is not None:
+                cluster.close()
+
+    if not interrupted:
+        close()
+        return
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+    if cluster is not None:
+        kill_children()
+
+    def quietly():
+        try:
+            close()
+        except Exception:  # noqa: BLE001 - stopping anyway; the workers are gone
+            pass
+
+    t = threading.Thread(target=quietly, daemon=True)
+    t.start()
+    t.join(0.5)
 
 
 def map_chunks(tasks: list[ChunkTask], *, backend: str = "local", scheduler: str | None = None,

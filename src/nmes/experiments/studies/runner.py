@@ -81,7 +81,10 @@ def run_trials(trials: dict[str, Trial], *, jobs: int = 1, progress: bool = True
     else:
         import multiprocessing as mp
 
+        from nmes.io.processes import quiet_resource_tracker
+
         ctx = mp.get_context("spawn")  # fresh interpreters: nothing inherited by accident
+        quiet_resource_tracker()
         ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init)
         try:
             for key, res, sec in ex.map(_run_one, todo, chunksize=1):
