@@ -181,6 +181,9 @@ def _partial_exists(root, pid):
 
 
 def _workers_running(n):
+    """The partial folder exists and the session has ``n`` processes besides the main
+    one (pool or cluster workers, multiprocessing's resource tracker)."""
+
     def ready(root, pid):
         return _partial_exists(root, pid) and len(_session_alive(pid)) >= n + 1
 
@@ -207,10 +210,10 @@ def _after(delay, ready):
      143),
     ("cohort dask", ["cohort", "rise-dual-period", "--subjects", "20000", "--chunk", "50",
                      "--backend", "dask", "--quiet", "--out", "o"], signal.SIGTERM,
-     _after(3.0, _workers_running(2)), 143),
+     _after(6.0, _workers_running(3)), 143),
     ("cohort dask ctrl-c", ["cohort", "rise-dual-period", "--subjects", "20000", "--chunk",
                             "50", "--backend", "dask", "--quiet", "--out", "o"],
-     signal.SIGINT, _after(3.0, _workers_running(2)), 130),
+     signal.SIGINT, _after(6.0, _workers_running(3)), 130),
     ("reproduce --jobs 2", ["reproduce", "table-3-2", "table-3-3", "--jobs", "2", "--quiet",
                             "--out", "o"], signal.SIGTERM, _after(3.0, _workers_running(2)),
      143),

@@ -180,9 +180,9 @@ def check_scheduler(scheduler: str | None, backend: str) -> None:
 def dask_client(scheduler: str | None, workers: int | None = None):
     """A client of the scheduler at ``scheduler``, or of a new LocalCluster on loopback.
 
-    The LocalCluster's workers ignore SIGINT (Ctrl-C reaches the whole process group;
-    this process stops them, so a Ctrl-C prints one line, not one traceback per worker)
-    and its logging is silenced below errors."""
+    The LocalCluster's workers ignore SIGINT once started (:mod:`nmes.cohort.dask_worker`;
+    Ctrl-C reaches the whole process group and this process stops them, so a Ctrl-C
+    prints one line, not one traceback per worker); its logging is silenced."""
     import logging
 
     try:
@@ -202,25 +202,42 @@ def dask_client(scheduler: str | None, workers: int | None = None):
 
     n = workers or max(1, min(os.cpu_count() or 1, 4))
     quiet_resource_tracker()
-    old = signal.getsignal(signal.SIGINT)
-    main = threading.current_thread() is threading.main_thread()
-    if main:  # inherited by the worker processes started now
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # Worker processes are started from the cluster's event-loop thread, created now:
+    # with SIGINT blocked in this thread, that thread and every worker inherit the
+    # block, so a Ctrl-C while they start cannot reach them. This process still gets
+    # it (Python runs its handler in the main thread whichever thread receives it).
+    block = threading.current_thread() is threading.main_thread()
+    if block:
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                host="127.0.0.1", dashboard_address=":0",
-                               silence_logs=logging.CRITICAL)
+                               silence_logs=logging.CRITICAL,
+                               preload=["nmes.cohort.dask_worker"])
+    except BaseException:  # e.g. SIGTERM while the workers start: stop them quietly
+        _silence_dask()
+        from nmes.io.processes import kill_children
+
+        kill_children()
+        raise
     finally:
-        if main:
-            signal.signal(signal.SIGINT, old)
+        if block:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     return Client(cluster), cluster
+
+
+def _silence_dask() -> None:
+    """Nothing more from dask or asyncio's leftover tasks once we are stopping."""
+    import logging
+
+    for name in ("distributed", "asyncio", "tornado"):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
 
 def close_dask(client, cluster, *, interrupted: bool) -> None:
     """Close a client and its LocalCluster. After a signal (or an error) the worker
     processes are killed first and the graceful close is given at most 0.5 s: it once
     took 15 s, and a stop must take under 2."""
-    import logging
 
     from nmes.io.processes import kill_children
 
@@ -234,7 +251,7 @@ def close_dask(client, cluster, *, interrupted: bool) -> None:
     if not interrupted:
         close()
         return
-    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+    _silence_dask()
     if cluster is not None:
         kill_children()
 
