@@ -10,14 +10,14 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, create_model
 
 from nmes.controllers.baseline import PD, PID
 from nmes.controllers.nn_backstepping import NNBackstepping
 from nmes.controllers.nn_rise import NNRise
 from nmes.controllers.predictor import PDCompensated, PIDCompensated
 from nmes.controllers.rise_dcal import RiseDcal
-from nmes.experiments.registry import Strict, register_component
+from nmes.experiments.registry import Strict, dataclass_fields, register_component
 from nmes.plants.delayed import Example643, SinX1, StateDelayedPlant, X1SqCosX2
 from nmes.plants.two_link import TwoLinkParams, TwoLinkPlant
 
@@ -31,17 +31,20 @@ def _arr(x):
 # ------------------------------------------------------------------------------ plants
 
 
-class TwoLinkConfig(Strict):
-    """Two-link direct-drive robot of ch. 5.4 (5-1); input delay is sim.input_delay_s."""
+class TwoLinkConfig(create_model("_TwoLinkBase", __base__=Strict, **dataclass_fields(
+        TwoLinkParams, {
+            "p1": {"gt": 0, "description": "kg m^2 [seed]"},
+            "p2": {"gt": 0, "description": "kg m^2 [seed]"},
+            "p3": {"ge": 0, "description": "kg m^2 [seed]"},
+            "fd1": {"ge": 0, "description": "N m s [code]"},
+            "fd2": {"ge": 0, "description": "N m s [code]"},
+            "fs1": {"ge": 0, "description": "N m [code]"},
+            "fs2": {"ge": 0, "description": "N m [code]"},
+        }))):
+    """Two-link direct-drive robot of ch. 5.4 (5-1); input delay is sim.input_delay_s.
+    Defaults are :class:`~nmes.plants.two_link.TwoLinkParams`'."""
 
     kind: Literal["two_link"] = "two_link"
-    p1: float = Field(default=3.473, gt=0, description="kg m^2 [seed]")
-    p2: float = Field(default=0.196, gt=0, description="kg m^2 [seed]")
-    p3: float = Field(default=0.242, ge=0, description="kg m^2 [seed]")
-    fd1: float = Field(default=5.3, ge=0, description="N m s [code]")
-    fd2: float = Field(default=1.1, ge=0, description="N m s [code]")
-    fs1: float = Field(default=8.45, ge=0, description="N m [code]")
-    fs2: float = Field(default=2.35, ge=0, description="N m [code]")
 
 
 def _two_link(cfg: TwoLinkConfig, ctx):
@@ -171,21 +174,15 @@ register_component("controller", "pd_comp", PDCompConfig, _pd_comp)
 register_component("controller", "pid_comp", PIDCompConfig, _pid_comp)
 
 
-class NNRiseConfig(Strict):
-    """NN + RISE (3-54)...(3-58)."""
+class NNRiseConfig(create_model("_NNRiseBase", __base__=Strict, **dataclass_fields(NNRise, {
+        "ks": {"gt": 0}, "beta": {"ge": 0}, "alpha1": {"gt": 0}, "alpha2": {"gt": 0},
+        "gamma1": {"ge": 0}, "gamma2": {"ge": 0}, "n_hidden": {"ge": 1, "le": 1000},
+        "W_B": {"gt": 0}, "U_B": {"gt": 0}, "init_scale": {"ge": 0},
+        "init_seed": {"ge": 0},
+        }))):
+    """NN + RISE (3-54)...(3-58); defaults are :class:`~nmes.controllers.nn_rise.NNRise`'."""
 
     kind: Literal["nn_rise"] = "nn_rise"
-    ks: float = Field(gt=0)
-    beta: float = Field(ge=0)
-    alpha1: float = Field(gt=0)
-    alpha2: float = Field(gt=0)
-    gamma1: float = Field(default=5.0, ge=0)
-    gamma2: float = Field(default=0.05, ge=0)
-    n_hidden: int = Field(default=25, ge=1, le=1000)
-    W_B: float = Field(default=5.0e4, gt=0)
-    U_B: float = Field(default=100.0, gt=0)
-    init_scale: float = Field(default=1.0, ge=0)
-    init_seed: int = 0
 
 
 register_component(
@@ -198,24 +195,21 @@ register_component(
 )
 
 
-class NNBackConfig(Strict):
-    """NN backstepping fatigue controller (4-28)...(4-41); needs q'' from the sensor."""
+class NNBackConfig(create_model("_NNBackBase", __base__=Strict, **dataclass_fields(
+        NNBackstepping, {
+            "alpha": {"gt": 0, "description": "1/s"},
+            "ks": {"gt": 0, "description": "activation per rad/s"},
+            "k": {"gt": 0, "description": "1/s"},
+            "gamma1": {"ge": 0}, "gamma2": {"ge": 0}, "n_hidden": {"ge": 1, "le": 1000},
+            "W_B": {"gt": 0}, "U_B": {"gt": 0},
+            "w_hat": {"gt": 0, "description": "rad/s, best guess of w"},
+            "T_f_hat": {"gt": 0, "description": "s"}, "T_r_hat": {"gt": 0, "description": "s"},
+            "phi_min": {"gt": 0, "le": 1}, "V_min": {"ge": 0}, "V_max": {"gt": 0},
+        }))):
+    """NN backstepping fatigue controller (4-28)...(4-41); needs q'' from the sensor.
+    Defaults are :class:`~nmes.controllers.nn_backstepping.NNBackstepping`'."""
 
     kind: Literal["nn_backstepping"] = "nn_backstepping"
-    alpha: float = Field(default=10.0, gt=0, description="1/s")
-    ks: float = Field(default=0.75, gt=0, description="activation per rad/s")
-    k: float = Field(default=10.0, gt=0, description="1/s")
-    gamma1: float = Field(default=3.0, ge=0)
-    gamma2: float = Field(default=0.05, ge=0)
-    n_hidden: int = Field(default=10, ge=1, le=1000)
-    W_B: float = Field(default=4.0, gt=0)
-    U_B: float = Field(default=50.0, gt=0)
-    w_hat: float = Field(default=18.0, gt=0, description="rad/s, best guess of w")
-    T_f_hat: float = Field(default=40.0, gt=0, description="s")
-    T_r_hat: float = Field(default=35.0, gt=0, description="s")
-    phi_min: float = Field(default=0.2, gt=0, le=1)
-    V_min: float = Field(default=15.0, ge=0)
-    V_max: float = Field(default=200.0, gt=0)
 
 
 def _stim_unit(ctx) -> str:

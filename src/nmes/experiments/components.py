@@ -14,7 +14,7 @@ from pydantic import Field, create_model, model_validator
 
 from nmes.controllers.constant import Constant
 from nmes.controllers.rise import Rise
-from nmes.experiments.registry import Strict, register_component
+from nmes.experiments.registry import Strict, dataclass_fields, register_component
 from nmes.plants.knee import KneeParams, KneePlant
 from nmes.plants.muscle import MuscleParams
 from nmes.signals.disturbances import NoDisturbance, spasticity
@@ -276,13 +276,17 @@ class IdealSensorConfig(Strict):
     kind: Literal["ideal"] = "ideal"
 
 
-class EncoderConfig(Strict):
+class EncoderConfig(create_model("_EncoderBase", __base__=Strict, **dataclass_fields(
+        EncoderSensor, {
+            "counts_per_rev": {"ge": 16, "le": 2**24},
+            "velocity_cutoff_hz": {"gt": 0}, "acceleration_cutoff_hz": {"gt": 0},
+            "acceleration": {},
+        }))):
+    """The encoder sensor; defaults are :class:`~nmes.signals.sensors.EncoderSensor`'s
+    (its noise is given here in degrees)."""
+
     kind: Literal["encoder"] = "encoder"
-    counts_per_rev: int = Field(default=8192, ge=16, le=2**24)
-    velocity_cutoff_hz: float = Field(default=50.0, gt=0)
-    acceleration_cutoff_hz: float = Field(default=20.0, gt=0)
     noise_deg: float = Field(default=0.0, ge=0, le=10)
-    acceleration: bool = False
 
 
 register_component("sensor", "ideal", IdealSensorConfig, lambda cfg, ctx: IdealSensor())

@@ -20,6 +20,7 @@ so they are checked exactly like the file.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import re
 import tomllib
@@ -30,9 +31,10 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, model_validator
 
 from nmes.errors import ConfigError
+from nmes.stimulation import Stimulation
 
 SECTIONS = ("plant", "controller", "reference", "sensor", "disturbance")
 _COMPONENTS: dict[str, dict[str, tuple[type[BaseModel], Callable]]] = {s: {} for s in SECTIONS}
@@ -44,6 +46,22 @@ class Strict(BaseModel):
     (an integer is accepted where a float is expected)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, strict=True)
+
+
+def dataclass_fields(cls, spec: dict[str, dict]) -> dict:
+    """Pydantic field definitions for the fields of dataclass ``cls`` named in ``spec``:
+    the type and default come from the dataclass (so defaults live in one place), the
+    bounds and description from ``spec`` (``type`` there overrides the type)."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    out = {}
+    for name, kw in spec.items():
+        f, kw = fields[name], dict(kw)
+        typ = kw.pop("type", None)
+        if f.default is not dataclasses.MISSING:
+            out[name] = (typ or type(f.default), Field(default=f.default, **kw))
+        else:
+            out[name] = (typ or float, Field(**kw))
+    return out
 
 
 def register_component(section: str, kind: str, model: type[BaseModel], factory: Callable):
@@ -99,13 +117,16 @@ class SimConfig(Strict):
         return self
 
 
-class StimulationConfig(Strict):
-    frequency_hz: float = Field(default=30.0, gt=0, le=1000)
-    pulse_width_us: float = Field(default=100.0, gt=0, le=1000)
-    amplitude_v: float = Field(default=0.0, ge=0, le=500)
-    variable: Literal["amplitude", "pulse_width"] = "amplitude"
-    lower: float = Field(default=10.0, ge=0, description="lower limit while stimulating")
-    upper: float = Field(default=90.0, gt=0, le=1000, description="upper cap")
+class StimulationConfig(create_model("_StimulationBase", __base__=Strict, **dataclass_fields(
+        Stimulation, {
+            "frequency_hz": {"gt": 0, "le": 1000, "description": "Hz"},
+            "pulse_width_us": {"gt": 0, "le": 1000, "description": "us"},
+            "amplitude_v": {"ge": 0, "le": 500, "description": "V"},
+            "variable": {"type": Literal["amplitude", "pulse_width"]},
+            "lower": {"ge": 0, "description": "lower limit while stimulating"},
+            "upper": {"gt": 0, "le": 1000, "description": "upper cap"},
+        }))):
+    """The stimulation section; defaults are :class:`nmes.stimulation.Stimulation`'s."""
 
     @model_validator(mode="after")
     def _order(self):
@@ -484,7 +505,6 @@ class Built:
 def build(scenario: Scenario, *, batch: int = 1, seed: int = 0, plant=None) -> Built:
     """Instantiate a scenario's components. ``plant`` overrides the scenario's (cohorts)."""
     from nmes.sim.loop import subject_rngs
-    from nmes.stimulation import Stimulation
 
     _load_catalogs()
     sim = scenario.sim

@@ -8,8 +8,6 @@
 
 from __future__ import annotations
 
-import importlib
-
 from nmes.errors import ConfigError
 from nmes.experiments.studies.base import Claim, Row, Study, StudyOutput, Trial
 
@@ -17,8 +15,6 @@ __all__ = ["Claim", "Row", "Study", "StudyOutput", "Trial", "get_study", "list_s
            "register", "all_studies"]
 
 _REGISTRY: dict[str, Study] = {}
-_MODULES = ("ch3", "ch4", "ch5", "ch6")
-_loaded = False
 
 
 def register(study: Study) -> Study:
@@ -29,17 +25,10 @@ def register(study: Study) -> Study:
 
 
 def _load():
-    global _loaded
-    if _loaded:
-        return
-    _loaded = True
-    for m in _MODULES:
-        name = f"nmes.experiments.studies.{m}"
-        try:
-            importlib.import_module(name)
-        except ModuleNotFoundError as exc:  # a chapter not written yet is simply absent
-            if exc.name != name:
-                raise
+    """Register the studies. Explicit imports (as dm_control's suite does): a chapter
+    that fails to import is an error, never silently absent. The chapters import this
+    package (``register``), hence the import here rather than at the top."""
+    from nmes.experiments.studies import ch3, ch4, ch5, ch6  # noqa: F401
 
 
 def all_studies() -> list[Study]:
