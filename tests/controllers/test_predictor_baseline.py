@@ -192,3 +192,145 @@ def test_per_member_delay_shape_is_checked():
     with pytest.raises(ValueError, match=r"controller.delay_s.*shape \(3,\)"):
         c.init(3, 0.0, Measurement(np.zeros((3, 2)), np.zeros((3, 2)), np.zeros((3, 2))),
                np.zeros((5, 2)))
+
+
+# ------------------------------------------------- discretisation of the finite integrals
+
+
+def test_pd_compensated_implicit_hand_sequence():
+    # d = 2, dt = 0.1, k_b = 2, alpha = 3, B = 0.5: the trapezoid over (t - tau, t],
+    # dt (u_k/2 + u_{k-1} + u_{k-2}/2), solved for u_k:
+    # u_k (1 + k_b B dt / 2) = k_b (e1' + alpha e1 - B dt (u_{k-1} + u_{k-2}/2)).
+    c = PDCompensated(k_b=2.0, alpha=3.0, B=0.5, delay_s=0.2, dt=0.1, n_out=1,
+                      discretisation="implicit")
+    s = c.init(1, 0.0, _y(0, 0), _ref(0, 0))
+    past = [0.0, 0.0]
+    for q, dq, qd, dqd in [(0.0, 0.0, 0.1, 0.0), (0.01, 0.2, 0.1, 0.0), (0.03, 0.1, 0.12, 0.1)]:
+        e = (dqd - dq) + 3.0 * (qd - q)
+        u_hand = 2.0 * (e - 0.5 * 0.1 * (past[0] + 0.5 * past[1])) / (1.0 + 2.0 * 0.5 * 0.1 / 2)
+        u, s = c.step(s, 0.0, 0.1, _y(q, dq), _ref(qd, dqd))
+        assert u[0, 0] == pytest.approx(u_hand, abs=1e-12)
+        # the solved u_k satisfies the implicit equation itself
+        integral = 0.1 * (u_hand / 2 + past[0] + past[1] / 2)
+        assert u_hand == pytest.approx(2.0 * (e - 0.5 * integral), abs=1e-12)
+        past = [u_hand, past[0]]
+
+
+def test_pid_compensated_implicit_hand_sequence():
+    # M^-1 = 0.5, d = 1, dt = 0.1, k_a = 4, alpha1 = 1, alpha2 = 2; integrand
+    # f_k = alpha2 e2_k + M^-1 (u_{k-1} - u_k), integral by the trapezoid rule.
+    c = PIDCompensated(k_a=4.0, alpha1=1.0, alpha2=2.0, delay_s=0.1, dt=0.1, n_out=1,
+                       inverse_inertia=lambda q: np.full((q.shape[0], 1, 1), 0.5),
+                       discretisation="implicit")
+    s = c.init(1, 0.0, _y(0.0, 0.0), _ref(0.1, 0.0))
+    e2_0, integral, f_prev, u_prev = 0.1, 0.0, 0.0, 0.0
+    for q, dq, qd, dqd in [(0.0, 0.0, 0.1, 0.0), (0.02, 0.1, 0.11, 0.05), (0.05, 0.2, 0.12, 0.0)]:
+        e2 = (dqd - dq) + (qd - q)
+        # u = 4 (e2 + I + 0.05 (2 e2 + 0.5 u_prev - 0.5 u + f_prev)) - 4 e2_0, solved for u
+        u_hand = (4.0 * (e2 + integral + 0.05 * (2 * e2 + 0.5 * u_prev + f_prev)) - 4 * e2_0) \
+            / (1.0 + 4.0 * 0.05 * 0.5)
+        u, s = c.step(s, 0.0, 0.1, _y(q, dq), _ref(qd, dqd))
+        assert u[0, 0] == pytest.approx(u_hand, abs=1e-12)
+        f = 2 * e2 + 0.5 * (u_prev - u_hand)
+        integral += 0.05 * (f + f_prev)
+        f_prev, u_prev = f, u_hand
+
+
+def _impulse_response(c, steps, n=1):
+    """The predictor's own loop: a unit error at k = 0 only, measurements held at zero."""
+    st = c.init(1, 0.0, Measurement(np.zeros((1, n)), np.zeros((1, n)), np.zeros((1, n))),
+                np.zeros((5, n)))
+    out = []
+    for k in range(steps):
+        ref = np.zeros((5, n))
+        ref[1] = 1.0 if k == 0 else 0.0
+        u, st = c.step(st, 0.0, c.dt, Measurement(np.zeros((1, n)), np.zeros((1, n)),
+                                                  np.zeros((1, n))), ref)
+        out.append(u[0, 0])
+    return np.array(out)
+
+
+@pytest.mark.parametrize("c_gain", [1.279, 2.56])
+def test_implicit_form_is_stable_where_the_explicit_is_not(c_gain):
+    # c = lambda(k_b B dt) = 1.279 is the old 100 ms gain set's; d = 100 samples.
+    d = 100
+    explicit = np.abs(np.roots(np.r_[1.0, np.full(d, c_gain)])).max()
+    implicit = np.abs(np.roots(np.r_[1.0 + c_gain / 2, np.full(d - 1, c_gain),
+                                     c_gain / 2])).max()
+    assert explicit > 1.005 and implicit < 1.0
+    if c_gain == 1.279:
+        assert explicit == pytest.approx(1.00567, abs=1e-5)
+    # and the controllers behave as their polynomials say (k_b = c / (B dt))
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ex = PDCompensated(k_b=c_gain / 1e-3, alpha=0.0, B=1.0, delay_s=0.1, n_out=1)
+        im = PDCompensated(k_b=c_gain / 1e-3, alpha=0.0, B=1.0, delay_s=0.1, n_out=1,
+                           discretisation="implicit")
+        with np.errstate(over="ignore", invalid="ignore"):
+            ue, ui = _impulse_response(ex, 1500), _impulse_response(im, 1500)
+    late = np.abs(ue[-200:])
+    assert not np.all(np.isfinite(late)) or late.max() > 10 * np.abs(ue[:200]).max()  # grows
+    assert np.abs(ui[200:]).max() <= np.abs(ui[:200]).max()  # does not grow
+
+
+def test_pd_own_loop_has_no_root_at_one():
+    # p(z) = z^d + c (z^(d-1) + ... + 1) has p(1) = 1 + c d: z = 1 is not a root
+    d, c_gain = 100, 1.279
+    assert np.abs(np.roots(np.r_[1.0, np.full(d, c_gain)]) - 1.0).min() > 1e-3
+    assert np.polyval(np.r_[1.0, np.full(d, c_gain)], 1.0) == pytest.approx(1 + c_gain * d)
+
+
+def test_explicit_form_warns_when_lambda_max_reaches_one():
+    from nmes.controllers.predictor import ExplicitSumUnstable
+
+    y0 = Measurement(np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)))
+    r0 = np.zeros((5, 1))
+    big = PDCompensated(k_b=1100.0, alpha=1.0, B=1.0, delay_s=0.1, n_out=1)  # c = 1.1
+    assert big.own_loop_gain() == pytest.approx(1.1)
+    with pytest.warns(ExplicitSumUnstable, match=r"controller.k_b: lambda_max = 1.1 >= 1"):
+        big.init(1, 0.0, y0, r0)
+    pid = PIDCompensated(k_a=2000.0, alpha1=1.0, alpha2=1.0, delay_s=0.1, n_out=1,
+                         inverse_inertia=lambda q: np.full((q.shape[0], 1, 1), 0.5))
+    with pytest.warns(ExplicitSumUnstable, match=r"controller.k_a: lambda_max = 1 >= 1"):
+        pid.init(1, 0.0, y0, r0)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no warning: below 1, implicit, or no delay
+        PDCompensated(k_b=900.0, alpha=1.0, B=1.0, delay_s=0.1, n_out=1).init(1, 0.0, y0, r0)
+        PDCompensated(k_b=1100.0, alpha=1.0, B=1.0, delay_s=0.1, n_out=1,
+                      discretisation="implicit").init(1, 0.0, y0, r0)
+        PDCompensated(k_b=1100.0, alpha=1.0, B=1.0, delay_s=0.0, n_out=1).init(1, 0.0, y0, r0)
+
+
+def test_unknown_discretisation_is_refused():
+    with pytest.raises(ValueError, match=r"controller.discretisation: must be one of "
+                                         r"explicit, implicit \(got 'euler'\)"):
+        PDCompensated(k_b=1.0, alpha=1.0, B=1.0, delay_s=0.1, discretisation="euler")
+
+
+@pytest.mark.parametrize("kind", ["pd", "pid"])
+def test_implicit_per_member_delays_equal_members_alone(kind):
+    rng = np.random.default_rng(4)
+    T, n = 40, 2
+    delays = np.array([0.0, 0.004, 0.01, 0.001])
+    q, dq = rng.normal(size=(T, 4, n)), rng.normal(size=(T, 4, n))
+    qd, dqd = rng.normal(size=(T, n)), rng.normal(size=(T, n))
+    minv = lambda qq: np.broadcast_to([[1.5, 0.2], [0.2, 0.8]], (qq.shape[0], 2, 2))  # noqa: E731
+
+    def make(d):
+        if kind == "pd":
+            return PDCompensated(k_b=np.array([30.0, 20.0]), alpha=4.0, B=minv(np.zeros((1, 2)))[0],
+                                 delay_s=d, dt=1e-3, discretisation="implicit")
+        return PIDCompensated(k_a=np.array([30.0, 20.0]), alpha1=4.0, alpha2=1.5, delay_s=d,
+                              inverse_inertia=minv, dt=1e-3, discretisation="implicit")
+
+    together = _run(make(delays), 4, q, dq, qd, dqd)
+    for b in range(4):
+        alone = _run(make(float(delays[b])), 1, q[:, b:b + 1], dq[:, b:b + 1], qd, dqd)
+        np.testing.assert_allclose(together[:, b], alone[:, 0], rtol=1e-12, atol=1e-12)
+    # with no assumed delay the implicit PD is the traditional PD
+    if kind == "pd":
+        base = pd_like_compensated(np.array([30.0, 20.0]), 4.0, n_out=2)
+        np.testing.assert_allclose(together[:, 0], _run(base, 1, q[:, :1], dq[:, :1], qd,
+                                                        dqd)[:, 0], atol=1e-12)

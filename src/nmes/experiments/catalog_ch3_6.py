@@ -106,6 +106,7 @@ class PDCompConfig(Strict):
     B: float | list[list[float]] | None = None
     B_scale: float = Field(default=1.0, gt=0)
     bias: float = Field(default=0.0, description="constant command u_0 added to (5-42)")
+    discretisation: Literal["explicit", "implicit"] = "explicit"
 
 
 class PIDCompConfig(Strict):
@@ -116,6 +117,7 @@ class PIDCompConfig(Strict):
     alpha1: Gain
     alpha2: Gain
     delay_s: float = Field(ge=0, le=5.0)
+    discretisation: Literal["explicit", "implicit"] = "explicit"
 
 
 def _pd_comp(cfg: PDCompConfig, ctx):
@@ -134,6 +136,7 @@ def _pd_comp(cfg: PDCompConfig, ctx):
         B=B,
         delay_s=cfg.delay_s,
         bias=cfg.bias,
+        discretisation=cfg.discretisation,
         **limits,
         **_common(ctx),
     )
@@ -149,6 +152,7 @@ def _pid_comp(cfg: PIDCompConfig, ctx):
         alpha2=_arr(cfg.alpha2),
         delay_s=cfg.delay_s,
         inverse_inertia=inv,
+        discretisation=cfg.discretisation,
         **_common(ctx),
     )
 
