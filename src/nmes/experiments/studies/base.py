@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 from nmes.analysis.stats import TestResult
@@ -35,7 +35,14 @@ class Trial:
 
 @dataclass(frozen=True, slots=True)
 class Claim:
-    """A claim of the dissertation, checked in simulation."""
+    """A claim of the dissertation, checked in simulation.
+
+    ``trials`` names the results the claim compares: trial keys, or the keys of the
+    records a trial returns (a family trial's ``result_key``); ``None`` means every
+    trial of the study. ``aborts_reported`` are those of them whose abort the
+    dissertation itself reports; only through these may the claim hold when they abort
+    (:func:`require_completed`, applied to every study by the runner).
+    """
 
     text: str
     source: str  # table / figure / section
@@ -43,9 +50,14 @@ class Claim:
     statistic: str  # what was compared, with the simulated numbers
     p_value: float | None = None
     reason: str = ""  # why it does not hold (or a caveat), when known
+    trials: tuple[str, ...] | None = None  # the results compared; None = the whole study
+    aborts_reported: tuple[str, ...] = ()  # aborts the dissertation reports itself
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d.pop("trials")
+        d.pop("aborts_reported")
+        return d
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,6 +91,72 @@ class Study:
     analyze: Callable[[dict[str, dict]], StudyOutput]
     chapter: int = 0
     description: str = ""
+
+
+# ------------------------------------------------------- no claim through an aborted trial
+
+
+def _statuses(value) -> list[str]:
+    st = value.get("status")
+    if isinstance(st, str):
+        return [st]
+    return [str(x) for x in st]
+
+
+def trial_statuses(results: dict[str, dict]) -> dict[str, list[str]]:
+    """Status strings by key: every trial result with a ``status`` ("completed" or why
+    it ended early; a list for a batch), and every record inside a result that has one
+    (the records of a family trial, by their own keys). A trial's own entry collects the
+    statuses of its records (and of per-member rows in a list, e.g. its metrics)."""
+    out: dict[str, list[str]] = {}
+    for key, res in results.items():
+        if not isinstance(res, dict):
+            continue
+        mine = _statuses(res) if "status" in res else []
+        for sub, rec in res.items():
+            if isinstance(rec, dict) and "status" in rec:
+                out[sub] = _statuses(rec)
+                mine += out[sub]
+            elif isinstance(rec, list):  # per-member records (metrics rows)
+                mine += [str(r["status"]) for r in rec if isinstance(r, dict) and "status" in r]
+        if mine or "status" in res:
+            out[key] = mine
+    return out
+
+
+def aborted(statuses: dict[str, list[str]], keys=None) -> dict[str, str]:
+    """The keys (all when ``keys`` is None) whose trial did not complete -> first reason."""
+    keys = statuses if keys is None else keys
+    out = {}
+    for k in keys:
+        bad = [s for s in statuses.get(k, []) if s != "completed"]
+        if bad:
+            out[k] = bad[0]
+    return out
+
+
+def require_completed(output: StudyOutput, results: dict[str, dict]) -> StudyOutput:
+    """An aborted trial is a failed trial, not a larger error: a claim holds only when
+    every trial it compares (:attr:`Claim.trials`, else all of the study's) completed,
+    except those whose abort the dissertation reports (:attr:`Claim.aborts_reported`).
+    A claim naming a result that does not exist is refused (a typo would exempt it)."""
+    st = trial_statuses(results)
+    claims = []
+    for c in output.claims:
+        if c.trials is not None:
+            missing = [k for k in c.trials if k not in st]
+            if missing:
+                raise KeyError(f"claim {c.text!r} names results without a status: {missing}")
+        bad = {k: v for k, v in aborted(st, c.trials).items() if k not in c.aborts_reported}
+        if bad:
+            first = next(iter(bad))
+            why = (f"{len(bad)} compared trial(s) did not complete ({first}: {bad[first]}); "
+                   "an aborted trial is a failed trial, not a larger error")
+            c = replace(c, holds=False, reason=why if not c.reason or c.holds
+                        else f"{why}; {c.reason}")
+        claims.append(c)
+    output.claims = claims
+    return output
 
 
 def claim_from_test(text: str, source: str, res: TestResult, *, want_significant: bool,

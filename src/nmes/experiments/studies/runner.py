@@ -1,6 +1,8 @@
 """Run studies: collect their trials (each distinct trial once), run them (in parallel
 processes with ``jobs > 1``; results are identical because every trial is a pure
-function of its arguments), then analyse each study and write its folder."""
+function of its arguments), then analyse each study and write its folder. Every study's
+claims pass :func:`~nmes.experiments.studies.base.require_completed`: none holds
+through a trial that did not complete."""
 
 from __future__ import annotations
 
@@ -9,7 +11,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from nmes.experiments.studies import all_studies, get_study
-from nmes.experiments.studies.base import Study, StudyOutput, Trial
+from nmes.experiments.studies.base import Study, StudyOutput, Trial, require_completed
 
 
 def resolve(names: list[str]) -> list[Study]:
@@ -99,8 +101,8 @@ def analyze(studies: list[Study], results: dict, *, progress: bool = True) -> di
     outs = {}
     for s in tqdm(studies, desc="studies", unit="study", disable=not progress or None,
                   leave=False):
-        keys = [t.key for t in s.trials()]
-        outs[s.name] = s.analyze({k: results[k] for k in keys})
+        mine = {t.key: results[t.key] for t in s.trials()}
+        outs[s.name] = require_completed(s.analyze(mine), mine)
     return outs
 
 
