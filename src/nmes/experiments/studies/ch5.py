@@ -96,8 +96,16 @@ def _t51_trials():
     return _robot_trials()
 
 
-def _status_note(r):
-    return "" if r["status"] == "completed" else f" [{r['status']}]"
+def _status_note(*recs):
+    bad = [r["status"] for r in recs if r["status"] != "completed"]
+    return f" [{'; '.join(bad)}]" if bad else ""
+
+
+def _ratio(a, b) -> float:
+    """Largest link ratio a / b of two RMS pairs (inf when either trial aborted)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = np.asarray(a, float) / np.asarray(b, float)
+    return float(np.nanmax(np.where(np.isfinite(r), r, np.inf)))
 
 
 def _t51_analyze(results):
@@ -113,12 +121,16 @@ def _t51_analyze(results):
             for j in (0, 1):
                 out.rows.append(Row(f"RMS error, {LABEL[k]}, {d} ms, link {j + 1}", "deg",
                                     T51_RMS[d][k][j], float(r["rms_deg"][j])))
+            trad = not k.endswith("_comp")
             table.append({"delay_ms": d, "controller": LABEL[k], "status": r["status"],
-                          "gain_reduction": r["reduction"],
                           "gain_scale_link1": float(r["scale"][0]),
                           "gain_scale_link2": float(r["scale"][1]),
+                          "kp_scale": r["kp_scale"] if trad else np.nan,
+                          "kd_scale": r["kd_scale"] if trad else np.nan,
                           "rms_link1_deg": float(r["rms_deg"][0]),
                           "rms_link2_deg": float(r["rms_deg"][1]),
+                          "published_rms_link1_deg": T51_RMS[d][k][0],
+                          "published_rms_link2_deg": T51_RMS[d][k][1],
                           "peak_link1_deg": float(r["peak_deg"][0]),
                           "peak_link2_deg": float(r["peak_deg"][1])})
     for d in DELAYS_MS:
@@ -130,33 +142,53 @@ def _t51_analyze(results):
     for d in (50, 100, 200):
         for base in ("pid", "pd"):
             a, b = get[(base + "_comp", d)], get[(base, d)]
-            ok = bool(a["status"] == "completed" and np.all(a["rms_deg"] < b["rms_deg"]))
+            ok = bool(np.all(a["rms_deg"] < b["rms_deg"]))
             out.claims.append(Claim(
                 f"{LABEL[base]} + compensator has lower RMS error than {LABEL[base]} on both "
                 f"links at {d} ms", "Table 5-1", ok,
                 f"RMS link 1: {a['rms_deg'][0]:.3f} vs {b['rms_deg'][0]:.3f} deg, link 2: "
-                f"{a['rms_deg'][1]:.3f} vs {b['rms_deg'][1]:.3f} deg (traditional gains x"
-                f"{b['reduction']:g}){_status_note(a)}",
+                f"{a['rms_deg'][1]:.3f} vs {b['rms_deg'][1]:.3f} deg (traditional Kp x"
+                f"{b['kp_scale']:g}, Kd x{b['kd_scale']:g}){_status_note(a, b)}",
                 reason="" if ok else "the compensated controller is not better on every link "
-                "with the protocol's gains"))
+                "with the protocol's gains",
+                trials=(_key(base + "_comp", d), _key(base, d))))
     small = [(d, base) for d in (1, 2, 5, 10) for base in ("pid", "pd")]
-    ratio = max(float(np.max(get[(b + "_comp", d)]["rms_deg"] / get[(b, d)]["rms_deg"]))
+    ratio = max(_ratio(get[(b + "_comp", d)]["rms_deg"], get[(b, d)]["rms_deg"])
                 for d, b in small)
+    inv = max(_ratio(get[(b, d)]["rms_deg"], get[(b + "_comp", d)]["rms_deg"])
+              for d, b in small)
     out.claims.append(Claim(
-        "at small delays (1-10 ms) the compensated and traditional controllers perform "
-        "comparably (within a factor of 2 on RMS)", "Table 5-1",
-        bool(ratio < 2.0 and max(float(np.max(get[(b, d)]["rms_deg"] /
-                                             get[(b + "_comp", d)]["rms_deg"]))
-                                 for d, b in small) < 6.0),
-        f"largest ratio compensated / traditional = {ratio:.2f}",
-        reason="" if ratio < 2.0 else "gains were tuned for large delays"))
+        "at small delays (1-10 ms) the compensated controllers perform comparably to the "
+        "traditional ones: RMS error at most twice the traditional's on every link "
+        "(published: at most 1.47 times)", "Table 5-1", bool(ratio < 2.0),
+        f"largest ratio compensated / traditional = {ratio:.2f}; traditional / compensated "
+        f"up to {inv:.2f} (published 5.74, PD at 10 ms, link 2)",
+        reason="" if ratio < 2.0 else "the compensated controller is markedly worse at a "
+        "small delay", trials=tuple(_key(k, d) for d, b in small for k in (b, b + "_comp"))))
+    one = [get[(b, 1)] for b in ("pid", "pd")]
+    same = all(r["kp_scale"] == r["kd_scale"] == 1.0 for r in one)
+    out.claims.append(Claim(
+        "at 1 ms the traditional controllers run with the compensated controllers' gains, "
+        "not retuned, and complete", "ch. 5.4", bool(same),
+        "traditional PID, PD at 1 ms: " + ", ".join(
+            f"Kp x{r['kp_scale']:g}, Kd x{r['kd_scale']:g}, {r['status']}" for r in one),
+        trials=(_key("pid", 1), _key("pd", 1))))
     out.tables["table_5_1"] = pd.DataFrame(table)
     _t51_figures(out, get)
-    out.notes.append("Gains: one tuned set per controller scaled per delay by a 3 x 3 grid "
-                     "(overall x link 2) for the compensated controller; the traditional "
-                     "controller starts from the same gains and is lowered by powers of two "
-                     "until no torque limit is reached (ch. 5.4's protocol). 20 s trials.")
+    out.notes.append(GAIN_NOTE)
     return out
+
+
+GAIN_NOTE = (
+    "Gains (ch. 5.4): at each delay the compensated controller is tuned on a grid (overall "
+    "scale 0.5-32 x link-2 multiplier 0.5-2 of the scenario gains) and the completing "
+    "setting with the lowest summed RMS error is kept; at 100 ms, the delay of Tables 5-2 "
+    "and 5-3, it must also complete every trial of those tables, as all of the "
+    "experiments' did. The traditional controller starts from the compensated gains of "
+    "its delay; except at 1 ms its Kp (with Ki) and Kd are lowered independently by "
+    "1, 1/2, ..., 1/32 and the completing setting with the lowest summed RMS error is "
+    "kept. 20 s trials; a trial reaching a torque limit (240 / 20 N m) is aborted and "
+    "counts as failed, never as a larger error.")
 
 
 def _t51_figures(out, get):
@@ -167,8 +199,8 @@ def _t51_figures(out, get):
             row = []
             for base in ("pid", "pd"):
                 a, b = get[(base + "_comp", 50)], get[(base, 50)]
-                ea = (a["q_des"][:, j] - a["q"][:, j]) * 180 / np.pi
-                eb = (b["q_des"][:, j] - b["q"][:, j]) * 180 / np.pi
+                ea = (a["q_des"][:, j] - a["q"][:, j]) * DEG
+                eb = (b["q_des"][:, j] - b["q"][:, j]) * DEG
                 row.append({"t": a["t"], "lines": [(f"{LABEL[base]} + CPTR", ea, "C0-"),
                                                    (LABEL[base], eb, "C3-.")],
                             "ylabel": f"link {j + 1} error (deg)",
@@ -212,7 +244,8 @@ def _t51_figures(out, get):
         "Fig. 5-2, ch. 5.4", bool(min(opp) > 0.5 and max(corr) < 0),
         f"correlation PD vs compensating term: link 1 {corr[0]:.2f}, link 2 {corr[1]:.2f}; "
         f"fraction of samples with opposite sign: {opp[0]:.2f}, {opp[1]:.2f}",
-        reason="" if min(opp) > 0.5 else "not opposite in sign most of the time"))
+        reason="" if min(opp) > 0.5 else "not opposite in sign most of the time",
+        trials=(_key("pd_comp", 50),)))
 
 
 register(Study(name="table-5-1", mirrors="Table 5-1, Figs. 5-2, 5-3, 5-4", chapter=5,
@@ -234,32 +267,45 @@ def _t52_analyze(results):
 
     results = _flat(results)
     out = StudyOutput()
-    rms = {p: results[_key("pd_comp", 100, 0, p)]["rms_deg"] for p in T52}
-    st = {p: results[_key("pd_comp", 100, 0, p)]["status"] for p in T52}
+    key = {p: _key("pd_comp", 100, 0, p) for p in T52}
+    rms = {p: results[key[p]]["rms_deg"] for p in T52}
+    st = {p: results[key[p]]["status"] for p in T52}
     for p in T52:
         for j in (0, 1):
             out.rows.append(Row(f"RMS error, B {p:+d} %, link {j + 1}", "deg", T52[p][j],
                                 float(rms[p][j])))
     out.tables["table_5_2"] = pd.DataFrame(
         [{"B_change_pct": p, "status": st[p], "rms_link1_deg": float(rms[p][0]),
-          "rms_link2_deg": float(rms[p][1])} for p in T52])
+          "rms_link2_deg": float(rms[p][1]), "published_rms_link1_deg": T52[p][0],
+          "published_rms_link2_deg": T52[p][1]} for p in T52])
+    done = [p for p in T52 if st[p] == "completed"]
+    out.claims.append(Claim(
+        "every trial of Table 5-2 completes (B varied by -75 ... +100 %)", "Table 5-2",
+        len(done) == len(T52), f"{len(done)} of {len(T52)} completed"
+        + "".join(f"; B {p:+d} %: {st[p]}" for p in T52 if st[p] != "completed"),
+        trials=tuple(key.values())))
     r100 = rms[100] / rms[0]
-    ok = bool(st[100] == "completed" and np.all(r100 <= 1.25))
+    pub = np.array(T52[100]) / np.array(T52[0])
+    ok = bool(np.all(r100 <= 1.25))
+    best = min(done, key=lambda p: float(np.sum(rms[p])), default=0)
     out.claims.append(Claim(
         "no significant degradation when B over-approximates M^-1 by 100 % (RMS within 25 % "
         "of nominal on both links)", "Table 5-2, ch. 5.4", ok,
-        f"RMS(+100 %) / RMS(0 %) = {r100[0]:.2f}, {r100[1]:.2f}; trial {st[100]}",
-        reason="" if ok else "with these gains the +100 % B drives the robot to its torque "
-        "limit: the compensator's own loop u_k = k_b e2 - k_b B dt (u_k-1 + ... + u_k-d) "
-        "has a root at s = 0 and, with an eigenvalue of k_b B dt of 1.28, an unstable one; "
-        "only the exact B and delay cancel them (docs/experiments.md)"))
+        f"RMS(+100 %) / RMS(0 %) = {r100[0]:.2f}, {r100[1]:.2f} (published {pub[0]:.2f}, "
+        f"{pub[1]:.2f}); lowest summed RMS at B {best:+d} %",
+        reason="" if ok else f"here the error grows steadily with B above M^-1 and is "
+        f"lowest at B {best:+d} % (summed RMS " + ", ".join(
+            f"{p:+d} %: {np.sum(rms[p]):.2f}" for p in sorted(done)) + " deg): with these "
+        "gains a weaker predictor tracks better, so doubling it costs accuracy",
+        trials=(key[0], key[100])))
     r75 = rms[-75] / rms[0]
     ok = bool(np.all(r75 > 1.0))
     out.claims.append(Claim(
         "underestimating B by 75 % increases the tracking error (both links)",
-        "Table 5-2, ch. 5.4", ok, f"RMS(-75 %) / RMS(0 %) = {r75[0]:.2f}, {r75[1]:.2f}; "
-        f"trial {st[-75]}",
-        reason="" if ok else "in this model a smaller B does not hurt on every link"))
+        "Table 5-2, ch. 5.4", ok, f"RMS(-75 %) / RMS(0 %) = {r75[0]:.2f}, {r75[1]:.2f} "
+        f"(published {T52[-75][0] / T52[0][0]:.2f}, {T52[-75][1] / T52[0][1]:.2f})",
+        reason="" if ok else "in this model a smaller B does not hurt on every link",
+        trials=(key[0], key[-75])))
     return out
 
 
@@ -281,7 +327,8 @@ def _t53_analyze(results):
 
     results = _flat(results)
     out = StudyOutput()
-    g = {(k, p): results[_key(k, 100, p)] for p in T53 for k in ("pd_comp", "pid_comp")}
+    key = {(k, p): _key(k, 100, p) for p in T53 for k in ("pd_comp", "pid_comp")}
+    g = {kp: results[v] for kp, v in key.items()}
     rows = []
     for p in T53:
         for i, k in enumerate(("pd_comp", "pid_comp")):
@@ -291,36 +338,54 @@ def _t53_analyze(results):
             rows.append({"delay_error_pct": p, "controller": LABEL[k],
                          "status": g[(k, p)]["status"],
                          "rms_link1_deg": float(g[(k, p)]["rms_deg"][0]),
-                         "rms_link2_deg": float(g[(k, p)]["rms_deg"][1])})
+                         "rms_link2_deg": float(g[(k, p)]["rms_deg"][1]),
+                         "published_rms_link1_deg": T53[p][2 * i],
+                         "published_rms_link2_deg": T53[p][2 * i + 1]})
     out.tables["table_5_3"] = pd.DataFrame(rows)
+    bad = [(k, p) for (k, p) in key if g[(k, p)]["status"] != "completed"]
+    out.claims.append(Claim(
+        "every trial of Table 5-3 completes (assumed delay off by -90 ... +100 %; -100 % is "
+        "the traditional controller of Table 5-1)", "Table 5-3", not bad,
+        f"{len(key) - len(bad)} of {len(key)} completed" + "".join(
+            f"; {LABEL[k]} {p:+d} %: {g[(k, p)]['status']}" for k, p in bad),
+        trials=tuple(key.values())))
     base = g[("pd_comp", 0)]["rms_deg"]
-    over = [g[("pd_comp", p)]["rms_deg"] / base for p in (80, 90, 100)]
-    ok = bool(all(np.max(o) > 2.0 for o in over))
+    over = {p: _ratio(g[("pd_comp", p)]["rms_deg"], base) for p in (80, 90, 100)}
+    pub = {p: max(T53[p][0] / T53[0][0], T53[p][1] / T53[0][1]) for p in over}
+    ok = bool(all(o > 2.0 for o in over.values()))
     out.claims.append(Claim(
         "PD + compensator: the error increases significantly (more than doubles on a link) "
         "when the delay is overestimated by 80 % or more", "Table 5-3, ch. 5.4", ok,
         "largest link ratio RMS/RMS(0 %) at +80, +90, +100 %: "
-        + ", ".join(f"{np.max(o):.2f}" for o in over) + " (inf = trial aborted at a torque "
-        "limit)",
-        reason="" if ok else "the overestimated delay does not degrade this much here"))
+        + ", ".join(f"{o:.2f}" for o in over.values()) + " (published "
+        + ", ".join(f"{o:.2f}" for o in pub.values()) + ")",
+        reason="" if ok else "the error grows with the overestimate but by much less than "
+        "in the experiments: with gains low enough for every robustness trial to complete, "
+        "the predictor's excess (B int over an extra 80-100 ms of commands) is a small "
+        "correction of a slow loop",
+        trials=tuple(key[("pd_comp", p)] for p in (0, 80, 90, 100))))
     worse = []
     for k in ("pd_comp", "pid_comp"):
         for p in (-50, -30, -20, -10, 10, 20, 30, 50):
             worse.append(float(np.max(g[(k, p)]["rms_deg"])))
     out.rows.append(Row("largest RMS error with delay uncertainty up to +-50 %", "deg",
                         2.513, max(worse)))
-    mono = [float(np.max(g[("pd_comp", p)]["rms_deg"])) for p in (0, 30, 50, 80, 100)]
+    steps = (0, 30, 50, 80, 100)
+    mono = [float(np.max(g[("pd_comp", p)]["rms_deg"])) for p in steps]
     ok = bool(all(b >= a * 0.95 for a, b in zip(mono, mono[1:], strict=False)))
     out.claims.append(Claim(
         "PD + compensator: tracking degrades with increasing overestimation of the delay "
         "(0, +30, +50, +80, +100 %)", "Table 5-3, ch. 5.4", ok,
-        "max-link RMS: " + ", ".join(f"{m:.3f}" for m in mono) + " deg",
-        reason="" if ok else "not monotone in this model"))
-    aborted = sorted({p for p in T53 for k in ("pd_comp", "pid_comp")
-                      if g[(k, p)]["status"] != "completed"})
-    if aborted:
-        out.notes.append("Trials aborted at a torque limit (reported as infinite error): "
-                         + ", ".join(f"{p:+d} %" for p in aborted))
+        "max-link RMS: " + ", ".join(f"{m:.3f}" for m in mono) + " deg (published "
+        + ", ".join(f"{max(T53[p][:2]):.3f}" for p in steps) + ")",
+        reason="" if ok else "not monotone in this model",
+        trials=tuple(key[("pd_comp", p)] for p in steps)))
+    if bad:
+        out.notes.append("Trials aborted at a torque limit (failed, shown as infinite "
+                         "error): " + ", ".join(f"{LABEL[k]} {p:+d} %" for k, p in bad))
+    out.notes.append("The -100 % row is the traditional controller's Table 5-1 result at "
+                     "100 ms (its retuned gains), as in the dissertation, whose -100 % row "
+                     "repeats Table 5-1's traditional numbers.")
     return out
 
 
@@ -328,7 +393,8 @@ register(Study(name="table-5-3", mirrors="Table 5-3", chapter=5,
                title="Robot: assumed delay off by +-10 ... +-100 %, 100 ms",
                trials=_t53_trials, analyze=_t53_analyze,
                description="The predictor assumes 100 ms x (1 + error); the true delay is "
-                           "100 ms. -100 % is no compensation at all with the same gains."))
+                           "100 ms. -100 % (no compensation at all) is the traditional "
+                           "controller of Table 5-1 at 100 ms."))
 
 # ----------------------------------------------------------------------------- Table 5-4
 KNEE5 = "nmes.experiments.studies.ch5_knee"
@@ -488,6 +554,54 @@ T55_LABEL = {"rms_error_deg": ("RMS error", "deg"), "rms_input": ("RMS voltage",
 N_TRIALS_55 = 4  # "two to four trials for each controller" [seed: at most four]
 
 
+def paired_power(d, n: int, alpha: float = 0.05) -> float:
+    """Power of the paired one-tailed t-test (H1: mean < 0) at standardised effect
+    d = mean(diff) / sd(diff) with n pairs: P(T < t_alpha), T ~ noncentral t(n - 1,
+    d sqrt(n))."""
+    from scipy import stats as st
+
+    if not np.isfinite(d):
+        return 1.0 if d < 0 else 0.0
+    df = n - 1
+    return float(st.nct.cdf(st.t.ppf(alpha, df), df, d * np.sqrt(n)))
+
+
+def n_for_power(d, power: float = 0.8, n_max: int = 1000) -> int | None:
+    """The fewest pairs giving ``power`` at effect d (None: more than n_max or d >= 0)."""
+    if not d < 0:
+        return None
+    return next((n for n in range(2, n_max + 1) if paired_power(d, n) >= power), None)
+
+
+def _effect(new, old) -> float:
+    diff = np.asarray(new, float) - np.asarray(old, float)
+    sd = float(np.std(diff, ddof=1))
+    return float(np.mean(diff) / sd) if sd > 0 else float(-np.inf * np.sign(-np.mean(diff)))
+
+
+def _published_55(k: str) -> tuple[np.ndarray, np.ndarray]:
+    """Per-subject means of the best two (PD, PD + CTR) of Table 5-5 for one measure."""
+    col = {"rms_error_deg": 1, "rms_input": 2, "max_steady_state_error_deg": 3,
+           "max_abs_input": 4}[k]
+    subj = sorted({r[0] for r in T55})
+    pd_ = np.array([np.mean([r[col][0] for r in T55 if r[0] == s]) for s in subj])
+    pc = np.array([np.mean([r[col][1] for r in T55 if r[0] == s]) for s in subj])
+    return pd_, pc
+
+
+def power_note(pc, pd_, k: str) -> str:
+    """Power of the one-tailed test beside a verdict, ours and the published data's."""
+    n = len(pc)
+    d = _effect(pc, pd_)
+    need = n_for_power(d)
+    ppd, ppc = _published_55(k)
+    dp = _effect(ppc, ppd)
+    return (f"power at n = {n}: {paired_power(d, n):.2f} (effect d = {d:.2f}; 80 % power "
+            f"needs n = {need if need else '> 1000 or no effect in that direction'}); "
+            f"published data, also n = {len(ppc)} subjects: d = {dp:.2f}, power "
+            f"{paired_power(dp, len(ppc)):.2f}")
+
+
 def _t55_trials():
     return [Trial(f"ch5/t55/{ctrl}/s{s}", f"{KNEE5}:pd_knee_trial",
                   {"scenario_name": scen, "subject": s, "seed": 550 + 10 * s + i,
@@ -533,10 +647,14 @@ def _t55_analyze(res):
             t = paired_t(pc, pd_, alternative="less")
             out.rows.append(Row(f"{lab}: p (one-tailed, PD + CTR < PD)", "1", pub_p,
                                 t.p_value))
+            note = power_note(pc, pd_, k)
             out.claims.append(claim_from_test(
                 f"PD + compensator gives a lower {lab} than PD", "Table 5-5, ch. 5.5.2", t,
-                want_significant=True, detail=f"mean {pc.mean():.2f} vs {pd_.mean():.2f} {unit}",
-                reason="with three subjects the difference is not significant here"))
+                want_significant=True,
+                detail=f"mean {pc.mean():.2f} vs {pd_.mean():.2f} {unit}; {note}",
+                reason="not significant with three subjects; the published subject count "
+                       "is also three, so matching it cannot change the verdict (see the "
+                       "power and the n it would need)"))
     out.tables["table_5_5_best_two"] = pd.DataFrame(rows)
     from nmes.experiments.studies.ch3 import column, fig
 
