@@ -27,3 +27,14 @@ def test_check_built_on_the_dcal_scenario():
     res = gains.check_built(build(get_scenario("dcal-tau3")))
     assert [r.equation for r in res] == ["(6-24)"] * 3
     assert all(r.holds for r in res)
+
+
+def test_check_built_reports_the_explicit_sum_on_the_robot():
+    from nmes.experiments.registry import build, get_scenario
+
+    res = gains.check_built(build(get_scenario("robot-pd-comp-100ms")))
+    (ex,) = [r for r in res if "explicit past-input sum" in r.condition]
+    # k_b = (40, 1.5), B = M^-1(0), dt = 1 ms: lambda_max = 0.0178
+    assert ex.holds and ex.margin == pytest.approx(1.0 - 0.0178, abs=5e-4)
+    (c,) = gains.explicit_sum(1.279)
+    assert not c.holds and c.margin == pytest.approx(-0.279)

@@ -20,6 +20,11 @@ split k_s = k_s1 + k_s2 of (4-44)) are reduced to the existence of those constan
                                           / (1 - 2 eta m2)
     (6-24)  RISE + DCAL:           beta > zeta_Nd + zeta_Nd' / alpha_n,
                                    alpha_{n-1}, alpha_n > 1/2
+
+Not a theorem's condition but a discretisation's: for the explicit past-input sum of the
+predictor controllers (their default form) the own loop is stable iff
+lambda_max(k B dt) < 1 (k_b B for (5-42), k_a M^-1(q0) for (5-8));
+:func:`explicit_sum` reports it (nmes.controllers.predictor).
 """
 
 from __future__ import annotations
@@ -123,6 +128,13 @@ def dcal_6_24(beta, alphas, zeta_Nd, zeta_Nd_dot, note="") -> list[GainCheck]:
     ]
 
 
+def explicit_sum(lam: float, note="") -> list[GainCheck]:
+    """The explicit past-input sum's own loop, z^d + c (z^(d-1) + ... + 1) per
+    eigenvalue c of k B dt, has every root inside the unit circle iff c < 1."""
+    return [_chk("lambda_max(k B dt) < 1 (explicit past-input sum)", "(5-8), (5-42)", 1.0,
+                 lam, note)]
+
+
 # ------------------------------------------------------------ bounds along q_d numerically
 
 
@@ -211,9 +223,16 @@ def check_built(built) -> list[GainCheck]:
         z, zd = _dcal_bounds(plant, ref, t)
         return dcal_6_24(c.beta, c.alphas, z, zd, note)
     if isinstance(c, PIDCompensated):
+        from nmes.controllers.predictor import own_loop_gain
+
         q = ref.sample_many(t)[:, 0, :]
-        z2 = float(np.max(np.abs(c.inverse_inertia(q)).sum(axis=2)))
-        return pid_comp_5_18(c.alpha1, c.alpha2, c.k_a, c.delay_s, z2, note)
+        minv = c.inverse_inertia(q)
+        z2 = float(np.max(np.abs(minv).sum(axis=2)))
+        out = pid_comp_5_18(c.alpha1, c.alpha2, c.k_a, c.delay_s, z2, note)
+        if c.discretisation == "explicit":
+            lam = max(own_loop_gain(c.k_a, m, c.dt) for m in minv[:: max(1, len(q) // 200)])
+            out += explicit_sum(lam, "largest along q_d")
+        return out
     if isinstance(c, PDCompensated) and hasattr(plant, "inertia"):
         q = ref.sample_many(t)[:, 0, :]
         M = plant.inertia(q)
@@ -221,7 +240,10 @@ def check_built(built) -> list[GainCheck]:
         Bm = c._B()
         eta = float(np.max(np.abs(Bm[None] - np.linalg.inv(M)).sum(axis=2)))
         b = float(np.max(np.abs(Bm).sum(axis=1)))
-        return pd_comp_5_49(c.alpha, c.k_b, c.delay_s, b, eta, m2, note)
+        out = pd_comp_5_49(c.alpha, c.k_b, c.delay_s, b, eta, m2, note)
+        if c.discretisation == "explicit":
+            out += explicit_sum(c.own_loop_gain())
+        return out
     if isinstance(c, NNBackstepping):
         z2 = float(np.sqrt(c.W_B * c.U_B))
         return backstepping_4_44(

@@ -11,9 +11,11 @@ The printed model also adds a bare "+ [q1'; q2']"; that is a typesetting slip
 (``input_delay_s``); the plant sees u(t - tau) as its input. The disturbance ``w`` of the
 plant interface is an external torque, i.e. w = -d of (5-1).
 
-Torque limits (240 N m, 20 N m) are properties of the motors; the simulator enforces
+Torque limits: 240 N m is the link-1 motor's rating and 20 N m "the set torque limit for
+the link-2 motor" (ch. 5.4; the link-1 set limit is not stated). The simulator enforces
 them (``input_limit`` with ``limit_policy="abort"`` as in the experiments, or
-``"saturate"``): see :attr:`TwoLinkParams.torque_limit`.
+``"saturate"``): see :attr:`TwoLinkParams.torque_limit`. The friction values are not in
+the dissertation (docs/parameters.md).
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ class TwoLinkParams:
     fd2: float | np.ndarray = 1.1  # N m s, link 2 [code]
     fs1: float | np.ndarray = 8.45  # N m, static friction (tanh) link 1 [code]
     fs2: float | np.ndarray = 2.35  # N m, link 2 [code]
-    torque_limit: tuple[float, float] = (240.0, 20.0)  # N m, motor limits [seed]
+    torque_limit: tuple[float, float] = (240.0, 20.0)  # N m, rating / set limit [seed]
 
 
 def _col(a, batch):

@@ -13,15 +13,37 @@ BAND_RAD = 0.003  # steady-state error band of ch. 6.5 [seed]
 SETTLE_S = 10.0  # start of the "steady state" (the dissertation does not say) [guess]
 CASES = (("tau3", "dcal-tau3", 3.0, ("6-1", "6-2", "6-3")),
          ("tau10", "dcal-tau10", 10.0, ("6-4", "6-5", "6-6")))
+COARSE_DT_S = 0.02  # s, a coarse fixed step (control period = RK4 step) [guess]
+
+# Why our steady-state error is 50-100x inside the published +-0.003 rad (measured with
+# the scenario dcal-tau3, 40 s, max |e| for t >= 10 s; docs/experiments.md): the initial
+# state (x0 = (0, 0): 3.3e-5 rad; on the trajectory, (0, 0.75): 5.5e-5; (+-1, 0): 2.6e-5,
+# 3.5e-5), the history before t = 0 (constant x0: 3.3e-5; x_d(t): 4.6e-5; (1, 0):
+# 6.1e-5) and tau = 10 s (3.2e-5 with x_d history) all leave it at a few 1e-5. The step
+# does not: 1 ms 3.3e-5, 10 ms 7.4e-4, 20 ms 1.7e-3, 50 ms 4.7e-3 rad. The sgn term of
+# (6-14) chatters with an amplitude that grows with the sample period, so the published
+# band corresponds to a fixed step of a few tens of ms (not stated in ch. 6.5).
+WHY_NOTE = (
+    "Why the simulated steady-state error (a few 1e-5 rad at a 1 ms step) is 50-100x "
+    "inside the published +-0.003 rad: neither the initial state, nor the history before "
+    "t = 0, nor the delay changes it by more than 2x; the step does: 1 ms 3.3e-5, 10 ms "
+    "7.4e-4, 20 ms 1.7e-3, 50 ms 4.7e-3 rad (tau = 3 s). The sgn term of (6-14) chatters "
+    "with an amplitude that grows with the sample period, so the published band fits a "
+    "fixed step of a few tens of ms; ch. 6.5 does not state its step. The row 'max |e| "
+    "after 10 s with a 20 ms step' reruns tau = 3 s at that step.")
 
 
 def _trials():
-    return [Trial(f"ch6/{key}", TRIAL, {"scenario_name": scen, "every": 20})
-            for key, scen, _, _ in CASES]
+    out = [Trial(f"ch6/{key}", TRIAL, {"scenario_name": scen, "every": 20})
+           for key, scen, _, _ in CASES]
+    coarse = {"sim": {"dt_s": COARSE_DT_S, "integration_step_s": COARSE_DT_S}}
+    out.append(Trial("ch6/tau3-coarse-step", TRIAL, {"scenario_name": "dcal-tau3",
+                                                     "every": 1, "sections": coarse}))
+    return out
 
 
 def dcal_trial(*, scenario_name: str, every: int = 20, settle_s: float = SETTLE_S,
-               keep_states: bool = False) -> dict:
+               keep_states: bool = False, sections: dict | None = None) -> dict:
     """Run the scenario, then replay its controller on the logged (ideal) measurements
     to recover the parameter estimates theta1^, theta2^ over time (Figs. 6-3, 6-6): the
     controller is a pure function of its inputs, so the replay is exact."""
@@ -29,7 +51,7 @@ def dcal_trial(*, scenario_name: str, every: int = 20, settle_s: float = SETTLE_
     from nmes.experiments.registry import build
     from nmes.experiments.studies.trials import scenario, series
 
-    built = build(scenario(scenario_name), batch=1, seed=0)
+    built = build(scenario(scenario_name, sections), batch=1, seed=0)
     res = built.simulate()
     ctrl = built.controller
     T = res.t.size
@@ -68,12 +90,15 @@ def _analyze(results):
         out.claims.append(Claim(
             f"steady-state error within +-0.003 rad, tau = {tau:g} s",
             f"ch. 6.5, Fig. {figs[0]}", bool(done and emax <= BAND_RAD),
-            f"max |e(t)| for t >= {SETTLE_S:g} s = {emax:.2e} rad",
-            reason="" if emax <= BAND_RAD else "error band exceeded in simulation"))
+            f"max |e(t)| for t >= {SETTLE_S:g} s = {emax:.2e} rad (at a 1 ms step; see the "
+            "notes for why it is far inside the band)",
+            reason="" if emax <= BAND_RAD else "error band exceeded in simulation",
+            trials=(f"ch6/{key}",)))
         out.claims.append(Claim(
             f"control input bounded, tau = {tau:g} s", f"ch. 6.5, Fig. {figs[1]}",
             bool(done and np.all(np.isfinite(u))),
-            f"max |u| = {np.max(np.abs(u)):.3g} over {t[-1]:.0f} s, trial {r['status'][0]}"))
+            f"max |u| = {np.max(np.abs(u)):.3g} over {t[-1]:.0f} s, trial {r['status'][0]}",
+            trials=(f"ch6/{key}",)))
         table.append({"tau_s": tau, "max_abs_error_ss_rad": emax,
                       "rms_error_rad": float(np.sqrt(np.mean(e**2))),
                       "max_abs_input": float(np.max(np.abs(u)))})
@@ -103,8 +128,14 @@ def _analyze(results):
     e10 = results["ch6/tau10"]
     d = float(np.max(np.abs(e3["q"][0, :, 0] - e10["q"][0, :, 0])))
     out.rows.append(Row("max |y(tau = 3 s) - y(tau = 10 s)|", "rad", "little variation", d))
+    rc = results["ch6/tau3-coarse-step"]
+    ec = rc["q"][0, :, 0] - rc["q_des"][:, 0]
+    emax_c = float(np.max(np.abs(ec[rc["t"] >= SETTLE_S])))
+    out.rows.append(Row(f"tau = 3 s: max |e| after {SETTLE_S:g} s with a "
+                        f"{1000 * COARSE_DT_S:g} ms step", "rad", BAND_RAD, emax_c))
     out.tables["ch6_summary"] = pd.DataFrame(table)
     out.notes.append(f"Steady state taken as t >= {SETTLE_S:g} s (not stated in ch. 6.5).")
+    out.notes.append(WHY_NOTE)
     return out
 
 
