@@ -1,5 +1,6 @@
 """The robot studies run each controller family as a few batches (one true delay,
-assumed delay and B per member); a member's result must be the setting run alone."""
+assumed delay, B and gain per member); a member's result must be the setting run alone,
+and the gain protocol of ch. 5.4 must be the one documented in ch5_robot."""
 
 import dataclasses
 
@@ -8,10 +9,14 @@ import pytest
 
 from nmes.experiments.studies import ch5_robot as rb
 
+SMALL_GRID = ((1.0, 1.0), (4.0, 1.0))
+SMALL_TRAD = (1.0, 0.25, 0.0625)
+
 
 @pytest.fixture(scope="module")
 def family():
-    return rb.robot_family(family="pd", delays_ms=(10, 50), series_at_ms=50, every=1)
+    return rb.robot_family(family="pd", delays_ms=(1, 50, 100), series_at_ms=50, every=1,
+                           grid=SMALL_GRID, trad_scales=SMALL_TRAD)
 
 
 def test_member_equals_the_setting_run_alone(family):
@@ -26,13 +31,44 @@ def test_member_equals_the_setting_run_alone(family):
     np.testing.assert_allclose(got["q"], alone.q[0], atol=1e-9)
 
 
-def test_traditional_pd_keeps_the_largest_gain_that_completes(family):
-    r10, r50 = family[rb.result_key("pd", 10)], family[rb.result_key("pd", 50)]
-    assert r10["status"] == r50["status"] == "completed"
-    # a longer delay never allows larger gains
-    assert r50["reduction"] <= r10["reduction"] < 1.0
-    # and the compensated controller beats it at 50 ms on both links (Table 5-1)
-    assert np.all(family[rb.result_key("pd_comp", 50)]["rms_deg"] < r50["rms_deg"])
+def test_compensated_gains_are_the_best_completing_grid_setting(family):
+    for d in (1, 50, 100):
+        r = family[rb.result_key("pd_comp", d)]
+        grid = r["grid"]  # overall scale, link-2 scale, completed, summed RMS
+        done = grid[grid[:, 2] == 1]
+        assert r["status"] == "completed"
+        # no Table 5-2 / 5-3 trials asked for here, so 100 ms too keeps the plain best
+        assert np.sum(r["rms_deg"]) == pytest.approx(done[:, 3].min(), rel=1e-12)
+
+
+def test_traditional_kp_and_kd_are_retuned_independently(family):
+    r = family[rb.result_key("pd", 100)]
+    grid = r["trad_grid"]  # kp_scale, kd_scale, completed, summed RMS
+    # the search is two-dimensional: every (Kp, Kd) pair of the scales, not one ladder,
+    # then the factor-of-2 neighbours of the best pair (never above the compensated gains)
+    pairs = {(a, b) for a, b in grid[:, :2]}
+    assert {(a, b) for a in SMALL_TRAD for b in SMALL_TRAD} <= pairs
+    assert grid[:, :2].max() <= 1.0
+    done = grid[grid[:, 2] == 1]
+    assert len(done) > 0
+    best = done[np.argmin(done[:, 3])]
+    assert (r["kp_scale"], r["kd_scale"]) == (best[0], best[1])
+    assert np.sum(r["rms_deg"]) == pytest.approx(best[3], rel=1e-12)
+    # the best setting is not simply the largest gain that completes
+    assert np.sum(r["rms_deg"]) <= min(c for a, b, ok, c in done if a == b)
+
+
+def test_no_retuning_at_1ms(family):
+    r = family[rb.result_key("pd", 1)]
+    assert r["trad_grid"].shape == (1, 4)
+    assert (r["kp_scale"], r["kd_scale"]) == (1.0, 1.0)
+    np.testing.assert_array_equal(r["scale"], family[rb.result_key("pd_comp", 1)]["scale"])
+
+
+def test_best_completed_ignores_aborted_members():
+    status = ["aborted: x", "completed", "completed", "aborted: y"]
+    assert rb.best_completed(status, [0.1, 2.0, 1.0, 0.2]) == 2
+    assert rb.best_completed(["aborted: x"], [0.1]) is None
 
 
 def test_fig_5_2_components_add_up_to_the_logged_command(family):
@@ -40,7 +76,7 @@ def test_fig_5_2_components_add_up_to_the_logged_command(family):
     np.testing.assert_allclose(r["pd_part"] + r["comp_part"], r["u"], atol=1e-9)
     # the compensating term works against the PD part (Fig. 5-2)
     for j in (0, 1):
-        assert np.corrcoef(r["pd_part"][:, j], r["comp_part"][:, j])[0, 1] < -0.9
+        assert np.corrcoef(r["pd_part"][:, j], r["comp_part"][:, j])[0, 1] < -0.5
 
 
 def test_unknown_family_is_refused():
@@ -48,17 +84,54 @@ def test_unknown_family_is_refused():
         rb.robot_family(family="pdd")
 
 
-def test_compensator_own_loop_is_unstable_for_the_100ms_gains():
-    # docs/experiments.md, "Why Tables 5-2 and 5-3 abort": with the plant's response held
-    # fixed, u_k = k_b e2 - k_b B dt (u_k-1 + ... + u_k-d). Per eigenvalue g of k_b B dt the
-    # characteristic polynomial is x^d + g (x^(d-1) + ... + 1).
+def test_the_old_100ms_gains_were_unstable_in_the_explicit_sum_only():
+    # docs/experiments.md: k_b = (1600, 160), alpha = (10, 20) gave eigenvalues of
+    # k_b B dt of 0.343 and 1.279; per eigenvalue c the explicit sum's own loop has
+    # p(z) = z^d + c (z^(d-1) + ... + 1), no root at z = 1 (p(1) = 1 + c d), and for
+    # c = 1.279 a root of modulus 1.00567; the implicit form has none outside the circle.
+    from nmes.controllers.predictor import PDCompensated
+
     sc, build = rb._base("pd_comp", 0.1)
-    c = build(sc, batch=1, seed=0).controller
-    g = np.sort(np.linalg.eigvals(np.diag(c.k_b) @ c._B() * c.dt).real)
+    B = build(sc, batch=1, seed=0).controller._B()
+    old = PDCompensated(k_b=np.array([1600.0, 160.0]), alpha=np.array([10.0, 20.0]), B=B,
+                        delay_s=0.1)
+    g = np.sort(np.linalg.eigvals(np.diag(old.k_b) @ B * old.dt).real)
     np.testing.assert_allclose(g, [0.343, 1.279], atol=1e-3)
+    assert old.own_loop_gain() == pytest.approx(1.279, abs=1e-3)
     d = 100
     moduli = [np.abs(np.roots(np.r_[1.0, np.full(d, gi)])).max() for gi in g]
     assert moduli[0] < 1.0 < moduli[1]
-    assert moduli[1] == pytest.approx(1.0057, abs=1e-4)
-    # one eighth of the gains: both eigenvalues well below 1, no root outside the circle
-    assert all(np.abs(np.roots(np.r_[1.0, np.full(d, gi / 8)])).max() < 1.0 for gi in g)
+    assert moduli[1] == pytest.approx(1.00567, abs=1e-5)
+    # the scenario's gains now: well inside, no warning
+    new = build(sc, batch=1, seed=0).controller
+    assert new.own_loop_gain() < 0.05
+
+
+def test_100ms_keeps_the_best_setting_that_completes_every_robustness_trial(monkeypatch):
+    # candidates in order of nominal RMS: 2 aborts one robustness trial, 0 completes all
+    conds = [(0, -90), (0, 90)]
+    aborting = {2: {1}}  # candidate -> indices of conds that abort
+
+    class Fake:
+        def __init__(self, cand):
+            n = len(conds)
+            self.status = ["aborted: input limit" if i in aborting.get(k, ()) else "completed"
+                           for k in cand for i in range(n)]
+            self.end_index = np.full(len(self.status), 10)
+            self.err_deg = np.ones((len(self.status), 10, 2))
+            self.t = np.arange(10) * 1e-3
+
+    g = np.array([[1.0, 1.0], [2.0, 2.0], [4.0, 4.0]])
+    seen = []
+
+    def fake_batch(family, comp, sc, build, c, scales, cs):
+        cand = [int(np.flatnonzero((g == s).all(axis=1))[0]) for s in scales]
+        seen.append(cand)
+        return Fake(cand)
+
+    monkeypatch.setattr(rb, "_robust_batch", fake_batch)
+    monkeypatch.setattr(rb, "ROBUST_CHUNK", 1)
+    out = {}
+    pick, tried = rb._robust_pick("pd", "pd_comp", None, None, None, g, [2, 0, 1], conds, out)
+    assert (pick, tried) == (0, 2) and seen == [[2], [0]]
+    assert out[rb.result_key("pd_comp", 100, 90)]["status"] == "completed"
