@@ -17,10 +17,25 @@ per-channel gain is a diagonal gain matrix. The assumed delay may also be one pe
 member (``(B,)``), and PDCompensated's B one matrix per member (``(B, n, n)``), so a
 whole mismatch study (Tables 5-2, 5-3) runs as one batch; the history is then as long
 as the longest assumed delay and each member reads its own part of it.
+
+Discretisation (``discretisation``, a field of both controllers). ``"explicit"`` (the
+default) is the printed law with the finite integral over the held commands, which
+excludes the command being computed: per eigenvalue c of K = k_b B dt (PD) or
+k_a M^-1 dt (PID) the predictor's own loop is u_k + c (u_{k-1} + ... + u_{k-d}) = ...,
+characteristic polynomial p(z) = z^d + c (z^{d-1} + ... + 1). For real c > 0 its roots
+lie inside the unit circle iff c < 1 (at c = 1 they are the (d+1)-th roots of unity
+other than 1; at c = 1.279, d = 100 the largest modulus is 1.00567); p(1) = 1 + c d, so
+z = 1 is never a root of the PD law (it is one of the PID law's accumulated form, the
+integral action). ``"implicit"`` is the trapezoid rule over (t - tau, t] including the
+command u_k being formed, solved for u_k: (I + K/2) u_k = ..., own-loop polynomial
+(1 + c/2) z^d + c (z^{d-1} + ... + z) + c/2, whose roots stay inside the unit circle
+for every c > 0 (checked to c = 20 at d = 100). Initialising the explicit form with
+lambda_max(K) >= 1 warns (:class:`ExplicitSumUnstable`), naming the field.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -29,6 +44,41 @@ import numpy as np
 from nmes.controllers.base import Measurement, law_step, no_features
 from nmes.engine.layout import rows, stack_rows
 from nmes.errors import ConfigError
+
+FORMS = ("explicit", "implicit")
+
+
+class ExplicitSumUnstable(UserWarning):
+    """The explicit past-input sum's own loop has a root on or outside the unit circle."""
+
+
+def _check_form(form: str) -> None:
+    if form not in FORMS:
+        raise ConfigError("controller.discretisation", f"must be one of {', '.join(FORMS)} "
+                          f"(got {form!r})")
+
+
+def own_loop_gain(k, inv_inertia: np.ndarray, dt: float) -> float:
+    """lambda_max(diag(k) X dt) over the batch, X = B or M^-1 (n, n) or (B, n, n).
+
+    The explicit past-input sum is stable in its own loop iff this is < 1.
+    """
+    X = np.asarray(inv_inertia, dtype=float)
+    X = X[None] if X.ndim == 2 else X
+    n = X.shape[-1]
+    kk = np.asarray(k, dtype=float)
+    kk = np.broadcast_to(kk.reshape(-1, 1) if kk.ndim == 2 and kk.shape[1] == 1 else kk,
+                         (max(X.shape[0], kk.shape[0] if kk.ndim == 2 else 1), n))
+    K = kk[:, :, None] * X * dt
+    return float(np.max(np.abs(np.linalg.eigvals(K))))
+
+
+def _warn_explicit(field: str, lam: float, delayed: bool) -> None:
+    if delayed and lam >= 1.0:
+        warnings.warn(f"{field}: lambda_max = {lam:.3g} >= 1, the explicit past-input sum "
+                      "is unstable in its own loop; lower the gain or set "
+                      "controller.discretisation = \"implicit\"", ExplicitSumUnstable,
+                      stacklevel=3)
 
 
 def delay_samples(delay_s: float, dt: float) -> int:
@@ -55,7 +105,7 @@ def _check_batch(d, batch: int):
                           f"shape ({batch},) (got {d.shape})")
 
 
-__inline__ = ("known_inverse_inertia",)
+__inline__ = ("known_inverse_inertia", "solve_small")
 
 
 def _member_rows(d, batch: int) -> np.ndarray:
@@ -76,46 +126,88 @@ def known_inverse_inertia(q1, q2, G, b, g0, m):
     return m22 / det, -m12 / det, -m12 / det, m11 / det
 
 
+def solve_small(a00, a01, a10, a11, r0, r1, m):
+    """x with A x = r for the m x m (m = 1 or 2) matrix A = [[a00, a01], [a10, a11]]."""
+    if m == 1:
+        return r0 / a00, 0.0
+    det = a00 * a11 - a01 * a10
+    return (a11 * r0 - a01 * r1) / det, (a00 * r1 - a10 * r0) / det
+
+
 # PID + compensator: gain rows k_a, alpha1, alpha2 (m each), the known inertia (3 rows),
-# the member's assumed delay d and the history length D + 1; state rows e2(0) (m),
-# integral (m), history u_{k-1}, ..., u_{k-1-D} ((D + 1) m, row j m + c).
+# the member's assumed delay d, the history length D + 1 and the form (1: implicit);
+# state rows e2(0) (m), the integral (m), the history u_{k-1}, ..., u_{k-1-D}
+# ((D + 1) m, row j m + c) and the integrand at t_{k-1} (m, implicit form).
 def pid_comp_law(b0, n, t, dt, Y, ref, G, S, U, scr):
-    """(5-5), (5-8): u_k = k_a (e2 + I_k) - k_a e2(0) with
-    I_k = I_{k-1} + dt (alpha2 e2 + M^-1(q) (u_{k-1-d} - u_{k-1}))."""
+    """(5-5), (5-8): u_k = k_a (e2 + I_k) - k_a e2(0). Explicit (the printed sum):
+    I_k = I_{k-1} + dt (alpha2 e2 + M^-1(q) (u_{k-1-d} - u_{k-1})). Implicit: the
+    trapezoid rule with the integrand alpha2 e2 + M^-1 (u_{k-d} - u_k) at t_k, solved
+    for u_k: (I + k_a dt/2 M^-1) u_k = k_a (e2 + I_{k-1} + dt/2 (alpha2 e2 + M^-1 u_{k-d}
+    + f_{k-1})) - k_a e2(0)."""
     m = U.shape[0]
     gi = 3 * m
     gd = gi + 3
     L = int(G[gd + 1, b0])  # history rows per channel: D + 1
+    implicit = G[gd + 2, b0] != 0.0
     SI = m
     SH = 2 * m
+    SP = SH + L * m
     for i in range(n):
         b = b0 + i
         d = int(G[gd, b])
         a00, a01, a10, a11 = known_inverse_inertia(Y[0, b], Y[m - 1, b], G, b, gi, m)
-        du0 = S[SH + d * m, b] - S[SH, b]
-        du1 = S[SH + d * m + m - 1, b] - S[SH + m - 1, b]
         for c in range(m):
             e1 = ref[c] - Y[c, b]
-            e2 = (ref[m + c] - Y[m + c, b]) + G[m + c, b] * e1  # (5-5)
-            comp = a00 * du0 + a01 * du1 if c == 0 else a10 * du0 + a11 * du1
-            if m == 1:
-                comp = a00 * du0
-            integral = S[SI + c, b] + dt * (G[2 * m + c, b] * e2 + comp)
-            S[SI + c, b] = integral
-            k_a = G[c, b]
-            scr[c, i] = k_a * (e2 + integral) - k_a * S[c, b]  # (5-8)
+            scr[c, i] = (ref[m + c] - Y[m + c, b]) + G[m + c, b] * e1  # e2 (5-5)
+        if not implicit:
+            du0 = S[SH + d * m, b] - S[SH, b]  # u_{k-1-d} - u_{k-1}
+            du1 = S[SH + d * m + m - 1, b] - S[SH + m - 1, b]
+            for c in range(m):
+                comp = (a00 * du0 + a01 * du1 if c == 0 else a10 * du0 + a11 * du1) if m == 2 \
+                    else a00 * du0
+                integral = S[SI + c, b] + dt * (G[2 * m + c, b] * scr[c, i] + comp)
+                S[SI + c, b] = integral
+                k_a = G[c, b]
+                scr[m + c, i] = k_a * (scr[c, i] + integral) - k_a * S[c, b]  # (5-8)
+        else:
+            w = 1.0 if d > 0 else 0.0
+            jd = d - 1 if d > 0 else 0
+            v0 = S[SH + jd * m, b]  # u_{k-d}
+            v1 = S[SH + jd * m + m - 1, b]
+            for c in range(m):
+                mv = (a00 * v0 + a01 * v1 if c == 0 else a10 * v0 + a11 * v1) if m == 2 \
+                    else a00 * v0
+                known = G[2 * m + c, b] * scr[c, i] + w * mv
+                scr[2 * m + c, i] = known
+                k_a = G[c, b]
+                scr[3 * m + c, i] = (k_a * (scr[c, i] + S[SI + c, b]
+                                            + 0.5 * dt * (known + S[SP + c, b]))
+                                     - k_a * S[c, b])
+            h0 = 0.5 * dt * w * G[0, b]
+            h1 = 0.5 * dt * w * G[m - 1, b]
+            x0, x1 = solve_small(1.0 + h0 * a00, h0 * a01, h1 * a10, 1.0 + h1 * a11,
+                                 scr[3 * m, i], scr[4 * m - 1, i], m)
+            for c in range(m):
+                u = x0 if c == 0 else x1
+                mu = (a00 * x0 + a01 * x1 if c == 0 else a10 * x0 + a11 * x1) if m == 2 \
+                    else a00 * x0
+                f_k = scr[2 * m + c, i] - w * mu
+                S[SI + c, b] = S[SI + c, b] + 0.5 * dt * (f_k + S[SP + c, b])
+                S[SP + c, b] = f_k
+                scr[m + c, i] = u
         for j in range(L - 1, 0, -1):
             for c in range(m):
                 S[SH + j * m + c, b] = S[SH + (j - 1) * m + c, b]
         for c in range(m):
-            S[SH + c, b] = scr[c, i]
-            U[c, b] = scr[c, i]
+            S[SH + c, b] = scr[m + c, i]
+            U[c, b] = scr[m + c, i]
 
 
 class PIDCompState(NamedTuple):
     e2_0: np.ndarray  # (B, n) e2 at the first sample, rad/s
     integral: np.ndarray  # (B, n) int_0^t [alpha2 e2 + M^-1 (u_tau - u)] dtheta
     history: np.ndarray  # (B, d+1, n) commands u_{k-1}, ..., u_{k-1-d}
+    prev: np.ndarray  # (B, n) integrand at t_{k-1} (used by the implicit form)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -127,11 +219,16 @@ class PIDCompensated:
          - k_a e2(0)                                                         (5-8)
 
     The auxiliary signal r of (5-6) is not computed (it needs q''); its integral is,
-    since r = e2' + alpha2 e2 + M^-1 (u_tau - u). ``inverse_inertia(q) -> (B, n, n)``
-    is the known M^-1(q). Discretisation: the integral is advanced over
+    since r = e2' + alpha2 e2 + M^-1 (u_tau - u). ``inertia`` gives the known M(q).
+    Discretisation: the integral is advanced over
     (t_{k-1}, t_k] with e2 at t_k, M^-1(q(t_k)) and the held commands u_{k-1},
-    u_{k-1-d}. With ``delay_s = 0`` this is exactly the traditional PID of
-    :func:`nmes.controllers.baseline.pid_like_compensated` (up to its constant).
+    u_{k-1-d} (``discretisation="explicit"``, the default). ``"implicit"``: the trapezoid
+    rule over (t_{k-1}, t_k] with the integrand alpha2 e2 + M^-1 (u_{k-d} - u_k) at t_k,
+    solved for u_k: (I + k_a dt/2 M^-1) u_k = k_a (e2 + I_{k-1} + dt/2 (alpha2 e2 +
+    M^-1 u_{k-d} + f_{k-1})) - k_a e2(0), f_{k-1} the integrand at t_{k-1}. With
+    ``delay_s = 0`` either form is the traditional PID of
+    :func:`nmes.controllers.baseline.pid_like_compensated` (up to its constant; the
+    rectangle rule for the explicit form).
     """
 
     k_a: float | np.ndarray  # N m s/rad (command per e2), k_a = k_a1 + k_a2 + 1 (5-9)
@@ -145,9 +242,16 @@ class PIDCompensated:
     n_out: int = 2
     unit: str = "N m"
     needs_acceleration: bool = False
-    scratch_rows = 2
+    discretisation: str = "explicit"  # or "implicit" (trapezoid, solved for u_k)
     law = staticmethod(pid_comp_law)
     features = staticmethod(no_features)
+
+    def __post_init__(self):
+        _check_form(self.discretisation)
+
+    @property
+    def scratch_rows(self) -> int:
+        return 4 * self.n_out
 
     def _inertia_rows(self, batch: int) -> np.ndarray:
         if self.n_out == 1:
@@ -161,8 +265,9 @@ class PIDCompensated:
         d = member_delays(self.delay_s, self.dt)
         return stack_rows(*(rows(getattr(self, k), batch, m, f"controller.{k}")
                             for k in ("k_a", "alpha1", "alpha2")), self._inertia_rows(batch),
-                          _member_rows(d, batch), np.full((1, batch),
-                                                          float(self.delay_samples + 1)))
+                          _member_rows(d, batch),
+                          np.full((1, batch), float(self.delay_samples + 1)),
+                          np.full((1, batch), float(self.discretisation == "implicit")))
 
     def inverse_inertia(self, q: np.ndarray) -> np.ndarray:
         """The known M^-1(q), (B, n, n), for the analysis of the gain conditions."""
@@ -185,12 +290,18 @@ class PIDCompensated:
 
     def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> PIDCompState:
         n = self.n_out
-        _check_batch(member_delays(self.delay_s, self.dt), batch)
+        d = member_delays(self.delay_s, self.dt)
+        _check_batch(d, batch)
+        if self.discretisation == "explicit":  # checked at the initial posture
+            lam = own_loop_gain(self.k_a, self.inverse_inertia(np.asarray(y0.q, float)),
+                                self.dt)
+            _warn_explicit("controller.k_a", lam, bool(np.max(d) > 0))
         e2_0 = np.broadcast_to(self._e2(y0, ref0), (batch, n)).copy()
         return PIDCompState(
             e2_0=e2_0,
             integral=np.zeros((batch, n)),
             history=np.zeros((batch, self.delay_samples + 1, n)),
+            prev=np.zeros((batch, n)),
         )
 
     def step(self, state: PIDCompState, t: float, dt: float, y: Measurement, ref: np.ndarray):
@@ -198,16 +309,19 @@ class PIDCompensated:
 
 
 # PD + compensator: gain rows k_b (m), alpha (m), B (m m, row-major), bias u_0 (m), the
-# member's assumed delay d, u_min, u_max, the history length D; state rows the history
-# u_{k-1}, ..., u_{k-D} (D m, row j m + c).
+# member's assumed delay d, u_min, u_max, the history length D and the form (1:
+# implicit); state rows the history u_{k-1}, ..., u_{k-D} (D m, row j m + c).
 def pd_comp_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     """(5-37), (5-42) with the bias and the delivered-input clamp of :class:`PDCompensated`:
-    e2 = e1' + alpha e1 - B dt sum_{j<d} (clip(u_{k-1-j}) - u_0), u = u_0 + k_b e2."""
+    e2 = e1' + alpha e1 - B dt sum_{j<d} w_j (clip(u_{k-1-j}) - u_0), u = u_0 + k_b e2;
+    w_j = 1 (explicit), or the trapezoid weights with u_k moved to the left side and
+    solved for (implicit): (I + k_b B dt / 2)(u - u_0) = k_b e2."""
     m = U.shape[0]
     gB = 2 * m
     g0 = gB + m * m
     gd = g0 + m
     D = int(G[gd + 3, b0])
+    implicit = G[gd + 4, b0] != 0.0
     for i in range(n):
         b = b0 + i
         d = int(G[gd, b])
@@ -218,7 +332,8 @@ def pd_comp_law(b0, n, t, dt, Y, ref, G, S, U, scr):
             for j in range(d):
                 u = S[j * m + c, b]
                 u = lo if u < lo else (hi if u > hi else u)
-                ez += u - G[g0 + c, b]
+                wj = 0.5 if (implicit and j == d - 1) else 1.0
+                ez += wj * (u - G[g0 + c, b])
             scr[m + c, i] = dt * ez
         for c in range(m):
             pred = 0.0
@@ -226,7 +341,18 @@ def pd_comp_law(b0, n, t, dt, Y, ref, G, S, U, scr):
                 pred += G[gB + c * m + k, b] * scr[m + k, i]
             e1 = ref[c] - Y[c, b]
             e2 = ((ref[m + c] - Y[m + c, b]) + G[m + c, b] * e1) - pred  # (5-37)
-            scr[c, i] = G[g0 + c, b] + G[c, b] * e2  # (5-42) with the bias u_0
+            scr[c, i] = G[c, b] * e2  # k_b e2 (5-42)
+        if implicit and d > 0:
+            h0 = 0.5 * dt * G[0, b]
+            h1 = 0.5 * dt * G[m - 1, b]
+            x0, x1 = solve_small(1.0 + h0 * G[gB, b], h0 * G[gB + 1, b],
+                                 h1 * G[gB + m * m - 2, b], 1.0 + h1 * G[gB + m * m - 1, b],
+                                 scr[0, i], scr[m - 1, i], m)
+            scr[0, i] = x0
+            if m == 2:
+                scr[1, i] = x1
+        for c in range(m):
+            scr[c, i] = G[g0 + c, b] + scr[c, i]  # u_0 + ...
         for j in range(D - 1, 0, -1):
             for c in range(m):
                 S[j * m + c, b] = S[(j - 1) * m + c, b]
@@ -267,6 +393,12 @@ class PDCompensated:
     - ``u_min``, ``u_max``: the limits the stimulator clamps the command to (the 10 V
       lower limit of Fig. 5-10). The finite integral of (5-37) is over the input the
       plant receives, so the history is integrated clamped to these limits.
+
+    ``discretisation="implicit"``: the finite integral by the trapezoid rule over
+    (t_k - tau, t_k], dt (u_k/2 + u_{k-1} + ... + u_{k-d+1} + u_{k-d}/2), solved for u_k:
+    (I + K/2) (u_k - u_0) = k_b (e2' - B dt S), K = k_b B dt, e2' the error without the
+    predictor term and S the sum of the past terms. The u_k term is the command as
+    computed (unclamped); the past terms are clamped as above.
     """
 
     k_b: float | np.ndarray  # command per rad/s, k_b = k_b1 + k_b2 + k_b3 (5-43)
@@ -280,8 +412,16 @@ class PDCompensated:
     n_out: int = 2
     unit: str = "N m"
     needs_acceleration: bool = False
+    discretisation: str = "explicit"  # or "implicit" (trapezoid, solved for u_k)
     law = staticmethod(pd_comp_law)
     features = staticmethod(no_features)
+
+    def __post_init__(self):
+        _check_form(self.discretisation)
+
+    def own_loop_gain(self) -> float:
+        """lambda_max(k_b B dt): the explicit form's own loop is stable iff it is < 1."""
+        return own_loop_gain(self.k_b, self._B(), self.dt)
 
     @property
     def scratch_rows(self) -> int:
@@ -298,7 +438,8 @@ class PDCompensated:
                           rows(self.bias, batch, m, "controller.bias"), _member_rows(d, batch),
                           np.full((1, batch), float(self.u_min)),
                           np.full((1, batch), float(self.u_max)),
-                          np.full((1, batch), float(self.delay_samples)))
+                          np.full((1, batch), float(self.delay_samples)),
+                          np.full((1, batch), float(self.discretisation == "implicit")))
 
     @property
     def delay_samples(self) -> int:
@@ -310,18 +451,28 @@ class PDCompensated:
         return B * np.eye(self.n_out) if B.ndim == 0 else B
 
     def _mask(self):
-        """(B, D, 1) weights selecting each member's own d_b most recent commands, or 1."""
+        """(B, D, 1) weights of each member's own d_b most recent commands (or a scalar).
+
+        Explicit: 1 on u_{k-1} ... u_{k-d_b}. Implicit (trapezoid): u_{k-d_b} has 1/2."""
         d = member_delays(self.delay_s, self.dt)
-        if np.ndim(d) == 0:
+        if self.discretisation == "explicit" and np.ndim(d) == 0:
             return 1.0
-        return (np.arange(int(d.max()))[None, :] < d[:, None])[:, :, None].astype(float)
+        dd = np.atleast_1d(d)
+        i = np.arange(int(dd.max()))[None, :]
+        w = (i < dd[:, None]).astype(float)
+        if self.discretisation == "implicit":
+            w[i == dd[:, None] - 1] = 0.5
+        return w[:, :, None]
 
     def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> PDCompState:
-        _check_batch(member_delays(self.delay_s, self.dt), batch)
+        d = member_delays(self.delay_s, self.dt)
+        _check_batch(d, batch)
         B = self._B()
         if B.ndim == 3 and B.shape[0] != batch:
             raise ConfigError("controller.B", f"one B per batch member needs shape "
                               f"({batch}, {self.n_out}, {self.n_out}) (got {B.shape})")
+        if self.discretisation == "explicit":
+            _warn_explicit("controller.k_b", self.own_loop_gain(), bool(np.max(d) > 0))
         # The finite integral starts empty: the history holds u_0 (zero deviation).
         shape = (batch, self.delay_samples, self.n_out)
         u0 = np.asarray(self.bias, dtype=float)
