@@ -82,6 +82,8 @@ def format_metrics(m: dict, unit: str) -> str:
         ("RMS error, flexion phase", m.get("rms_error_flexion_deg"), "deg"),
         ("RMS input", m.get("rms_input"), unit),
         ("max steady-state input", m.get("max_steady_state_input"), unit),
+        ("error oscillation after settling", m.get("oscillation_amplitude_deg"), "deg"),
+        ("  at", m.get("oscillation_hz"), "Hz"),
     ]
     w = max(len(r[0]) for r in rows)
     out = []
@@ -90,6 +92,9 @@ def format_metrics(m: dict, unit: str) -> str:
             continue
         sval = f"{val:8.3f}" if isinstance(val, float) else str(val)
         out.append(f"  {name:<{w}}  {sval} {u}".rstrip())
+    if m.get("oscillating"):
+        out.append("  warning: the error oscillates after settling (a limit cycle, not "
+                   "tracking lag); see docs/experiments.md")
     return "\n".join(out)
 
 

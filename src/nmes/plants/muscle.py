@@ -97,6 +97,11 @@ def recruitment(p: MuscleParams, V):
     return np.clip((V - p.V_min) / (p.V_max - p.V_min), 0.0, 1.0)
 
 
+def threshold_voltage(p: MuscleParams):
+    """The highest voltage that recruits nothing: V_min of (4-6)."""
+    return p.V_min
+
+
 def torque_per_unit_activation(p: MuscleParams, q, dq):
     """Knee torque at full activation: zeta(q) F_m eta1 eta2 cos a (N m).
 

@@ -2,6 +2,7 @@
 
 from nmes.population.subjects import (
     DISTRIBUTIONS,
+    SPASTICITY_MEDIAN_NM,
     Cohort,
     TrialVariation,
     generate,
@@ -10,5 +11,5 @@ from nmes.population.subjects import (
     trial_variation,
 )
 
-__all__ = ["DISTRIBUTIONS", "Cohort", "TrialVariation", "generate", "subject_seed",
-           "trial_seed", "trial_variation"]
+__all__ = ["DISTRIBUTIONS", "SPASTICITY_MEDIAN_NM", "Cohort", "TrialVariation", "generate",
+           "subject_seed", "trial_seed", "trial_variation"]

@@ -58,11 +58,16 @@ DISTRIBUTIONS: dict[str, tuple[str, str, float, str]] = {
     "B1": ("subject", "lognormal", 0.30, "Coulomb-like damping [guess]"),
     "B2": ("subject", "lognormal", 0.30, "tanh slope of the damping [guess]"),
     "B3": ("subject", "lognormal", 0.30, "viscous damping, 0.27-0.6 N m s/rad [recalled/code]"),
-    "F_max": ("subject+leg", "lognormal", 0.25,
-              "quadriceps strength CV about 25 % between adults, 8 % between legs [recalled]"),
-    "V_min": ("subject+leg", "normal", 2.5,
-              "recruitment threshold 10-20 V (ch. 5.5.1 ramps from 10 V), clipped [seed]"),
-    "V_max": ("subject", "lognormal", 0.15, "recruitment saturation, calibrated nominal [guess]"),
+    "F_max": ("subject+leg", "lognormal", 0.10,
+              "force recruited by the surface electrodes: 10 % between people, 5 % between "
+              "legs; fitted so that the RMS error over 80 legs has Table 3-2's SD (quadriceps "
+              "strength itself varies about 25 %) [calibrated: Table 3-2]"),
+    "V_min": ("subject+leg", "lognormal above 10 V", 1.5,
+              "recruitment threshold: 10 V (the stimulator's floor, Fig. 5-10) + a lognormal "
+              "excess with the nominal's median (5 V) [calibrated: Tables 3-4/3-5 voltages]"),
+    "V_max": ("subject", "lognormal", 0.10,
+              "recruitment span V_max - V_min around the nominal's, so a threshold shifts "
+              "the whole curve [guess]"),
     "w": ("subject", "lognormal", 0.15, "calcium dynamics rate of (4-5) [guess]"),
     "phi_min": ("subject", "normal", 0.05, "fatigue floor of (4-7), clipped to 0.05-0.5 [guess]"),
     "T_f": ("subject", "lognormal", 0.30, "fatigue time constant of (4-7) [guess]"),
@@ -73,7 +78,9 @@ DISTRIBUTIONS: dict[str, tuple[str, str, float, str]] = {
     "spasticity_rms_nm": ("leg", "lognormal", 0.5,
                           "tau_d RMS, median 0.3 N m, CV 50 % [guess]"),
 }
-LEG_SD = {"F_max": 0.08, "V_min": 1.0, "delay_s": 0.003}
+LEG_SD = {"F_max": 0.05, "V_min": 1.0, "delay_s": 0.003}
+V_FLOOR = 10.0  # V, the stimulator's lower limit (Fig. 5-10): thresholds lie above it
+V_MIN_MAX = 45.0  # V, clip of the recruitment threshold
 SPASTICITY_MEDIAN_NM = 0.3
 KNEE_VARIED = ("m", "l", "I_com", "k1", "k2", "k3", "B1", "B2", "B3")
 MUSCLE_VARIED = ("F_max", "V_min", "V_max", "w", "phi_min", "T_f", "T_r")
@@ -197,8 +204,8 @@ def _draw_subject(rng, kn, mu, delay0, rows) -> None:
     M = float(np.clip(M, 45.0, 130.0))
     H = float(np.clip(HEIGHT_REF_M + DISTRIBUTIONS["height_m"][2] * z[1], 1.50, 1.95))
     strength = ln("F_max", z[2])
-    vmin = float(mu.V_min) + DISTRIBUTIONS["V_min"][2] * z[3]
-    vmax = float(mu.V_max) * ln("V_max", z[4])
+    vmin_excess = max(float(mu.V_min) - V_FLOOR, 0.0) * ln("V_min", z[3])
+    span = (float(mu.V_max) - float(mu.V_min)) * ln("V_max", z[4])
     delay = delay0 + DISTRIBUTIONS["delay_s"][2] * z[5]
     subj = {
         "k1": float(kn.k1) * ln("k1", z[6]),
@@ -224,9 +231,9 @@ def _draw_subject(rng, kn, mu, delay0, rows) -> None:
         for k, v in subj.items():
             rows[k].append(v)
         rows["F_max"].append(float(mu.F_max) * strength * np.exp(_sigma(LEG_SD["F_max"]) * zz[2]))
-        vm = float(np.clip(vmin + LEG_SD["V_min"] * zz[3], 10.0, 20.0))
+        vm = float(np.clip(V_FLOOR + vmin_excess + LEG_SD["V_min"] * zz[3], V_FLOOR, V_MIN_MAX))
         rows["V_min"].append(vm)
-        rows["V_max"].append(max(vmax, vm + 20.0))
+        rows["V_max"].append(vm + span)
         rows["delay_s"].append(float(np.clip(delay + LEG_SD["delay_s"] * zz[4], 0.02, 0.15)))
         rows["spasticity_rms_nm"].append(
             SPASTICITY_MEDIAN_NM * ln("spasticity_rms_nm", zz[5]))

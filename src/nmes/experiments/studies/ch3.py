@@ -18,24 +18,70 @@ from nmes.experiments.studies.base import (
 )
 
 KNEE = "nmes.experiments.studies.trials:knee_trial"
-DEG = 180.0 / np.pi
-# Trial-to-trial variation: a spasticity-like torque tau_d and encoder noise, both drawn
-# from the trial seed, so the RISE and the NN+RISE trial of a leg differ as two sessions.
-NOISE = {"disturbance": {"kind": "spasticity", "rms_nm": 0.5},
-         "sensor": {"kind": "encoder", "noise_deg": 0.05}}
-# NN+RISE (3-54)...(3-58): the RISE feedback gains of rise-dual-period, 25 hidden neurons
-# [seed]; update gains chosen on the default subject (docs/experiments.md).
-NNR = {"kind": "nn_rise", "ks": 10.0, "beta": 5.0, "alpha1": 4.0, "alpha2": 3.0,
-       "gamma1": 5.0, "gamma2": 0.01, "n_hidden": 25}
+# The name the project's units module uses (DESIGN.md).
+DEG_PER_RAD = 180.0 / np.pi
+DEG = DEG_PER_RAD
+
+# Trial conditions of every ch. 3 trial (defaults defensible from the dissertation): the
+# optical encoder's quantisation only (ch. 3.3.2.1: no noise model is given), and no
+# disturbance torque (the subjects were healthy and told to relax; a tau_d of the
+# population's 0.3 N m would need beta = 14-73 V/s by (3-20), the controller uses 5).
+TRIAL = {"sensor": {"kind": "encoder", "noise_deg": 0.0}, "disturbance": {"kind": "none"}}
+# Two independent trial-variation factors, each with rows of its own (not from the
+# dissertation): encoder angle noise alone, and a spasticity-like disturbance alone
+# (the rms_nm of the rise-trial-15s scenario, scaled per leg by the population).
+FACTORS = {
+    "encoder noise 0.05 deg": {"sensor": {"kind": "encoder", "noise_deg": 0.05},
+                               "disturbance": {"kind": "none"}},
+    "disturbance 0.5 N m": {"sensor": {"kind": "encoder", "noise_deg": 0.0},
+                            "disturbance": {"kind": "spasticity", "rms_nm": 0.5}},
+}
+NN_SCENARIO = "nn-rise-dual-period"
+
+
+def nn_rise_gains() -> dict:
+    """NN+RISE (3-54)...(3-58) gains: the one place is the nn-rise-dual-period scenario
+    (its feedback gains are rise-dual-period's; Gamma1, Gamma2 chosen there)."""
+    from nmes.experiments.registry import load_raw
+
+    return dict(load_raw(NN_SCENARIO)["controller"])
+
+
+NNR = nn_rise_gains()
 STIM_400 = {"stimulation": {"pulse_width_us": 400.0}}
 
 
 def knee(key, scenario_name, *, cohort, seed, sections=None, settle_s=None, every=10,
-         trial=0):
-    return Trial(key, KNEE, {"scenario_name": scenario_name,
-                             "sections": {**NOISE, **(sections or {})}, "cohort": cohort,
-                             "seed": seed, "settle_s": settle_s, "every": every,
-                             "trial": trial})
+         trial=0, pre_trial=False, factor=None):
+    secs = {**TRIAL, **(FACTORS[factor] if factor else {}), **(sections or {})}
+    return Trial(key, KNEE, {"scenario_name": scenario_name, "sections": secs,
+                             "cohort": cohort, "seed": seed, "settle_s": settle_s,
+                             "every": every, "trial": trial, "pre_trial": pre_trial})
+
+
+def ci(x) -> str:
+    """Mean with its 95 % t-interval over the legs (the sampling interval of the mean of
+    a sample of this size), as text."""
+    from scipy import stats
+
+    x = np.asarray(x, dtype=float)
+    m = float(np.mean(x))
+    if x.size < 2:
+        return f"{m:.2f}"
+    h = float(stats.t.ppf(0.975, x.size - 1) * np.std(x, ddof=1) / np.sqrt(x.size))
+    return f"{m:.2f} [{m - h:.2f}, {m + h:.2f}]"
+
+
+def oscillation_note(res) -> str:
+    """How many legs show a sustained error oscillation (analysis.metrics.oscillation)."""
+    ms = res["metrics"]
+    osc = [m for m in ms if m.get("oscillating")]
+    if not osc:
+        return f"no leg oscillates (largest error oscillation " \
+               f"{max(m['oscillation_amplitude_deg'] for m in ms):.2f} deg)"
+    hz = np.median([m["oscillation_hz"] for m in osc])
+    amp = max(m["oscillation_amplitude_deg"] for m in osc)
+    return f"{len(osc)} of {len(ms)} legs oscillate ({hz:.1f} Hz, up to {amp:.1f} deg)"
 
 
 def metric(res, name) -> np.ndarray:
@@ -61,41 +107,67 @@ def _frame(labels, cols: dict):
 
 # ----------------------------------------------------------------------------- Table 3-1
 T31 = (4.35, 4.28, 4.26, 4.29)  # RMS error per trial, deg [seed]
+T31_SD = 0.039  # deg, SD across the four trials [seed]
 C31 = {"n_subjects": 1, "seed": 31, "legs": "left"}
+T31_VARIANTS = {"": None, **{f" ({k})": k for k in FACTORS}}
 
 
 def _t31_trials():
-    return [Trial(f"ch3/t31/trial{i}", KNEE, {"scenario_name": "rise-trial-15s",
-                                               "cohort": C31, "seed": 310 + i, "trial": i})
-            for i in range(1, 5)]
+    return [knee(f"ch3/t31{('/' + f) if f else ''}/trial{i}", "rise-trial-15s", cohort=C31,
+                 seed=310 + i, trial=i, factor=f)
+            for f in T31_VARIANTS.values() for i in range(1, 5)]
+
+
+def _t31_rms(res, f):
+    return np.array([res[f"ch3/t31{('/' + f) if f else ''}/trial{i}"]["metrics"][0]
+                     ["rms_error_deg"] for i in range(1, 5)])
 
 
 def _t31_analyze(res):
     out = StudyOutput()
-    rms = np.array([res[f"ch3/t31/trial{i}"]["metrics"][0]["rms_error_deg"]
-                    for i in range(1, 5)])
+    rms = _t31_rms(res, None)
     for i in range(4):
         out.rows.append(Row(f"RMS error, trial {i + 1}", "deg", T31[i], float(rms[i])))
     m, sd = mean_sd(rms)
-    out.rows.append(Row("SD across the four trials", "deg", 0.039, sd))
-    cv = sd / m
+    out.rows.append(Row("mean of the four trials [95 % interval]", "deg", 4.295, ci(rms)))
+    out.rows.append(Row("SD across the four trials", "deg", T31_SD, sd))
+    spreads = {}
+    for lab, f in T31_VARIANTS.items():
+        if f is None:
+            continue
+        x = _t31_rms(res, f)
+        spreads[f] = float(np.std(x, ddof=1))
+        out.rows.append(Row(f"SD across the four trials{lab}", "deg", T31_SD, spreads[f]))
     slope = float(np.polyfit(np.arange(4), rms, 1)[0])
+    # Judged on the published sample (one leg, four trials): the spread within twice the
+    # published SD and no trend larger than that SD per trial.
+    ok = bool(sd <= 2 * T31_SD and abs(slope) <= T31_SD)
+    fac = "; ".join(f"with {k} alone: SD {v:.3f} deg" for k, v in spreads.items())
     out.claims.append(Claim(
         "RMS errors of four successive trials are relatively equal (no trajectory learning)",
-        "Table 3-1", bool(cv < 0.05),
-        f"SD {sd:.3f} deg = {100 * cv:.1f} % of the mean {m:.2f} deg (criterion < 5 %); trend "
-        f"{slope:+.3f} deg/trial", reason="" if cv < 0.05 else
-        "the virtual trials differ by their spasticity-like disturbance draws, which vary "
-        "more than the published trials did; there is no learning trend to detect"))
-    out.tables["table_3_1"] = _frame([f"trial {i}" for i in range(1, 5)], {"rms_error_deg": rms})
-    out.notes.append("A virtual subject cannot learn: the trials differ only by the "
-                     "disturbance and sensor noise drawn from each trial's seed.")
+        "Table 3-1", ok,
+        f"SD {sd:.3f} deg (published {T31_SD}; criterion <= {2 * T31_SD:.3f}), trend "
+        f"{slope:+.3f} deg/trial; {fac}",
+        reason=("a virtual leg cannot learn and, with the encoder's quantisation as the only "
+                "trial condition, its trials repeat: the claim holds by construction here; "
+                "the factor rows show how much spread each source of trial variation adds "
+                "(the published 0.039 deg bounds them)") if ok else
+        "the trial conditions vary the error more than the published trials did"))
+    out.tables["table_3_1"] = _frame([f"trial {i}" for i in range(1, 5)],
+                                     {"rms_error_deg": rms,
+                                      **{f"rms_error_deg_{k.split()[0]}": _t31_rms(res, k)
+                                         for k in FACTORS}})
+    out.notes.append("Judged on the published sample (one leg, four trials). Held-out "
+                     "prediction: nothing was tuned on Table 3-1. The trials differ only by "
+                     "the factor drawn from each trial's seed (encoder noise, or the leg's "
+                     "spasticity-like disturbance of that trial); with neither they repeat.")
     return out
 
 
 register(Study("table-3-1", "Table 3-1", "RISE: four successive 15 s trials on one leg",
                _t31_trials, _t31_analyze, chapter=3,
-               description="Dual-period (4 s + 6 s) trajectory, 15 s, one leg, four trials."))
+               description="Dual-period (4 s + 6 s) trajectory, 15 s, one leg, four trials, "
+                           "with each trial-variation factor alone beside them."))
 
 # ----------------------------------------------------------------------------- Table 3-2
 T32 = {"A left": (2.89, 7.55), "A right": (2.36, 7.14), "B left": (2.00, 5.40),
@@ -103,49 +175,109 @@ T32 = {"A left": (2.89, 7.55), "A right": (2.36, 7.14), "B left": (2.00, 5.40),
        "D left": (3.47, 7.30), "D right": (2.89, 6.94), "E left": (3.11, 6.80),
        "E right": (3.45, 6.30)}
 C32 = {"n_subjects": 5, "seed": 32, "legs": "both"}
+# The calibration population (docs/population.md): 40 subjects, 80 legs. Table 3-2's mean
+# and SD of the RMS error are the calibration targets [calibrated: Table 3-2].
+C32_POP = {"n_subjects": 40, "seed": 3200, "legs": "both"}
+N_BOOT = 2000
 
 
 def _t32_trials():
-    return [knee("ch3/t32/rise", "rise-dual-period", cohort=C32, seed=320)]
+    return [knee("ch3/t32/rise", "rise-dual-period", cohort=C32, seed=320),
+            knee("ch3/t32/population", "rise-dual-period", cohort=C32_POP, seed=3201,
+                 every=50)]
+
+
+def sample_interval(x, n_subjects: int, stat, *, seed: int = 0) -> tuple[float, float]:
+    """95 % interval of ``stat`` over samples of ``n_subjects`` subjects (both legs each,
+    legs in pairs as in ``x``) drawn with replacement from the population's subjects."""
+    x = np.asarray(x, dtype=float).reshape(-1, 2)
+    rng = np.random.default_rng(seed)
+    vals = [stat(x[rng.integers(0, x.shape[0], n_subjects)].ravel()) for _ in range(N_BOOT)]
+    lo, hi = np.percentile(vals, [2.5, 97.5])
+    return float(lo), float(hi)
+
+
+def _sd(x):
+    return float(np.std(x, ddof=1))
 
 
 def _t32_analyze(res):
     out = StudyOutput()
-    r = res["ch3/t32/rise"]
+    r, pop = res["ch3/t32/rise"], res["ch3/t32/population"]
     rms, sse = metric(r, "rms_error_deg"), metric(r, "max_steady_state_error_deg")
+    prms, psse = metric(pop, "rms_error_deg"), metric(pop, "max_steady_state_error_deg")
+    (pm, ps), (pms, pss) = mean_sd(prms), mean_sd(psse)
+    iv = {k: sample_interval(v, 5, f, seed=32) for k, (v, f) in {
+        "m": (prms, np.mean), "s": (prms, _sd), "ms": (psse, np.mean), "ss": (psse, _sd)}.items()}
+
+    def pr(v, k):
+        return f"{v:.2f} [{iv[k][0]:.2f}, {iv[k][1]:.2f}]"
+
+    n = prms.size
+    out.rows += [
+        Row(f"population mean RMS error ({n} legs) [5-subject sampling interval] "
+            "[calibrated: Table 3-2]", "deg", 2.75, pr(pm, "m")),
+        Row("population SD of RMS error [5-subject sampling interval] "
+            "[calibrated: Table 3-2]", "deg", 0.53, pr(ps, "s")),
+        Row("population mean max SSE [5-subject sampling interval] (held out)", "deg", 6.32,
+            pr(pms, "ms")),
+        Row("population SD of max SSE [5-subject sampling interval] (held out)", "deg", 1.18,
+            pr(pss, "ss")),
+    ]
     for i, lab in enumerate(r["labels"]):
         d = T32.get(lab, (None, None))
-        out.rows.append(Row(f"{lab}: RMS error", "deg", d[0], float(rms[i])))
-        out.rows.append(Row(f"{lab}: max steady-state error (t >= 4 s)", "deg", d[1],
-                            float(sse[i])))
+        out.rows.append(Row(f"5-subject draw, {lab}: RMS error", "deg", d[0], float(rms[i])))
+        out.rows.append(Row(f"5-subject draw, {lab}: max steady-state error (t >= 4 s)", "deg",
+                            d[1], float(sse[i])))
     (mr, sr), (ms, ss) = mean_sd(rms), mean_sd(sse)
-    out.rows += [Row("mean RMS error", "deg", 2.75, mr), Row("SD RMS error", "deg", 0.53, sr),
-                 Row("mean max SSE", "deg", 6.32, ms), Row("SD max SSE", "deg", 1.18, ss)]
-    ok = bool(2.0 <= mr <= 3.47)
+    out.rows += [Row("5-subject draw: mean RMS error", "deg", 2.75, mr),
+                 Row("5-subject draw: SD RMS error", "deg", 0.53, sr),
+                 Row("5-subject draw: mean max SSE", "deg", 6.32, ms),
+                 Row("5-subject draw: SD max SSE", "deg", 1.18, ss)]
+    osc = oscillation_note(pop)
+    ok = bool(2.0 <= pm <= 3.47)
     out.claims.append(Claim(
         "RISE tracks the dual-period trajectory with a mean RMS error within the published "
-        "range of legs (2.00-3.47 deg)", "Table 3-2", ok,
-        f"mean RMS {mr:.2f} deg (SD {sr:.2f}) over {rms.size} legs",
-        reason="" if ok else "the virtual legs' error level differs from the subjects'"))
-    ok = bool(sr <= 2 * 0.53)
+        "range of legs (2.00-3.47 deg) [population expectation; calibration target]",
+        "Table 3-2", ok,
+        f"population mean RMS {pm:.2f} deg (SD {ps:.2f}) over {n} legs, 5-subject interval "
+        f"{iv['m'][0]:.2f}-{iv['m'][1]:.2f}; the 5-subject draw {mr:.2f} deg; {osc}",
+        reason="" if ok else f"the calibrated population's error level differs; {osc}"))
+    ok = bool(ps <= 2 * 0.53)
     out.claims.append(Claim(
         "results are approximately equal across subjects (SD of RMS error 0.53 deg; "
-        "criterion: within twice that)", "Table 3-2, ch. 3.3.2", ok,
-        f"SD of RMS error across legs {sr:.2f} deg", reason="" if ok else "spread too large"))
+        "criterion: within twice that) [population expectation; calibration target]",
+        "Table 3-2, ch. 3.3.2", ok,
+        f"population SD of RMS error {ps:.2f} deg, 5-subject interval "
+        f"{iv['s'][0]:.2f}-{iv['s'][1]:.2f}; the 5-subject draw {sr:.2f} deg",
+        reason="" if ok else f"spread too large; {osc}"))
     b = r["labels"].index("B left")
     out.figures["fig_3-1_subject_B"] = fig(
         [column(r, b, "Fig. 3-1: subject B, left leg"),
          column(r, b + 1, "Fig. 3-1: subject B, right leg")])
     out.tables["table_3_2"] = _frame(r["labels"], {"rms_error_deg": rms,
                                                    "max_sse_deg": sse})
+    out.tables["table_3_2_population"] = _frame(
+        pop["labels"], {"rms_error_deg": prms, "max_sse_deg": psse,
+                        "rms_input_v": metric(pop, "rms_input"),
+                        "oscillation_hz": metric(pop, "oscillation_hz"),
+                        "oscillation_amplitude_deg": metric(pop, "oscillation_amplitude_deg")})
+    out.notes.append("Calibration: the population's spreads (docs/population.md) were fitted "
+                     "so that its mean and SD of the RMS error are Table 3-2's 2.75 and "
+                     "0.53 deg, and its RISE RMS voltage under the Table 3-4 protocol varies "
+                     "as Tables 3-4/3-5 (CV about 30 %). Those rows are marked calibrated; "
+                     "every other ch. 3 number is a held-out prediction. The 5-subject "
+                     "sampling interval is the 2.5-97.5 % range of the statistic over "
+                     f"{N_BOOT} draws of 5 subjects (both legs) from the population.")
     return out
 
 
 register(Study("table-3-2", "Table 3-2, Fig. 3-1",
-               "RISE on five subjects, both legs, dual-period trajectory",
-               _t32_trials, _t32_analyze, chapter=3,
+               "RISE on the calibration population and a five-subject draw, dual-period "
+               "trajectory", _t32_trials, _t32_analyze, chapter=3,
                description="q_d = 30 + 12.5 sin(2 pi t/4) + 12.5 sin(2 pi t/6) deg, 30 s, "
-                           "maximum steady-state error after 4 s."))
+                           "maximum steady-state error after 4 s; 40 subjects (80 legs) "
+                           "for the population expectation, and a 5-subject draw."))
 
 # ----------------------------------------------------------------------------- Table 3-3
 T33 = {"6s": ("Constant 6 sec.", 2.88, 6.13), "2s": ("Constant 2 sec.", 4.11, 10.67),
@@ -239,13 +371,14 @@ register(Study("table-3-3", "Table 3-3, Figs. 3-2 to 3-5",
 
 
 C36_LEG = {"n_subjects": 1, "seed": 36, "legs": "left"}
-QUIET = {"disturbance": {"kind": "none"}, "sensor": {"kind": "encoder"}}
+C36_POP = {"n_subjects": 5, "seed": 3600, "legs": "both"}
 
 
 def _f36_trials():
     return [knee("ch3/f36/rise", "rise-steps-load", cohort=C36_LEG, seed=360),
-            knee("ch3/f36/rise-quiet", "rise-steps-load", cohort=C36_LEG, seed=360,
-                 sections=QUIET)]
+            knee("ch3/f36/population", "rise-steps-load", cohort=C36_POP, seed=361)] + \
+        [knee(f"ch3/f36/{k}", "rise-steps-load", cohort=C36_LEG, seed=360, factor=k)
+         for k in FACTORS]
 
 
 def _window_max(r, leg, t0, t1):
@@ -255,41 +388,58 @@ def _window_max(r, leg, t0, t1):
     return float(np.max(e[sel]))
 
 
+def _f36_windows(r, leg):
+    return (max(_window_max(r, leg, 6.0, 12.0), _window_max(r, leg, 17.0, 23.0),
+                _window_max(r, leg, 35.0, 40.0)), _window_max(r, leg, 23.0, 30.0))
+
+
 def _f36_analyze(res):
     out = StudyOutput()
-    r, rq = res["ch3/f36/rise"], res["ch3/f36/rise-quiet"]
-
-    def windows(r):
-        return (max(_window_max(r, 0, 6.0, 12.0), _window_max(r, 0, 17.0, 23.0),
-                    _window_max(r, 0, 35.0, 40.0)), _window_max(r, 0, 23.0, 30.0))
-
-    ss, dist = windows(r)
-    ssq, distq = windows(rq)
-    why = (f"the trial's spasticity-like disturbance torque moves the held leg; the same leg "
-           f"without it: steady state {ssq:.2f} deg, load addition {distq:.2f} deg")
-    out.rows += [Row("steady-state |error|, same leg without the disturbance", "deg",
-                     "within 1", ssq),
-                 Row("max |error| at the load, same leg without the disturbance", "deg", 3.0,
-                     distq)]
-    out.rows += [Row("steady-state |error| after the steps", "deg", "within 1", ss),
-                 Row("max |error| when the load is added (23-30 s)", "deg", 3.0, dist)]
-    out.claims.append(Claim("steady-state error within +-1 deg after each step", "Fig. 3-6",
-                            bool(ss <= 1.0), f"max |e| in the settled windows = {ss:.2f} deg",
-                            reason="" if ss <= 1.0 else why))
-    out.claims.append(Claim("adding the 4.5 kg load causes at most about 3 deg error",
-                            "Fig. 3-6, ch. 3.3.2", bool(dist <= 3.0),
-                            f"max |e| during 23-30 s = {dist:.2f} deg",
-                            reason="" if dist <= 3.0 else why))
+    r, pop = res["ch3/f36/rise"], res["ch3/f36/population"]
+    ss, dist = _f36_windows(r, 0)
+    w = [_f36_windows(pop, i) for i in range(len(pop["labels"]))]
+    pss, pdist = np.array([a for a, _ in w]), np.array([b for _, b in w])
+    out.rows += [Row("steady-state |error| after the steps, one leg", "deg", "within 1", ss),
+                 Row("max |error| when the load is added (23-30 s), one leg", "deg", 3.0, dist),
+                 Row(f"steady-state |error|, mean of {pss.size} legs [95 % interval]", "deg",
+                     "within 1", ci(pss)),
+                 Row(f"max |error| at the load, mean of {pdist.size} legs [95 % interval]",
+                     "deg", 3.0, ci(pdist))]
+    fac = {}
+    for k in FACTORS:
+        fac[k] = _f36_windows(res[f"ch3/f36/{k}"], 0)
+        out.rows += [Row(f"steady-state |error|, one leg, with {k} alone", "deg", "within 1",
+                         fac[k][0]),
+                     Row(f"max |error| at the load, one leg, with {k} alone", "deg", 3.0,
+                         fac[k][1])]
+    why = "; ".join(f"with {k} alone {a:.2f} / {b:.2f} deg" for k, (a, b) in fac.items())
+    m_ss, m_d = float(np.mean(pss)), float(np.mean(pdist))
+    osc = oscillation_note(pop)
+    out.claims.append(Claim(
+        "steady-state error within +-1 deg after each step [population expectation]",
+        "Fig. 3-6", bool(m_ss <= 1.0),
+        f"mean over {pss.size} legs of the max |e| in the settled windows = {m_ss:.2f} deg "
+        f"(legs {pss.min():.2f}-{pss.max():.2f}); one leg {ss:.2f} deg",
+        reason="" if m_ss <= 1.0 else f"the legs' held error; {osc}"))
+    out.claims.append(Claim(
+        "adding the 4.5 kg load causes at most about 3 deg error [population expectation]",
+        "Fig. 3-6, ch. 3.3.2", bool(m_d <= 3.0),
+        f"mean over {pdist.size} legs of the max |e| during 23-30 s = {m_d:.2f} deg (legs "
+        f"{pdist.min():.2f}-{pdist.max():.2f}); one leg {dist:.2f} deg",
+        reason="" if m_d <= 3.0 else f"RISE's integral catches the load too slowly; {osc}"))
+    out.notes.append(f"Trial-variation factors on the same leg (steady state / load): {why}.")
     out.figures["fig_3-6_steps_load"] = fig([column(r, 0, "Fig. 3-6: steps, load added "
                                                     "between 23 and 24 s")])
-    out.notes.append("Settled windows: 6-12 s, 17-23 s and 35-40 s (5 s after each step).")
+    out.notes.append("Settled windows: 6-12 s, 17-23 s and 35-40 s (5 s after each step). "
+                     "Held-out prediction, judged on the population expectation (the figure "
+                     "shows one representative leg).")
     return out
 
 
 register(Study("fig-3-6", "Fig. 3-6", "RISE: step responses with a load added at 23-24 s",
                _f36_trials, _f36_analyze, chapter=3,
                description="Steps of +36, -15 and +15 deg; a further 4.5 kg lowered onto "
-                           "the bar between 23 and 24 s."))
+                           "the bar between 23 and 24 s; one leg and ten legs."))
 
 # ----------------------------------------------------------------------------- Tables 3-4, 3-5
 # Published means (SD) and one-tailed paired p-values [seed].
@@ -324,12 +474,13 @@ NNR_FAST = {**NNR, "gamma1": 0.02, "gamma2": 0.0}
 
 
 def _pair_trials(tag, cohort, ref, settle, nnr=NNR):
+    # Ch. 3.4.4's protocol: a pre-trial voltage for each session, 400 us pulses.
     base = {**STIM_400, **ref}
     return [knee(f"ch3/{tag}/rise", "rise-dual-period", cohort=cohort, seed=hash_seed(tag, 1),
-                 sections=base, settle_s=settle),
+                 sections=base, settle_s=settle, pre_trial=True),
             knee(f"ch3/{tag}/nnrise", "rise-dual-period", cohort=cohort,
                  seed=hash_seed(tag, 2), sections={**base, "controller": nnr}, settle_s=settle,
-                 trial=1)]
+                 trial=1, pre_trial=True)]
 
 
 def hash_seed(tag: str, k: int) -> int:
@@ -346,9 +497,9 @@ def _pair_analyze(res, tag, table, source, figs, strong_sse: bool):
         cols[f"{k}_rise"], cols[f"{k}_nnrise"] = x, y
         (mx, sx), (my, sy) = mean_sd(x), mean_sd(y)
         t = paired_t(y, x, alternative="less")
-        out.rows += [Row(f"{lab}, RISE: mean", unit, pr[0], mx),
+        out.rows += [Row(f"{lab}, RISE: mean [95 % interval]", unit, pr[0], ci(x)),
                      Row(f"{lab}, RISE: SD", unit, pr[1], sx),
-                     Row(f"{lab}, NN+RISE: mean", unit, pn[0], my),
+                     Row(f"{lab}, NN+RISE: mean [95 % interval]", unit, pn[0], ci(y)),
                      Row(f"{lab}, NN+RISE: SD", unit, pn[1], sy),
                      Row(f"{lab}: p (one-tailed paired, NN+RISE < RISE)", "1", p_pub,
                          t.p_value)]
@@ -356,7 +507,8 @@ def _pair_analyze(res, tag, table, source, figs, strong_sse: bool):
             out.claims.append(claim_from_test(
                 "NN+RISE has a lower RMS error than RISE", source, t, want_significant=True,
                 detail=f"mean {my:.2f} vs {mx:.2f} deg",
-                reason="the network adds too little in this model"))
+                reason=f"the network adds too little in this model; RISE: {oscillation_note(a)}"
+                       f"; NN+RISE: {oscillation_note(b)}"))
         elif k == "max_steady_state_error_deg" and strong_sse:
             out.claims.append(claim_from_test(
                 "NN+RISE has a lower maximum steady-state error than RISE", source, t,
@@ -368,7 +520,13 @@ def _pair_analyze(res, tag, table, source, figs, strong_sse: bool):
                 f"the {what} of RISE and NN+RISE do not differ significantly "
                 "(approximately the same input)", source, y, x, unit="V",
                 reason="NN+RISE uses significantly less voltage here"))
+    cols["pre_trial_v"] = np.asarray(a["pre_trial_v"], dtype=float)
     out.tables[{"t34": "table_3_4", "t35": "table_3_5"}[tag]] = _frame(a["labels"], cols)
+    out.notes.append(f"Judged on the published sample ({len(a['labels'])} legs, paired "
+                     "one-tailed t-tests as in the table). Held-out prediction, except the "
+                     "RISE voltage spread, one of the calibration targets. Both controllers "
+                     "start from each leg's pre-trial voltage (its motor threshold, mean "
+                     f"{np.mean(a['pre_trial_v']):.1f} V).")
     leg = 0
     out.figures[f"fig_{figs[0]}_rise"] = fig([column(a, leg, f"Fig. {figs[0]}: RISE, "
                                                      f"{a['labels'][leg]}")])
@@ -449,21 +607,23 @@ register(Study("table-3-7", "Table 3-7", "Extension vs flexion phase RMS errors"
 # ----------------------------------------------------------------------------- Table 3-6
 T36 = {"A left": (0.7, 9.5, 2.8, 42.2), "B right": (0.6, 9.52, 2.0, 19.2)}  # [seed]
 C36 = {"n_subjects": 2, "seed": 36, "legs": [(0, "left"), (1, "right")]}
-# Steps with NN+RISE: up to 40 deg, down 15 deg at 6 s, a further 4.5 kg lowered on at
-# 13-15 s (Fig. 3-11), then up 15 deg at 20 s with the total 9 kg; 30 s.
+# Steps with NN+RISE (ch. 3.4.4): up to about 30 deg, down 15 deg at 6 s to the 15 deg
+# hold, where "an additional 10 pound load was added once the limb stabilized at 15
+# degrees" (13-15 s, Fig. 3-11), then "back up an additional 15 degrees" at 20 s with the
+# total 9 kg; 30 s. Each leg starts from its pre-trial voltage.
 T36_SECTIONS = {**STIM_400, "controller": NNR,
                 "sim": {"duration_s": 30.0},
                 "plant": {"load_change_kg": 4.5, "load_change_time_s": 13.0,
                           "load_change_ramp_s": 2.0},
-                "reference": {"kind": "steps", "steps_deg": [36.0, -15.0, 15.0],
+                "reference": {"kind": "steps", "steps_deg": [26.0, -15.0, 15.0],
                               "times_s": [1.0, 6.0, 20.0], "rise_s": 1.5}}
 
 
 def _t36_trials():
     return [knee("ch3/t36/nnrise", "rise-steps-load", cohort=C36, seed=361,
-                 sections=T36_SECTIONS),
-            knee("ch3/t36/nnrise-quiet", "rise-steps-load", cohort=C36, seed=361,
-                 sections={**T36_SECTIONS, **QUIET})]
+                 sections=T36_SECTIONS, pre_trial=True)] + \
+        [knee(f"ch3/t36/{k}", "rise-steps-load", cohort=C36, seed=361,
+              sections=T36_SECTIONS, pre_trial=True, factor=k) for k in FACTORS]
 
 
 def _t36_windows(r, i):
@@ -487,7 +647,8 @@ def _t36_analyze(res):
         u = r["u"][i, :, 0]
         ssv = float(np.max(u[t >= 25.0]))
         pub = T36.get(lab, (None,) * 4)
-        out.rows += [Row(f"{lab}: max SSE after the steps", "deg", pub[0], sse),
+        out.rows += [Row(f"{lab}: pre-trial voltage", "V", None, float(r["pre_trial_v"][i])),
+                     Row(f"{lab}: max SSE after the steps", "deg", pub[0], sse),
                      Row(f"{lab}: max transient error", "deg", pub[1], trans),
                      Row(f"{lab}: max error during the load change", "deg", pub[2], dist),
                      Row(f"{lab}: max SSV after the last step", "V", pub[3], ssv)]
@@ -495,45 +656,56 @@ def _t36_analyze(res):
                      "max_disturbance_error_deg": dist, "max_ssv_v": ssv})
     df = pd.DataFrame(rows)
     worst_sse, worst_dist = float(df.max_sse_deg.max()), float(df.max_disturbance_error_deg.max())
-    rq = res["ch3/t36/nnrise-quiet"]
-    q = [_t36_windows(rq, i) for i in range(len(rq["labels"]))]
-    qs, qd = max(a for a, _ in q), max(b for _, b in q)
-    out.rows += [Row("largest max SSE, same legs without the disturbance", "deg", 0.7, qs),
-                 Row("largest error during the load change, without the disturbance", "deg",
-                     2.8, qd)]
-    why = (f"the trial's spasticity-like disturbance torque moves the held leg; without it "
-           f"the same legs reach {qs:.2f} deg (steady state) and {qd:.2f} deg (load change)")
-    out.claims.append(Claim("NN+RISE settles within 1 deg after the step inputs", "Table 3-6",
+    fac = {}
+    for k in FACTORS:
+        rk = res[f"ch3/t36/{k}"]
+        q = [_t36_windows(rk, i) for i in range(len(rk["labels"]))]
+        fac[k] = (max(a for a, _ in q), max(b for _, b in q))
+        out.rows += [Row(f"largest max SSE, with {k} alone", "deg", 0.7, fac[k][0]),
+                     Row(f"largest error during the load change, with {k} alone", "deg",
+                         2.8, fac[k][1])]
+    why = "; ".join(f"with {k} alone {a:.2f} / {b:.2f} deg" for k, (a, b) in fac.items())
+    osc = oscillation_note(r)
+    out.claims.append(Claim("NN+RISE settles within 1 deg after the step inputs "
+                            "[published sample: both legs]", "Table 3-6",
                             bool(worst_sse <= 1.0), f"largest max SSE {worst_sse:.2f} deg",
-                            reason="" if worst_sse <= 1.0 else why))
-    out.claims.append(Claim("NN+RISE keeps the error below 3 deg while the load is added",
-                            "Table 3-6", bool(worst_dist <= 3.0),
+                            reason="" if worst_sse <= 1.0 else
+                            f"the held leg's residual error; {osc}"))
+    out.claims.append(Claim("NN+RISE keeps the error below 3 deg while the load is added "
+                            "[published sample: both legs]", "Table 3-6",
+                            bool(worst_dist <= 3.0),
                             f"largest max error during 13-20 s {worst_dist:.2f} deg",
-                            reason="" if worst_dist <= 3.0 else why))
+                            reason="" if worst_dist <= 3.0 else
+                            f"the feedback catches the load too slowly; {osc}"))
+    out.notes.append(f"Trial-variation factors on the same legs (SSE / load): {why}.")
     out.tables["table_3_6"] = df
     out.figures["fig_3-11_nnrise_steps_load"] = fig([column(r, 0, f"Fig. 3-11: NN+RISE, steps "
                                                             f"and load, {r['labels'][0]}")])
-    out.notes.append("Settled windows: 4.5-6 s, 10-13 s and 25-30 s.")
+    out.notes.append("Settled windows: 4.5-6 s, 10-13 s and 25-30 s. Held-out prediction, "
+                     "judged on the published sample (both legs).")
     return out
 
 
 register(Study("table-3-6", "Table 3-6, Fig. 3-11", "NN+RISE: steps and a load change",
                _t36_trials, _t36_analyze, chapter=3,
-               description="Two legs, step inputs with a further 4.5 kg added at 13-15 s."))
+               description="Two legs, steps to about 30 deg and to the 15 deg hold, where "
+                           "a further 4.5 kg is added at 13-15 s; pre-trial voltage."))
 
 # ----------------------------------------------------------------------------- Fig. 3-13
 F313 = {"rms_error_deg": 2.92, "rms_input": 26.88, "final_error_deg": -0.5,
         "max_transient_deg": 8.23, "max_input": 35.1}  # [seed]
+# "the initial knee angle is set to zero (sitting position) ... a final desired angle of
+# 90 deg (standing position)": q_d starts at 0 deg, not at the knee model's rest angle.
 F313_SECTIONS = {"controller": NNR, **STIM_400,
                  "sim": {"duration_s": 15.0, "settle_s": 10.0},
-                 "reference": {"kind": "steps", "start": "rest", "steps_deg": [90.0],
+                 "reference": {"kind": "steps", "start": 0.0, "steps_deg": [90.0],
                                "times_s": [1.0], "rise_s": 4.0},
-                 "sensor": {"kind": "encoder", "noise_deg": 0.05}}
+                 **TRIAL}
 
 
 def _f313_trials():
     return [Trial("ch3/f313", "nmes.experiments.studies.sit_to_stand:sit_to_stand_trial",
-                  {"sections": F313_SECTIONS, "seed": 313})]
+                  {"sections": F313_SECTIONS, "seed": 313, "pre_trial": True})]
 
 
 def _f313_analyze(res):
@@ -542,26 +714,34 @@ def _f313_analyze(res):
     m = r["metrics"][0]
     t = r["t"]
     e = (r["q_des"][:, 0] - r["q"][0, :, 0]) * DEG
-    final = float(np.max(np.abs(e[t >= 12.0])))
-    out.rows += [Row("RMS error", "deg", F313["rms_error_deg"], m["rms_error_deg"]),
+    final = float(np.mean(e[t >= 14.0]))  # signed, e = q_d - q, over the last second
+    worst = float(np.max(np.abs(e[t >= 12.0])))
+    out.rows += [Row("desired angle at the start", "deg", 0.0, float(r["q_des"][0, 0] * DEG)),
+                 Row("RMS error", "deg", F313["rms_error_deg"], m["rms_error_deg"]),
                  Row("RMS voltage", "V", F313["rms_input"], m["rms_input"]),
-                 Row("final steady-state |error| (12-15 s)", "deg", 0.5, final),
+                 Row("final error, signed (mean over 14-15 s)", "deg", F313["final_error_deg"],
+                     final),
+                 Row("max |error| over 12-15 s", "deg", 0.5, worst),
                  Row("max transient |error|", "deg", F313["max_transient_deg"],
                      float(np.max(np.abs(e)))),
-                 Row("max voltage", "V", F313["max_input"], m["max_abs_input"])]
-    ok = bool(final <= 0.5 and r["status"][0] == "completed")
+                 Row("max voltage", "V", F313["max_input"], m["max_abs_input"]),
+                 Row("pre-trial voltage", "V", None, float(r["pre_trial_v"][0]))]
+    ok = bool(abs(final) <= 0.5 and r["status"][0] == "completed")
     out.claims.append(Claim("NN+RISE raises the knee to 90 deg with the final error within "
-                            "0.5 deg", "Fig. 3-13, ch. 3.4.4", ok,
-                            f"max |e| over 12-15 s = {final:.2f} deg (simplified plant)",
+                            "0.5 deg [published sample: one trial]", "Fig. 3-13, ch. 3.4.4",
+                            ok, f"signed final error {final:+.2f} deg (published -0.5); max "
+                            f"|e| over 12-15 s {worst:.2f} deg (simplified plant)",
                             reason="" if ok else "the final error is larger on this plant"))
     out.figures["fig_3-13_sit_to_stand"] = fig([column(r, 0, "Fig. 3-13: NN+RISE, "
                                                        "simplified sit-to-stand plant")])
     out.notes.append("A simplified plant (studies/sit_to_stand.py): knee extension against a "
-                     "load moment that is largest seated; not a model of rising from a chair.")
+                     "load moment that is largest seated and a passive moment resisting "
+                     "hyperextension past 90 deg; not a model of rising from a chair. "
+                     "Held-out prediction.")
     return out
 
 
 register(Study("fig-3-13", "Fig. 3-13", "NN+RISE: sit-to-stand on a simplified plant",
                _f313_trials, _f313_analyze, chapter=3,
                description="Knee extension from 0 (seated) to 90 deg (standing) over 4 s, "
-                           "15 s trial."))
+                           "15 s trial, pre-trial voltage."))

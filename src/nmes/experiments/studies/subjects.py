@@ -108,15 +108,20 @@ def cohort(n_subjects: int, seed: int, *, legs: str | list[tuple[int, str]] = "b
                   rows=tuple(pick), population=population)
 
 
-def trial_disturbance(c: Cohort, trial: int):
+def trial_disturbance(c: Cohort, trial: int, *, rms_nm: float | None = None):
     """The spasticity-like torque of trial ``trial`` of each picked leg (from
-    :func:`nmes.population.trial_variation`), or None with the stand-in generator."""
+    :func:`nmes.population.trial_variation`), or None with the stand-in generator.
+
+    ``rms_nm`` is the scenario's level: each leg keeps its level relative to the
+    population median (SPASTICITY_MEDIAN_NM), so the median leg gets ``rms_nm``.
+    None keeps the population's own levels."""
     if c.population is None:
         return None
-    from nmes.population import trial_variation
+    from nmes.population import SPASTICITY_MEDIAN_NM, trial_variation
     from nmes.signals.disturbances import SumOfSinesDisturbance
 
     d = trial_variation(c.population, trial=trial).disturbance
     idx = list(c.rows)
-    return SumOfSinesDisturbance(amplitudes=d.amplitudes[idx], omegas=d.omegas[idx],
+    scale = 1.0 if rms_nm is None else float(rms_nm) / SPASTICITY_MEDIAN_NM
+    return SumOfSinesDisturbance(amplitudes=d.amplitudes[idx] * scale, omegas=d.omegas[idx],
                                  phases=d.phases[idx])

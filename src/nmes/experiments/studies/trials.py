@@ -8,12 +8,12 @@ the analyses convert to degrees for tables and plots.
 from __future__ import annotations
 
 import copy
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from nmes.analysis.metrics import result_metrics
-
-DEG = 180.0 / np.pi
 
 
 def merge_sections(raw: dict, sections: dict | None) -> dict:
@@ -55,16 +55,66 @@ def series(res, every: int, *, extra_states: tuple[str, ...] = ()) -> dict:
     return out
 
 
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PreTrialVoltage:
+    """A voltage controller started from the pre-trial voltage V0 of ch. 3.4.4.
+
+    "For each session, a pre-trial test was performed on each volunteer to find the
+    appropriate initial voltage for the controller to reduce the initial transient
+    error." V = V0 + V_inner, i.e. for RISE (3-17) / NN+RISE (3-56) the integral starts
+    at nu(0) = V0 instead of 0. V0 is per leg, ``(B, 1)``.
+    """
+
+    inner: Any
+    v0: np.ndarray  # V, (B, 1)
+
+    @property
+    def dt(self) -> float:
+        return self.inner.dt
+
+    @property
+    def n_out(self) -> int:
+        return self.inner.n_out
+
+    @property
+    def unit(self) -> str:
+        return self.inner.unit
+
+    @property
+    def needs_acceleration(self) -> bool:
+        return self.inner.needs_acceleration
+
+    def init(self, batch, t0, y0, ref0):
+        return self.inner.init(batch, t0, y0, ref0)
+
+    def step(self, state, t, dt, y, ref):
+        v, state = self.inner.step(state, t, dt, y, ref)
+        return v + self.v0, state
+
+
+def pre_trial_voltage(plant) -> np.ndarray:
+    """V0 per leg (B, 1): the leg's motor threshold, the highest voltage that leaves it
+    at rest (V_min of (4-6) at the trial's pulse). The pre-trial test is modelled as a
+    slow amplitude ramp stopped when the leg begins to lift: the controller then starts
+    where the muscle responds instead of integrating through the dead zone below it."""
+    from nmes.plants.muscle import threshold_voltage
+
+    return np.atleast_1d(np.asarray(threshold_voltage(plant.muscle), dtype=float))[:, None]
+
+
 def knee_trial(*, scenario_name: str, sections: dict | None = None, cohort: dict | None = None,
                seed: int = 0, settle_s: float | None = None, every: int = 10,
-               input_delay_s: float | None = None, trial: int = 0) -> dict:
+               input_delay_s: float | None = None, trial: int = 0,
+               pre_trial: bool = False) -> dict:
     """One trial of a knee scenario on a cohort of legs (all legs in one batched call).
 
     ``cohort`` = {"n_subjects", "seed", "legs"} (see :func:`subjects.cohort`); None runs
-    the scenario's default subject. ``seed`` is the trial seed: sensor noise and the
-    spasticity-like disturbance are drawn from it, so repeated trials differ. With the
-    shared population generator the disturbance is instead the population's trial
-    ``trial`` of each leg (its RMS a property of the leg).
+    the scenario's default subject. ``seed`` is the trial seed: sensor noise (when the
+    scenario's encoder has any) is drawn from it. With a cohort and a spasticity-like
+    disturbance in the scenario, the disturbance is the population's trial ``trial`` of
+    each leg, scaled so that the median leg has the scenario's ``rms_nm``.
+    ``pre_trial`` starts the controller from each leg's pre-trial voltage
+    (:class:`PreTrialVoltage`).
     """
     import dataclasses
 
@@ -83,16 +133,21 @@ def knee_trial(*, scenario_name: str, sections: dict | None = None, cohort: dict
         plant = knee_from_config(sc.plant, c.overrides)
         labels = list(c.labels)
         if sc.disturbance is not None and sc.disturbance.kind == "spasticity":
-            dist = trial_disturbance(c, trial)
+            dist = trial_disturbance(c, trial, rms_nm=sc.disturbance.rms_nm)
     else:
         plant, labels = None, ["default"]
     built = build(sc, batch=len(labels), seed=seed, plant=plant)
     if dist is not None:
         built = dataclasses.replace(built, disturbance=dist)
+    if pre_trial:
+        v0 = np.broadcast_to(pre_trial_voltage(built.plant), (len(labels), 1)).copy()
+        built = dataclasses.replace(built, controller=PreTrialVoltage(inner=built.controller,
+                                                                      v0=v0))
     res = built.simulate()
     settle = built.settle_s if settle_s is None else settle_s
     return {
         "labels": labels,
+        "pre_trial_v": (built.controller.v0[:, 0].copy() if pre_trial else None),
         "metrics": result_metrics(res, settle_s=settle),
         "status": list(res.status),
         "input_unit": res.input_unit,
