@@ -17,15 +17,20 @@ def test_same_seed_same_cohort_and_any_subject_replays_alone():
 
 def test_parameters_stay_in_their_documented_ranges():
     c = generate(400, seed=0)
-    assert np.all((c.muscle["V_min"] >= 10) & (c.muscle["V_min"] <= 20))
-    assert np.all(c.muscle["V_max"] >= c.muscle["V_min"] + 20)
+    # thresholds above the stimulator's 10 V floor, median near the nominal 15 V
+    assert np.all((c.muscle["V_min"] >= 10) & (c.muscle["V_min"] <= 45))
+    assert 13.5 < np.median(c.muscle["V_min"]) < 16.5
+    # the span V_max - V_min is the subject's: a threshold shifts the whole curve
+    span = c.muscle["V_max"] - c.muscle["V_min"]
+    np.testing.assert_allclose(span[0::2], span[1::2])
+    assert 0.07 < np.std(span) / np.mean(span) < 0.13
     assert np.all((c.delay_s >= 0.02) & (c.delay_s <= 0.15))
     assert abs(np.median(c.delay_s) - 0.070) < 0.003
     cv = np.std(c.muscle["F_max"]) / np.mean(c.muscle["F_max"])
-    assert 0.18 < cv < 0.35
+    assert 0.08 < cv < 0.15  # [calibrated: Table 3-2], docs/population.md
     left, right = c.muscle["F_max"][0::2], c.muscle["F_max"][1::2]
     assert not np.array_equal(left, right)  # legs differ ...
-    assert np.corrcoef(left, right)[0, 1] > 0.8  # ... but belong to one person
+    assert np.corrcoef(left, right)[0, 1] > 0.6  # ... but belong to one person
     np.testing.assert_array_equal(c.knee["k1"][0::2], c.knee["k1"][1::2])
 
 

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from nmes.analysis.stats import mean_sd, paired_t
@@ -489,6 +491,7 @@ def hash_seed(tag: str, k: int) -> int:
 
 
 def _pair_analyze(res, tag, table, source, figs, strong_sse: bool):
+    settle = {"t34": 1.5, "t35": 4.0}[tag]
     out = StudyOutput()
     a, b = res[f"ch3/{tag}/rise"], res[f"ch3/{tag}/nnrise"]
     cols = {}
@@ -516,10 +519,13 @@ def _pair_analyze(res, tag, table, source, figs, strong_sse: bool):
                 reason="the maxima are dominated by the disturbance and delay here"))
         elif k in ("rms_input", "max_steady_state_input"):
             what = "RMS voltages" if k == "rms_input" else "maximum steady-state voltages"
-            out.claims.append(same_input_claim(
+            c = same_input_claim(
                 f"the {what} of RISE and NN+RISE do not differ significantly "
                 "(approximately the same input)", source, y, x, unit="V",
-                reason="NN+RISE uses significantly less voltage here"))
+                reason="NN+RISE uses significantly less voltage here")
+            if not c.holds and k == "max_steady_state_input":
+                c = dataclasses.replace(c, reason=f"{c.reason}: {_peak_growth(a, b, settle)}")
+            out.claims.append(c)
     cols["pre_trial_v"] = np.asarray(a["pre_trial_v"], dtype=float)
     out.tables[{"t34": "table_3_4", "t35": "table_3_5"}[tag]] = _frame(a["labels"], cols)
     out.notes.append(f"Judged on the published sample ({len(a['labels'])} legs, paired "
@@ -533,6 +539,23 @@ def _pair_analyze(res, tag, table, source, figs, strong_sse: bool):
     out.figures[f"fig_{figs[1]}_nnrise"] = fig([column(b, leg, f"Fig. {figs[1]}: NN+RISE, "
                                                        f"{b['labels'][leg]}")])
     return out
+
+
+def _peak_growth(a, b, settle) -> str:
+    """Where the maximum steady-state voltages of the two trials fall, and how much
+    the NN+RISE peaks grew from the first to the last third of the trial."""
+    t = a["t"]
+    sel = t >= settle
+    thirds = np.array_split(np.flatnonzero(sel), 3)
+    late = [float(t[sel][np.argmax(b["u"][i, sel, 0])]) for i in range(len(b["labels"]))]
+    grow = [float(b["u"][i, thirds[2], 0].max() - b["u"][i, thirds[0], 0].max())
+            for i in range(len(b["labels"]))]
+    grow_r = [float(a["u"][i, thirds[2], 0].max() - a["u"][i, thirds[0], 0].max())
+              for i in range(len(a["labels"]))]
+    return (f"the NN+RISE peaks grow through the trial (its maxima at {np.median(late):.1f} s "
+            f"median, {np.mean(grow):+.1f} V from the first to the last third, RISE "
+            f"{np.mean(grow_r):+.1f} V): the network's feedforward amplitude is still rising "
+            f"at {t[-1]:.0f} s")
 
 
 def _t34_trials():
