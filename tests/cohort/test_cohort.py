@@ -68,6 +68,6 @@ def test_tune_runs_and_reports_a_held_out_comparison(capsys):
                  "--subjects", "2", "--set", "sim.duration_s=1", "--maxiter", "1",
                  "--popsize", "2", "--constraint", "max(max_input)<=90", "--quiet"]) == 0
     out = capsys.readouterr().out
-    assert "held-out cohort" in out and "ks: 10 ->" in out
+    assert "held-out cohort" in out and "ks: 6 ->" in out
     assert main(["tune", "rise-dual-period", "--param", "controller.nope=1:2",
                  "--subjects", "2"]) == 2

@@ -58,7 +58,8 @@ def test_each_controller_keeps_its_own_state():
 
 def test_same_controller_in_both_phases_is_that_controller():
     over = ["sim.duration_s=6.0"]
-    rise = build(get_scenario("rise-dual-period", over)).simulate()
+    # the hybrid's flexion set is ks = 10; plain RISE with the same gains
+    rise = build(get_scenario("rise-dual-period", over + ["controller.ks=10.0"])).simulate()
     hyb = get_scenario("hybrid-rise-dual-period",
                        over + [f"controller.extension.ks={10.0}"])
     both = build(hyb).simulate()

@@ -28,10 +28,15 @@ def test_jobs_2_equals_jobs_1():
     assert _numbers(SMALL, 2) == _numbers(SMALL, 1)
 
 
-def test_trials_differ_from_trial_to_trial():
+def test_trials_repeat_by_default_and_differ_under_each_factor():
     rows, _ = _numbers(SMALL, 1)["table-3-1"]
     rms = [r["simulated"] for r in rows if r["quantity"].startswith("RMS error, trial")]
-    assert len(set(rms)) == 4  # the disturbance and noise are drawn per trial
+    assert len(set(rms)) == 1  # quantisation only, no disturbance: a leg cannot learn
+    sd = {r["quantity"]: r["simulated"] for r in rows if r["quantity"].startswith("SD across")}
+    assert sd["SD across the four trials"] == 0.0
+    # each factor alone is drawn per trial
+    assert sd["SD across the four trials (encoder noise 0.05 deg)"] > 0.0
+    assert sd["SD across the four trials (disturbance 0.5 N m)"] > 0.0
 
 
 def test_report_files_and_embedded_figures(tmp_path):

@@ -20,7 +20,7 @@ def test_every_builtin_scenario_validates_builds_and_conforms(name):
 def test_overrides_are_validated_like_the_file():
     sc = get_scenario("rise-dual-period", ["controller.ks=20", "sim.duration_s=5"])
     assert sc.controller.ks == 20.0 and sc.sim.duration_s == 5.0
-    assert get_scenario("rise-dual-period").controller.ks == 10.0  # the file is untouched
+    assert get_scenario("rise-dual-period").controller.ks == 6.0  # the file is untouched
 
 
 def test_extends_inherits_the_base_and_replaces_sections_of_another_kind():
