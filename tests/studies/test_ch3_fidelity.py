@@ -111,3 +111,11 @@ def test_table_3_6_load_is_added_at_the_15_deg_hold():
     q = built.reference.sample_many(np.array([13.0, 15.0]))[:, 0, 0] * ch3.DEG_PER_RAD
     np.testing.assert_allclose(q, 15.0, atol=0.1)
     assert sc.plant.load_change_time_s == 13.0
+
+
+def test_weiss_gain_hand_worked():
+    from nmes.plants.muscle import weiss_gain
+
+    assert weiss_gain(100.0, 200.0) == 1.0  # the curve is stated at 100 us
+    assert weiss_gain(400.0, 200.0) == pytest.approx(3.0 / 1.5)  # (1 + 2) / (1 + 0.5)
+    assert weiss_gain(400.0, 50.0) == pytest.approx(1.5 / 1.125)

@@ -97,6 +97,18 @@ def recruitment(p: MuscleParams, V):
     return np.clip((V - p.V_min) / (p.V_max - p.V_min), 0.0, 1.0)
 
 
+def weiss_gain(pulse_width_us, chronaxie_us, reference_us: float = 100.0):
+    """How much more a pulse of ``pulse_width_us`` recruits per volt than one of
+    ``reference_us``, if recruitment followed the pulse charge by Weiss's
+    strength-duration law (threshold charge Q = I_rh (t + chronaxie), Weiss 1901
+    [recalled]): V_th(t) / V_th(t_ref) = (1 + c / t) / (1 + c / t_ref), so a curve stated
+    at t_ref (the 100 us of ch. 3.3) is the same curve over V g with g = (1 + c / t_ref)
+    / (1 + c / t). Not used by :func:`recruitment`: the studies use it as a sensitivity
+    (docs/experiments.md)."""
+    c = chronaxie_us
+    return (1.0 + c / reference_us) / (1.0 + c / pulse_width_us)
+
+
 def threshold_voltage(p: MuscleParams):
     """The highest voltage that recruits nothing: V_min of (4-6)."""
     return p.V_min

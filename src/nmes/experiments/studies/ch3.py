@@ -54,11 +54,13 @@ STIM_400 = {"stimulation": {"pulse_width_us": 400.0}}
 
 
 def knee(key, scenario_name, *, cohort, seed, sections=None, settle_s=None, every=10,
-         trial=0, pre_trial=False, factor=None):
+         trial=0, pre_trial=False, factor=None, charge_gain=None):
     secs = {**TRIAL, **(FACTORS[factor] if factor else {}), **(sections or {})}
-    return Trial(key, KNEE, {"scenario_name": scenario_name, "sections": secs,
-                             "cohort": cohort, "seed": seed, "settle_s": settle_s,
-                             "every": every, "trial": trial, "pre_trial": pre_trial})
+    kw = {"scenario_name": scenario_name, "sections": secs, "cohort": cohort, "seed": seed,
+          "settle_s": settle_s, "every": every, "trial": trial, "pre_trial": pre_trial}
+    if charge_gain is not None:
+        kw["charge_gain"] = charge_gain
+    return Trial(key, KNEE, kw)
 
 
 def ci(x) -> str:
@@ -475,14 +477,48 @@ T35_REF = {"reference": {"kind": "sines", "offset_deg": 37.5, "amplitudes_deg": 
 NNR_FAST = {**NNR, "gamma1": 0.02, "gamma2": 0.0}
 
 
-def _pair_trials(tag, cohort, ref, settle, nnr=NNR):
+# Sensitivity (not a model change): recruitment over the pulse charge by Weiss's law,
+# at the 400 us of ch. 3.4 against the 100 us at which the curve is stated, for two
+# chronaxies of human motor axons [recalled: 0.05-0.4 ms].
+CHRONAXIES_US = (50.0, 200.0)
+
+
+def _pair_trials(tag, cohort, ref, settle, nnr=NNR, *, sensitivity=True):
     # Ch. 3.4.4's protocol: a pre-trial voltage for each session, 400 us pulses.
+    from nmes.plants.muscle import weiss_gain
+
     base = {**STIM_400, **ref}
-    return [knee(f"ch3/{tag}/rise", "rise-dual-period", cohort=cohort, seed=hash_seed(tag, 1),
-                 sections=base, settle_s=settle, pre_trial=True),
-            knee(f"ch3/{tag}/nnrise", "rise-dual-period", cohort=cohort,
-                 seed=hash_seed(tag, 2), sections={**base, "controller": nnr}, settle_s=settle,
-                 trial=1, pre_trial=True)]
+    out = []
+    for c in (None, *(CHRONAXIES_US if sensitivity else ())):
+        sfx = "" if c is None else f"/chronaxie{c:g}"
+        g = None if c is None else float(weiss_gain(400.0, c))
+        out += [knee(f"ch3/{tag}/rise{sfx}", "rise-dual-period", cohort=cohort,
+                     seed=hash_seed(tag, 1), sections=base, settle_s=settle, pre_trial=True,
+                     charge_gain=g),
+                knee(f"ch3/{tag}/nnrise{sfx}", "rise-dual-period", cohort=cohort,
+                     seed=hash_seed(tag, 2), sections={**base, "controller": nnr},
+                     settle_s=settle, trial=1, pre_trial=True, charge_gain=g)]
+    return out
+
+
+def _charge_rows(res, tag) -> list[Row]:
+    from nmes.plants.muscle import weiss_gain
+
+    rows = []
+    for c in CHRONAXIES_US:
+        a, b = res[f"ch3/{tag}/rise/chronaxie{c:g}"], res[f"ch3/{tag}/nnrise/chronaxie{c:g}"]
+        x, y = metric(a, "rms_error_deg"), metric(b, "rms_error_deg")
+        t = paired_t(y, x, alternative="less")
+        n_osc = sum(m["oscillating"] for m in a["metrics"] + b["metrics"])
+        lab = f"if recruitment followed pulse charge (chronaxie {c:g} us, g = " \
+              f"{weiss_gain(400.0, c):.2f})"
+        rows += [Row(f"{lab}: RMS error RISE / NN+RISE, p", "deg",
+                     None, f"{np.mean(x):.2f} / {np.mean(y):.2f}, p = {t.p_value:.3g}"),
+                 Row(f"{lab}: RMS voltage RISE / NN+RISE", "V", None,
+                     f"{np.mean(metric(a, 'rms_input')):.1f} / "
+                     f"{np.mean(metric(b, 'rms_input')):.1f}"),
+                 Row(f"{lab}: trials oscillating", "1", None, f"{n_osc} of {2 * len(x)}")]
+    return rows
 
 
 def hash_seed(tag: str, k: int) -> int:
@@ -526,6 +562,7 @@ def _pair_analyze(res, tag, table, source, figs, strong_sse: bool):
             if not c.holds and k == "max_steady_state_input":
                 c = dataclasses.replace(c, reason=f"{c.reason}: {_peak_growth(a, b, settle)}")
             out.claims.append(c)
+    out.rows += _charge_rows(res, tag)
     cols["pre_trial_v"] = np.asarray(a["pre_trial_v"], dtype=float)
     out.tables[{"t34": "table_3_4", "t35": "table_3_5"}[tag]] = _frame(a["labels"], cols)
     out.notes.append(f"Judged on the published sample ({len(a['labels'])} legs, paired "
@@ -589,7 +626,8 @@ T37_P = {"rise": 0.00013, "nnrise": 0.0014}
 
 
 def _t37_trials():
-    return _t34_trials() + _t35_trials()
+    return _pair_trials("t34", C34, T34_REF, 1.5, nnr=NNR_FAST, sensitivity=False) + \
+        _pair_trials("t35", C35, T35_REF, 4.0, sensitivity=False)
 
 
 def _t37_analyze(res):

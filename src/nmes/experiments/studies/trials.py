@@ -105,7 +105,7 @@ def pre_trial_voltage(plant) -> np.ndarray:
 def knee_trial(*, scenario_name: str, sections: dict | None = None, cohort: dict | None = None,
                seed: int = 0, settle_s: float | None = None, every: int = 10,
                input_delay_s: float | None = None, trial: int = 0,
-               pre_trial: bool = False) -> dict:
+               pre_trial: bool = False, charge_gain: float | None = None) -> dict:
     """One trial of a knee scenario on a cohort of legs (all legs in one batched call).
 
     ``cohort`` = {"n_subjects", "seed", "legs"} (see :func:`subjects.cohort`); None runs
@@ -114,7 +114,9 @@ def knee_trial(*, scenario_name: str, sections: dict | None = None, cohort: dict
     disturbance in the scenario, the disturbance is the population's trial ``trial`` of
     each leg, scaled so that the median leg has the scenario's ``rms_nm``.
     ``pre_trial`` starts the controller from each leg's pre-trial voltage
-    (:class:`PreTrialVoltage`).
+    (:class:`PreTrialVoltage`). ``charge_gain`` g (a sensitivity, cohorts only) divides
+    each leg's V_min and V_max by g: the recruitment curve over g V, as a pulse-charge
+    (Weiss) law would make it at another pulse width (:func:`muscle.weiss_gain`).
     """
     import dataclasses
 
@@ -130,7 +132,10 @@ def knee_trial(*, scenario_name: str, sections: dict | None = None, cohort: dict
     dist = None
     if cohort is not None:
         c = make_cohort(**cohort)
-        plant = knee_from_config(sc.plant, c.overrides)
+        over = dict(c.overrides)
+        if charge_gain is not None:
+            over["V_min"], over["V_max"] = over["V_min"] / charge_gain, over["V_max"] / charge_gain
+        plant = knee_from_config(sc.plant, over)
         labels = list(c.labels)
         if sc.disturbance is not None and sc.disturbance.kind == "spasticity":
             dist = trial_disturbance(c, trial, rms_nm=sc.disturbance.rms_nm)
