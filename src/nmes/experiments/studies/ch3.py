@@ -360,7 +360,10 @@ def _t33_analyze(res):
                      "triple period is read as successive 6, 4 and 2 s cycles (\"cycles of "
                      "2, 4, and 6 seconds\"); the sensitivity rows run the other reading, a "
                      "sum of three sines over the same span, which has less signal power "
-                     "for its span and so a lower RMS error on this model.")
+                     "for its span and so a lower RMS error on this model. Held-out "
+                     "prediction, judged on the population expectation (the ten legs' means "
+                     "with paired tests): the claims are about trajectories, not the one "
+                     "subject.")
     return out
 
 
@@ -656,7 +659,8 @@ def _t37_analyze(res):
             reason="in this model extension is not the harder phase"))
     out.tables["table_3_7"] = _frame(labels, cols)
     out.notes.append("Phases by the sign of q_d' after the settling time; the same trials as "
-                     "table-3-4 and table-3-5 (16 legs).")
+                     "table-3-4 and table-3-5 (16 legs). Held-out prediction, judged on the "
+                     "published sample (16 legs, paired one-tailed tests).")
     return out
 
 
