@@ -582,20 +582,23 @@ def _pair_analyze(res, tag, table, source, figs, strong_sse: bool):
 
 
 def _peak_growth(a, b, settle) -> str:
-    """Where the maximum steady-state voltages of the two trials fall, and how much
-    the NN+RISE peaks grew from the first to the last third of the trial."""
+    """Where the maximum steady-state voltages of NN+RISE fall, and how the peaks of both
+    controllers changed between two 12 s windows that cover the same phases of the
+    desired trajectory (6-18 s, 18-30 s: whole periods of the 1.5 s and of the 4 + 6 s
+    trajectories)."""
     t = a["t"]
     sel = t >= settle
-    thirds = np.array_split(np.flatnonzero(sel), 3)
+    w1, w2 = (t >= 6.0) & (t < 18.0), (t >= 18.0) & (t < 30.0)
+
+    def growth(r):
+        return float(np.mean([r["u"][i, w2, 0].max() - r["u"][i, w1, 0].max()
+                              for i in range(len(r["labels"]))]))
+
     late = [float(t[sel][np.argmax(b["u"][i, sel, 0])]) for i in range(len(b["labels"]))]
-    grow = [float(b["u"][i, thirds[2], 0].max() - b["u"][i, thirds[0], 0].max())
-            for i in range(len(b["labels"]))]
-    grow_r = [float(a["u"][i, thirds[2], 0].max() - a["u"][i, thirds[0], 0].max())
-              for i in range(len(a["labels"]))]
-    return (f"the NN+RISE peaks grow through the trial (its maxima at {np.median(late):.1f} s "
-            f"median, {np.mean(grow):+.1f} V from the first to the last third, RISE "
-            f"{np.mean(grow_r):+.1f} V): the network's feedforward amplitude is still rising "
-            f"at {t[-1]:.0f} s")
+    return (f"the NN+RISE voltage peaks keep growing (its maxima at {np.median(late):.1f} s "
+            f"median; peak change from 6-18 s to 18-30 s {growth(b):+.1f} V, RISE "
+            f"{growth(a):+.1f} V): the network's feedforward amplitude is still rising at "
+            f"{t[-1]:.0f} s")
 
 
 def _t34_trials():
