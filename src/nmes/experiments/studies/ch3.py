@@ -305,9 +305,10 @@ def _t33_analyze(res):
     rms = {k: metric(res[f"ch3/t33/{k}"], "rms_error_deg") for k in T33}
     sse = {k: metric(res[f"ch3/t33/{k}"], "max_steady_state_error_deg") for k in T33}
     for k, (lab, a, b) in T33.items():
-        out.rows.append(Row(f"{lab}: RMS error (mean of legs)", "deg", a, mean_sd(rms[k])[0]))
-        out.rows.append(Row(f"{lab}: max steady-state error (mean of legs)", "deg", b,
-                            mean_sd(sse[k])[0]))
+        out.rows.append(Row(f"{lab}: RMS error (mean of legs [95 % interval])", "deg", a,
+                            ci(rms[k])))
+        out.rows.append(Row(f"{lab}: max steady-state error (mean of legs [95 % interval])",
+                            "deg", b, ci(sse[k])))
     alt = res[f"ch3/t33/{T33_ALT[0]}"]
     alt_rms = metric(alt, "rms_error_deg")
     out.rows.append(Row(f"{T33_ALT[2]} (sensitivity): RMS error (mean of legs)", "deg",
@@ -649,10 +650,10 @@ def _t37_analyze(res):
             labels = [f"{lab} (dual)" for lab in res["ch3/t35/rise"]["labels"]] + \
                      [f"{lab} (1.5 s)" for lab in res["ch3/t34/rise"]["labels"]]
         cols[f"{ctrl}_extension_deg"], cols[f"{ctrl}_flexion_deg"] = ext, flx
-        out.rows += [Row(f"{name}: mean RMS error, extension", "deg", T37_MEANS[(ctrl, "ext")],
-                         float(np.mean(ext))),
-                     Row(f"{name}: mean RMS error, flexion", "deg", T37_MEANS[(ctrl, "flex")],
-                         float(np.mean(flx)))]
+        out.rows += [Row(f"{name}: mean RMS error, extension [95 % interval]", "deg",
+                         T37_MEANS[(ctrl, "ext")], ci(ext)),
+                     Row(f"{name}: mean RMS error, flexion [95 % interval]", "deg",
+                         T37_MEANS[(ctrl, "flex")], ci(flx))]
         t = paired_t(flx, ext, alternative="less")
         out.rows.append(Row(f"{name}: p (flexion < extension)", "1", T37_P[ctrl], t.p_value))
         out.claims.append(claim_from_test(
@@ -723,6 +724,12 @@ def _t36_analyze(res):
         rows.append({"leg": lab, "max_sse_deg": sse, "max_transient_deg": trans,
                      "max_disturbance_error_deg": dist, "max_ssv_v": ssv})
     df = pd.DataFrame(rows)
+    out.rows += [Row("max SSE, mean of the two legs [95 % interval]", "deg", 0.65,
+                     ci(df.max_sse_deg)),
+                 Row("max transient error, mean of the two legs [95 % interval]", "deg", 9.51,
+                     ci(df.max_transient_deg)),
+                 Row("max error during the load change, mean of the two legs [95 % interval]",
+                     "deg", 2.4, ci(df.max_disturbance_error_deg))]
     worst_sse, worst_dist = float(df.max_sse_deg.max()), float(df.max_disturbance_error_deg.max())
     fac = {}
     for k in FACTORS:
@@ -802,6 +809,7 @@ def _f313_analyze(res):
                             reason="" if ok else "the final error is larger on this plant"))
     out.figures["fig_3-13_sit_to_stand"] = fig([column(r, 0, "Fig. 3-13: NN+RISE, "
                                                        "simplified sit-to-stand plant")])
+    out.notes.append("One trial, as published: no sampling interval.")
     out.notes.append("A simplified plant (studies/sit_to_stand.py): knee extension against a "
                      "load moment that is largest seated and a passive moment resisting "
                      "hyperextension past 90 deg; not a model of rising from a chair. "
