@@ -215,8 +215,8 @@ def main(argv: list[str] | None = None) -> int:
                 parser = make_parser()
                 args = parser.parse_args(argv)
                 code = int(args.func(args) or 0)
-            except SystemExit as exc:  # argparse: --help, --version, usage errors
-                code = exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
+            except SystemExit:  # argparse: --help, --version, usage errors (one line, 2)
+                raise
             except Terminated:
                 sys.stderr.write("nmes: terminated (SIGTERM); no partial result was left\n")
                 code = EXIT_SIGTERM

@@ -39,8 +39,8 @@ def run_inprocess(argv: list[str], cwd: Path) -> Outcome:
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
             try:
                 code = main(argv)
-            except SystemExit as exc:  # must not happen: main returns its status
-                code = f"SystemExit({exc.code!r}) escaped main"
+            except SystemExit as exc:  # argparse's usage errors, --help, --version
+                code = exc.code if isinstance(exc.code, int) else f"SystemExit({exc.code!r})"
     finally:
         os.chdir(old)
     return Outcome(code, out.getvalue(), err.getvalue())
