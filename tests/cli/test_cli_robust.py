@@ -253,6 +253,8 @@ def test_sigterm_in_the_write_phase_leaves_no_partial_folder(command, target, tm
 
 # --------------------------------------------- 4-8. one-line refusals, item by item
 
+# (``tune knee-pd-2s`` was refused while cohorts ran only three controllers; the one engine
+# runs every controller, so it is no longer refused: tests/engine cover it.)
 REFUSED = [
     # 4. ranges that bypassed the schema
     (["tune", "rise-dual-period", "--subjects", "1", "--param", "controller.ks=-10:-1"],
@@ -263,8 +265,6 @@ REFUSED = [
       "--constraint", "rms_input<=nan"], "--constraint: value must be a finite number"),
     (["tune", "rise-dual-period", "--subjects", "1", "--param", "controller.ks=1:20",
       "--constraint", "foo<=1"], "--constraint: unknown metric 'foo'"),
-    (["tune", "knee-pd-2s", "--subjects", "1", "--param", "controller.kp=1:20"],
-     "controller.kind"),
     (["tune", "rise-dual-period", "--subjects", "1", "--param", "controller.ks=1:20",
       "--popsize", "1000000"], "--popsize"),
     # 5. tracebacks on input that had passed validation
