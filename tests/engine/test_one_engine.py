@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import oracle
+from nmes.engine.build import METRIC_NAMES
 from nmes.experiments.registry import build, get_scenario, list_scenarios
 from nmes.plants.knee import KneePlant
 from nmes.plants.two_link import TwoLinkPlant
@@ -118,9 +119,11 @@ def _check(built):
     from nmes.analysis.metrics import result_metrics
 
     for mine, theirs in zip(res.extras["metrics"], result_metrics(ref, settle_s=0.3)):
-        for k, v in theirs.items():
+        # the streaming metrics (the oscillation measure is computed from the traces)
+        assert {k.split("_j")[0] for k in mine} >= set(METRIC_NAMES)
+        for k, v in mine.items():
             if k != "status":
-                _close(mine[k], v, f"metric {k}")
+                _close(v, theirs[k], f"metric {k}")
     for b in range(B):
         out, tr = _member_alone(built, b)
         assert out.status[0] == res.status[b]
