@@ -219,6 +219,13 @@ def _after(delay, ready):
      143),
 ])
 def test_a_signal_stops_everything_and_leaves_nothing(name, argv, sig, ready, code, tmp_path):
+    if argv[0] == "cohort":
+        # the stop is timed for the simulation, not for the first compile of the
+        # multi-subject kernel: compile it (numba caches it on disk for the child) first
+        from nmes.cohort.study import run_study
+
+        run_study("rise-dual-period", subjects=40, chunk=40, progress=False,
+                  overrides=["sim.duration_s=0.2", "sim.settle_s=0.1"])
     rc, wall, err, left = _stop_midway(argv, tmp_path, sig, ready=ready)
     print(f"{name}: exit {rc} {wall:.2f} s after the signal")
     assert rc == code, err

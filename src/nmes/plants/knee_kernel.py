@@ -53,9 +53,8 @@ def recruitment(u, p):
     return np.minimum(np.maximum((u - p[V_MIN]) / (p[V_MAX] - p[V_MIN]), 0.0), 1.0)
 
 
-def acceleration(t, q, dq, act, w, p):
-    """q'' of the physical form of (2-1) for activation ``act`` in [0, 1] and torque w."""
-    J, gc = load_and_inertia(t, p)
+def muscle_torque(q, dq, act, p):
+    """Active knee torque zeta F_T for activation ``act``: (2-5), (2-6), (4-2)...(4-4)."""
     qk = 0.5 * np.pi - q
     lf = p[L_0] + p[L_K] * qk
     lbar = lf / p[L_OPT]
@@ -65,7 +64,13 @@ def acceleration(t, q, dq, act, w, p):
     arm = p[ARM_0] + p[ARM_1] * qk * np.exp(-2.0 * qk * qk)
     sp = p[L_OPT] * np.sin(p[PEN_0]) / lf
     cos_a = np.sqrt(1.0 - np.minimum(sp * sp, 0.99))
-    tau = arm * p[F_MAX] * eta1 * eta2 * cos_a * act  # (2-5), (2-6), (4-2)
+    return arm * p[F_MAX] * eta1 * eta2 * cos_a * act  # (2-5), (2-6), (4-2)
+
+
+def acceleration(t, q, dq, act, w, p):
+    """q'' of the physical form of (2-1) for activation ``act`` in [0, 1] and torque w."""
+    J, gc = load_and_inertia(t, p)
+    tau = muscle_torque(q, dq, act, p)
     m_e = -p[K1] * np.exp(-p[K2] * q) * (q - p[K3])  # (2-3)
     m_g = -gc * np.sin(q)  # (2-2)
     m_v = p[B1] * np.tanh(-p[B2] * dq) - p[B3] * dq  # (2-4)
@@ -101,5 +106,5 @@ def rhs_fatigue(t, q, dq, xa, ph, u, u1, w, d0, d1, d2, d3, p):
             fatigue_rate(xa, ph, p))
 
 
-__inline__ = ("load_and_inertia", "recruitment", "acceleration", "calcium_rate",
-              "fatigue_rate")
+__inline__ = ("load_and_inertia", "recruitment", "muscle_torque", "acceleration",
+              "calcium_rate", "fatigue_rate")

@@ -773,6 +773,9 @@ F313 = {"rms_error_deg": 2.92, "rms_input": 26.88, "final_error_deg": -0.5,
 # 90 deg (standing position)": q_d starts at 0 deg, not at the knee model's rest angle.
 F313_SECTIONS = {"controller": NNR, **STIM_400,
                  "sim": {"duration_s": 15.0, "settle_s": 10.0},
+                 # the trial's plant is SitToStandPlant, whose stop is at 95 deg: the
+                 # scenario's range check sees the same stop
+                 "plant": {"stop_extension": 1.65},
                  "reference": {"kind": "steps", "start": 0.0, "steps_deg": [90.0],
                                "times_s": [1.0], "rise_s": 4.0},
                  **TRIAL}

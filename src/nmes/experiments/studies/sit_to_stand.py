@@ -22,7 +22,30 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from nmes.plants import knee_kernel as kk
 from nmes.plants import muscle as mus
+from nmes.plants.knee import KneeParams
+from nmes.plants.knee_kernel import muscle_torque, recruitment
+
+__inline__ = ("muscle_torque", "recruitment")
+# Packed rows: the knee kernel's (its muscle rows are read), then these.
+FIELDS = ("J", "load_moment_nm", "B", "hyperextension_angle", "hyperextension_stiffness",
+          "hyperextension_damping", "stop_extension", "stop_stiffness", "stop_damping")
+(R_J, R_LOAD, R_B, R_HX, R_HXK, R_HXB, R_STOP, R_STOPK, R_STOPB) = range(
+    kk.N_PARAMS, kk.N_PARAMS + len(FIELDS))
+
+
+def rhs_sit_to_stand(t, q, dq, x2, x3, u, u1, w, d0, d1, d2, d3, p):
+    """(q', q''): the muscle of ch. 4 (static recruitment (4-6)) against the body-weight
+    moment, viscosity, the hyperextension moment and the stops (see the module text)."""
+    tau = muscle_torque(q, dq, recruitment(u, p), p)
+    load = -p[R_LOAD] * np.cos(np.minimum(np.maximum(q, 0.0), 0.5 * np.pi))
+    pen = np.minimum(q, 0.0) + np.maximum(q - p[R_STOP], 0.0)
+    stop = -p[R_STOPK] * pen - p[R_STOPB] * dq * (pen != 0.0)
+    hx = np.maximum(q - p[R_HX], 0.0)
+    hyper = -p[R_HXK] * hx - p[R_HXB] * dq * (hx > 0.0)
+    ddq = (tau + load - p[R_B] * dq + stop + hyper + w) / p[R_J]
+    return dq, ddq, 0.0 * x2, 0.0 * x3
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -53,17 +76,19 @@ class SitToStandPlant:
     def rest_angle(self, batch: int = 1) -> np.ndarray:
         return np.zeros(batch)
 
+    engine_rhs = staticmethod(rhs_sit_to_stand)
+
+    def packed(self, batch: int) -> np.ndarray:
+        own = np.array([[float(getattr(self, f))] * batch for f in FIELDS])
+        return np.concatenate([kk.pack(KneeParams(), self.muscle, batch), own])
+
     def derivative(self, t, x, u, w, x_delayed):
-        q, dq = x[:, 0], x[:, 1]
-        tau = mus.torque_per_unit_activation(self.muscle, q, dq) * mus.recruitment(
-            self.muscle, u[:, 0])
-        load = -self.load_moment_nm * np.cos(np.clip(q, 0.0, np.pi / 2))
-        pen = np.minimum(q, 0.0) + np.maximum(q - self.stop_extension, 0.0)
-        stop = -self.stop_stiffness * pen - self.stop_damping * dq * (pen != 0.0)
-        hx = np.maximum(q - self.hyperextension_angle, 0.0)
-        hyper = -self.hyperextension_stiffness * hx - self.hyperextension_damping * dq * (hx > 0)
-        ddq = (tau + load - self.B * dq + stop + hyper + w[:, 0]) / self.J
-        return np.stack([dq, ddq], axis=1)
+        """:func:`rhs_sit_to_stand` over the batch with numpy (the same source)."""
+        B = x.shape[0]
+        z = np.zeros(B)
+        f = rhs_sit_to_stand(t, x[:, 0], x[:, 1], z, z, u[:, 0], u[:, 0], w[:, 0], z, z, z, z,
+                             self.packed(B))
+        return np.stack([np.broadcast_to(f[0], (B,)), np.broadcast_to(f[1], (B,))], axis=1)
 
 
 def sit_to_stand_trial(*, sections: dict, seed: int, every: int = 10,

@@ -55,6 +55,35 @@ def series(res, every: int, *, extra_states: tuple[str, ...] = ()) -> dict:
     return out
 
 
+def inner_law(b0, n, t, dt, Y, ref, G, S, U, scr):  # bound per wrapped controller
+    raise NotImplementedError
+
+
+def _pre_trial_law(b0, n, t, dt, Y, ref, G, S, U, scr):
+    """V = V0 + the wrapped controller's V: G row 0 holds V0, the rest its gains."""
+    inner_law(b0, n, t, dt, Y, ref, G[1:], S, U, scr)
+    for c in range(U.shape[0]):
+        for i in range(n):
+            U[c, b0 + i] = U[c, b0 + i] + G[0, b0 + i]
+
+
+_PRE_TRIAL_LAWS: dict = {}
+
+
+def _pre_trial_law_for(inner):
+    fn = _PRE_TRIAL_LAWS.get(inner)
+    if fn is None:
+        import types
+
+        name = f"pre_trial_{inner.__name__}"
+        code = _pre_trial_law.__code__.replace(co_name=name, co_qualname=name)
+        fn = types.FunctionType(code, _pre_trial_law.__globals__, name)
+        fn.__module__ = __name__
+        fn.__law_bindings__ = {"inner_law": inner}
+        _PRE_TRIAL_LAWS[inner] = fn
+    return fn
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class PreTrialVoltage:
     """A voltage controller started from the pre-trial voltage V0 of ch. 3.4.4.
@@ -62,7 +91,8 @@ class PreTrialVoltage:
     "For each session, a pre-trial test was performed on each volunteer to find the
     appropriate initial voltage for the controller to reduce the initial transient
     error." V = V0 + V_inner, i.e. for RISE (3-17) / NN+RISE (3-56) the integral starts
-    at nu(0) = V0 instead of 0. V0 is per leg, ``(B, 1)``.
+    at nu(0) = V0 instead of 0. V0 is per leg, ``(B, 1)``. The law wraps the inner
+    controller's law (one compiled function per inner law).
     """
 
     inner: Any
@@ -84,12 +114,28 @@ class PreTrialVoltage:
     def needs_acceleration(self) -> bool:
         return self.inner.needs_acceleration
 
+    @property
+    def scratch_rows(self) -> int:
+        return self.inner.scratch_rows
+
+    @property
+    def law(self):
+        return _pre_trial_law_for(self.inner.law)
+
+    def features(self, refs):
+        return self.inner.features(refs)
+
+    def gains(self, batch: int) -> np.ndarray:
+        v0 = np.broadcast_to(np.asarray(self.v0, dtype=float).reshape(-1), (batch,))
+        return np.ascontiguousarray(np.concatenate([v0[None, :], self.inner.gains(batch)]))
+
     def init(self, batch, t0, y0, ref0):
         return self.inner.init(batch, t0, y0, ref0)
 
     def step(self, state, t, dt, y, ref):
-        v, state = self.inner.step(state, t, dt, y, ref)
-        return v + self.v0, state
+        from nmes.controllers.base import law_step
+
+        return law_step(self, state, t, dt, y, ref)
 
 
 def pre_trial_voltage(plant) -> np.ndarray:
