@@ -26,9 +26,10 @@ _COPIES = 3
 # plus one descriptor per chunk.
 _COHORT_BYTES_PER_LEG = 8 * 40
 _CHUNK_DESCRIPTOR_BYTES = 2048
-# Rates: ticks per second of the per-tick simulator, subject-seconds per second of the
-# compiled cohort engine (benchmarks/results.json: 12,545 on two cores; half of it here).
-SINGLE_TICKS_PER_S = 5_000.0
+# Rates: ticks per second of a single trial on the engine (measured 936,000, the 30 s
+# knee + RISE trial with every tick kept; a fifth of it here, for heavier scenarios), and
+# subject-seconds per second of cohorts (the previous kernel's 12,545 on two cores; half).
+SINGLE_TICKS_PER_S = 200_000.0
 COHORT_SUBJECT_S_PER_S = 6_000.0
 DEFAULT_TIME_LIMIT_S = 7 * 86400.0
 
