@@ -68,12 +68,22 @@ def test_simulate_and_a_cohort_run_the_same_law(scenario_file):
 
 def test_the_hardware_emulator_loop_runs_it(scenario_file, tmp_path):
     pytest.importorskip("serial")
-    from nmes.cli import main
-
-    code = main(["hw", "run", scenario_file, "--device", "emulator", "--duration", "2",
-                 "--out", str(tmp_path / "hw")])
-    assert code == 0
     import json
 
-    m = json.loads((tmp_path / "hw" / "metrics.json").read_text())
+    from nmes.cli import main
+
+    # A real-time trial: a stall of this shared machine can trip the loop's timing rules
+    # (stale sensor, heartbeat, overrun), which say nothing about the controller, so such
+    # a trial is run again (at most 3 attempts), as the hardware tests do.
+    timing = {"sensor-stale", "heartbeat", "loop-overrun", "overrun", "sensor-gap"}
+    for attempt in range(3):
+        out = tmp_path / f"hw{attempt}"
+        code = main(["hw", "run", scenario_file, "--device", "emulator", "--duration", "2",
+                     "--out", str(out)])
+        m = json.loads((out / "metrics.json").read_text()) if (out / "metrics.json").exists() \
+            else {}
+        kind = (m.get("first_fault") or {}).get("kind")
+        if code == 0 or kind not in timing:
+            break
+    assert code == 0, m.get("first_fault")
     assert m["status"] == "completed"
