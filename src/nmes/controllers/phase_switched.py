@@ -26,6 +26,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from nmes.controllers.base import N_DERIV, Measurement, law_step
+from nmes.engine import jit
 from nmes.engine.layout import flatten, stack_rows
 from nmes.signals.references import SMOOTHSTEP9 as _S9  # C^4: S(0)=0, S(1)=1
 
@@ -71,23 +72,9 @@ def _phase_law(b0, n, t, dt, Y, ref, G, S, U, scr):
             U[c, b] = w * scr[ns + c, i] + (1.0 - w) * U[c, b]
 
 
-_COMPOSED: dict = {}
-
-
 def composed_law(ext, flx):
     """:func:`_phase_law` with the two controllers' laws bound (one function per pair)."""
-    key = (ext, flx)
-    fn = _COMPOSED.get(key)
-    if fn is None:
-        import types
-
-        name = f"phase_law_{ext.__name__}_{flx.__name__}"
-        code = _phase_law.__code__.replace(co_name=name, co_qualname=name)
-        fn = types.FunctionType(code, _phase_law.__globals__, name)
-        fn.__module__ = __name__
-        fn.__law_bindings__ = {"ext_law": ext, "flx_law": flx}
-        _COMPOSED[key] = fn
-    return fn
+    return jit.compose(_phase_law, ext_law=ext, flx_law=flx)
 
 
 def _state_rows(ctrl) -> int:

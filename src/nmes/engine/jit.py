@@ -128,6 +128,25 @@ def inline_law(fn):
     return out
 
 
+_COMPOSED: dict = {}
+
+
+def compose(template, **laws):
+    """``template`` with the laws it calls by name bound (``__law_bindings__``): a law
+    built from other laws (a wrapper, a blend of two controllers), one function per
+    binding, named after them so that each has its own compiled build and cache entry."""
+    key = (template, tuple(sorted(laws.items())))
+    fn = _COMPOSED.get(key)
+    if fn is None:
+        name = "_".join([template.__name__.strip("_")] + [v.__name__ for v in laws.values()])
+        code = template.__code__.replace(co_name=name, co_qualname=name)
+        fn = types.FunctionType(code, template.__globals__, name)
+        fn.__module__ = template.__module__
+        fn.__law_bindings__ = dict(laws)
+        _COMPOSED[key] = fn
+    return fn
+
+
 _STANDALONE: dict = {}
 
 

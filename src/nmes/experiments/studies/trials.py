@@ -67,23 +67,6 @@ def _pre_trial_law(b0, n, t, dt, Y, ref, G, S, U, scr):
             U[c, b0 + i] = U[c, b0 + i] + G[0, b0 + i]
 
 
-_PRE_TRIAL_LAWS: dict = {}
-
-
-def _pre_trial_law_for(inner):
-    fn = _PRE_TRIAL_LAWS.get(inner)
-    if fn is None:
-        import types
-
-        name = f"pre_trial_{inner.__name__}"
-        code = _pre_trial_law.__code__.replace(co_name=name, co_qualname=name)
-        fn = types.FunctionType(code, _pre_trial_law.__globals__, name)
-        fn.__module__ = __name__
-        fn.__law_bindings__ = {"inner_law": inner}
-        _PRE_TRIAL_LAWS[inner] = fn
-    return fn
-
-
 @dataclass(frozen=True, slots=True, kw_only=True)
 class PreTrialVoltage:
     """A voltage controller started from the pre-trial voltage V0 of ch. 3.4.4.
@@ -120,7 +103,9 @@ class PreTrialVoltage:
 
     @property
     def law(self):
-        return _pre_trial_law_for(self.inner.law)
+        from nmes.engine import jit
+
+        return jit.compose(_pre_trial_law, inner_law=self.inner.law)
 
     def features(self, refs):
         return self.inner.features(refs)
