@@ -1,4 +1,8 @@
-"""A constant command (zero by default): the open-loop reference point for metrics."""
+"""A constant command (zero by default): the open-loop reference point for metrics.
+
+Its gain rows are the commands themselves, one row per channel, so the same law also
+applies an action set from outside between ticks (:class:`nmes.engine.build.Session`).
+"""
 
 from __future__ import annotations
 
@@ -10,10 +14,10 @@ from nmes.controllers.base import law_step, no_features
 
 
 def constant_law(b0, n, t, dt, Y, ref, G, S, U, scr):
-    """U = the value of G's row 0 on every channel (no feedback)."""
+    """U_j = G_j: channel j commands gain row j (no feedback)."""
     for j in range(U.shape[0]):
         for i in range(n):
-            U[j, b0 + i] = G[0, b0 + i]
+            U[j, b0 + i] = G[j, b0 + i]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -30,7 +34,8 @@ class Constant:
     features = staticmethod(no_features)
 
     def gains(self, batch: int) -> np.ndarray:
-        return np.full((1, batch), float(self.value))
+        v = np.broadcast_to(np.asarray(self.value, dtype=float).reshape(-1), (batch,))
+        return np.ascontiguousarray(np.broadcast_to(v, (self.n_out, batch)))
 
     def init(self, batch, t0, y0, ref0):
         return np.zeros((batch, 0))

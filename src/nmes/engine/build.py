@@ -198,6 +198,152 @@ def check_trial(trial: Trial) -> None:
             raise ConfigError("sensor.acceleration", "this controller needs q''; set it true")
 
 
+class Session:
+    """A trial held open between calls: :meth:`advance` runs it on to a later tick.
+
+    Everything :func:`run` keeps between time blocks lives here, so a caller can stop
+    after any tick, read the plant state, the measurement and the applied input, change
+    the controller's gain rows ``G`` (for :class:`~nmes.controllers.constant.Constant`
+    these are the commands themselves: an action supplied from outside, as a
+    reinforcement-learning environment does) and go on. The ticks run are the same
+    compiled tick as :func:`run`'s, block for block.
+    """
+
+    def __init__(self, trial: Trial, *, trace_every: int = 0, trace_sink=None,
+                 time_block: int = 2000, threads: bool = True):
+        check_trial(trial)
+        self.trial = trial
+        plant, ctrl, sensor, stim = trial.plant, trial.controller, trial.sensor, trial.stimulation
+        B, h = trial.batch, trial.integration_step_s
+        self.nq, self.m = nq, m = plant.n_q, plant.n_u
+        self.nx = nx = len(plant.state_names)
+        if trace_every < 0:
+            raise ConfigError("trace_every", "must be >= 0")
+        if trace_every and time_block % trace_every:
+            time_block = max(trace_every, (time_block // trace_every) * trace_every)
+        self.trace_every, self.trace_sink, self.time_block = trace_every, trace_sink, time_block
+        P = np.ascontiguousarray(plant.packed(B), dtype=float)
+        self._fn = kernel(plant.engine_rhs, P.shape[0], sensor.law, ctrl.law,
+                          _variant(B, threads), plant.state_delay_s > 0)
+        X = np.zeros((4, B))
+        X[:nx] = np.asarray(trial.x0, dtype=float).T
+        X0 = X.copy()
+        self._T_hist = T_hist = (int(round(plant.state_delay_s / h))
+                                 if plant.state_delay_s > 0 else 0)
+        hist = np.zeros((T_hist + 2 if T_hist else 1, 4, B))
+        hist[0] = X0
+        dsamp = np.ascontiguousarray(trial.delay_samples, dtype=np.int64).reshape(B)
+        self._L = int(dsamp.max()) + 1
+        dbuf = np.zeros((self._L, m, B))
+        limit = np.full(m, np.inf) if trial.input_limit is None else np.ascontiguousarray(
+            np.broadcast_to(np.asarray(trial.input_limit, dtype=float), (m,)))
+        self._limit_mode = (tick.LIMIT_NONE if trial.input_limit is None else
+                            tick.LIMIT_ABORT if trial.limit_policy == "abort"
+                            else tick.LIMIT_SATURATE)
+        da, dw, dp = (np.ascontiguousarray(a, dtype=float)
+                      for a in _disturbance_rows(trial.disturbance, B))
+        self._stim = (float(stim.lower), float(stim.upper)) if stim is not None else None
+        self._noise = _Noise(trial.noise_seeds, nq) if (trial.noise_seeds is not None
+                                                         and sensor.needs_noise) else None
+        acc = np.zeros((tick.N_ACC * nq, B))
+        for j in range(nq):
+            for r in tick.MAX_ROWS:
+                acc[j * tick.N_ACC + r] = -np.inf
+        self.end = np.full(B, trial.T, dtype=np.int64)
+        alive = np.ones(B, dtype=np.bool_)
+        self.status = np.zeros(B, dtype=np.int8)
+        SS = flatten(sensor.init(B, np.asarray(trial.x0, float)[:, :nq]), B)
+        SP = np.ascontiguousarray(sensor.params_row(), dtype=float)
+        #: measurement rows (q, q', q'') of the last sensed tick, ``(3 nq, B)``
+        self.Y = np.zeros((3 * nq, B))
+        UC, UH, UA = np.zeros((m, B)), np.zeros((m, B)), np.zeros((m, B))
+        DDQ = np.full((nq, B), np.nan)
+        #: the controller's gain rows ``(rows, B)``, read by every tick (writable)
+        self.G = np.ascontiguousarray(ctrl.gains(B), dtype=float)
+        self.X, self.acc, self.UC, self.UA = X, acc, UC, UA
+        self._n_rows = nx + nq + 2 * m
+        self._scr_rows = max(int(ctrl.scratch_rows), 1)
+        self._empty_tr = np.zeros((1, self._n_rows, B))
+        # every array the tick reads and writes, in its argument order (S set below)
+        self._state = [X, P, self.G, None, SS, SP, self.Y, UC, UH, UA, DDQ, np.zeros(B), dbuf,
+                       dsamp, limit, da, dw, dp, acc, self.end, alive, self.status, hist, X0,
+                       np.zeros((nq, tick.BLOCK)), np.zeros((self._scr_rows, 1))]
+        self.k = 0
+        self._widx = 0
+        # Tick 0 is sensed before the controller's init (RISE keeps e2(0), NN draws weights).
+        T0 = min(time_block, trial.T)
+        blk = self._block_inputs(0, T0)
+        self._state[3] = np.zeros((1, B))
+        self._call(0, 1, 0, True, blk, self._empty_tr, 0)
+        y0 = Measurement.from_rows(self.Y, nq)
+        self._state[3] = flatten(ctrl.init(B, 0.0, y0, blk[1][0]), B)
+        self._blk = (0, T0, blk)
+
+    def _block_inputs(self, k0, k1):
+        trial, ctrl, nq = self.trial, self.trial.controller, self.nq
+        t = np.arange(k0, k1) * trial.dt
+        refs = np.asarray(trial.reference.sample_many(t), dtype=float)  # (n, 5, nq)
+        if refs.shape[2] != nq:
+            raise ConfigError("reference", f"has {refs.shape[2]} joints, the plant has {nq}")
+        feats = ctrl.features(refs)
+        rv = np.ascontiguousarray(np.concatenate([refs.reshape(len(t), -1), feats], axis=1))
+        nz = (self._noise.block(k1 - k0) if self._noise is not None
+              else np.zeros((1, nq, trial.batch)))
+        return (t, refs, rv, _pulses(trial.stimulation, k0, k1, trial.dt), t >= trial.settle_s,
+                np.ascontiguousarray(refs[:, 1, :] > 0), np.ascontiguousarray(refs[:, 1, :] < 0),
+                nz)
+
+    def _call(self, k0, k1, kb, sense_only, blk, tr, trace_every):
+        """Ticks k0 .. k1 - 1 of the block whose inputs ``blk`` start at tick kb."""
+        trial, ctrl = self.trial, self.trial.controller
+        lower, upper = self._stim if self._stim is not None else (0.0, 0.0)
+        cfg = (float(trial.dt), float(trial.integration_step_s), int(trial.nsub), int(self.nq),
+               int(self.m), int(self.nx), self._stim is not None, lower, upper,
+               int(self._limit_mode), int(self._T_hist), bool(ctrl.needs_acceleration),
+               self._noise is not None, sense_only)
+        _, _, rv, pulses, ssm, ext, flx, nz = blk
+        self._fn(k0, k1, kb, cfg, (*self._state, tr), rv, pulses, ssm, ext, flx, nz,
+                 self._widx, trace_every, self._scr_rows)
+
+    def advance(self, k_stop: int | None = None, progress=None) -> Session:
+        """Run ticks ``k .. k_stop - 1`` (default: to the end of the trial)."""
+        T = self.trial.T
+        k_stop = T if k_stop is None else min(int(k_stop), T)
+        ev = self.trace_every
+        if ev and k_stop < T and k_stop % ev:  # blocks start on traced ticks
+            raise ConfigError("advance", f"with trace_every = {ev}, stop on a multiple of it "
+                              f"(got {k_stop})")
+        while self.k < k_stop:
+            kb, kb1, blk = self._blk
+            if self.k >= kb1:  # the next time block's inputs, computed once for all calls
+                kb, kb1 = self.k, min(self.k + self.time_block, T)
+                blk = self._block_inputs(kb, kb1)
+                self._blk = (kb, kb1, blk)
+            k0, k1 = self.k, min(k_stop, kb1)
+            n_dec = (k1 - k0 + ev - 1) // ev if ev else 0
+            tr = np.empty((n_dec, self._n_rows, self.trial.batch)) if n_dec else self._empty_tr
+            self._call(k0, k1, kb, False, blk, tr, ev)
+            if n_dec and self.trace_sink is not None:
+                sel = np.arange(k0 - kb, k1 - kb, ev)
+                self.trace_sink(kb + sel, blk[0][sel], blk[1][sel], tr)
+            self._widx = (self._widx + (k1 - k0)) % self._L
+            self.k = k1
+            if progress is not None and (k1 == kb1 or k1 == k_stop):
+                progress(k1, T)
+        return self
+
+    @property
+    def alive(self) -> np.ndarray:
+        """Subjects whose trial has not ended early, ``(B,)``."""
+        return self.status == tick.OK
+
+    def result(self) -> TrialResult:
+        return TrialResult(metrics=finalize(self.acc, self.trial.settle_s, self.nq),
+                           status=status_strings(self.status, self.end, self.trial.dt),
+                           end_index=self.end,
+                           x_final=np.ascontiguousarray(self.X[:self.nx].T))
+
+
 def run(trial: Trial, *, trace_every: int = 0, trace_sink=None, time_block: int = 2000,
         threads: bool = True, progress=None) -> TrialResult:
     """Simulate every subject of ``trial``; metrics stream, traces go to ``trace_sink``.
@@ -208,107 +354,8 @@ def run(trial: Trial, *, trace_every: int = 0, trace_sink=None, time_block: int 
     angles, the commands and the applied inputs, in that order.
     ``progress(k, T)`` is called after each time block.
     """
-    check_trial(trial)
-    plant, ctrl, sensor, stim = trial.plant, trial.controller, trial.sensor, trial.stimulation
-    B, T, dt, h, nsub = trial.batch, trial.T, trial.dt, trial.integration_step_s, trial.nsub
-    nq, m = plant.n_q, plant.n_u
-    nx = len(plant.state_names)
-    if trace_every < 0:
-        raise ConfigError("trace_every", "must be >= 0")
-    if trace_every and time_block % trace_every:
-        time_block = max(trace_every, (time_block // trace_every) * trace_every)
-    P = np.ascontiguousarray(plant.packed(B), dtype=float)
-    fn = kernel(plant.engine_rhs, P.shape[0], sensor.law, ctrl.law, _variant(B, threads),
-                plant.state_delay_s > 0)
-
-    X = np.zeros((4, B))
-    X[:nx] = np.asarray(trial.x0, dtype=float).T
-    X0 = X.copy()
-    T_hist = int(round(plant.state_delay_s / h)) if plant.state_delay_s > 0 else 0
-    hist = np.zeros((T_hist + 2 if T_hist else 1, 4, B))
-    hist[0] = X0
-    dsamp = np.ascontiguousarray(trial.delay_samples, dtype=np.int64).reshape(B)
-    L = int(dsamp.max()) + 1
-    dbuf = np.zeros((L, m, B))
-    limit = np.full(m, np.inf) if trial.input_limit is None else np.ascontiguousarray(
-        np.broadcast_to(np.asarray(trial.input_limit, dtype=float), (m,)))
-    limit_mode = (tick.LIMIT_NONE if trial.input_limit is None else
-                  tick.LIMIT_ABORT if trial.limit_policy == "abort" else tick.LIMIT_SATURATE)
-    da, dw, dp = (np.ascontiguousarray(a, dtype=float)
-                  for a in _disturbance_rows(trial.disturbance, B))
-    has_stim = stim is not None
-    lower, upper = (float(stim.lower), float(stim.upper)) if has_stim else (0.0, 0.0)
-    noise = _Noise(trial.noise_seeds, nq) if (trial.noise_seeds is not None
-                                              and sensor.needs_noise) else None
-    acc = np.zeros((tick.N_ACC * nq, B))
-    for j in range(nq):
-        for r in tick.MAX_ROWS:
-            acc[j * tick.N_ACC + r] = -np.inf
-    end = np.full(B, T, dtype=np.int64)
-    alive = np.ones(B, dtype=np.bool_)
-    status = np.zeros(B, dtype=np.int8)
-    SS = flatten(sensor.init(B, np.asarray(trial.x0, float)[:, :nq]), B)
-    SP = np.ascontiguousarray(sensor.params_row(), dtype=float)
-    Y = np.zeros((3 * nq, B))
-    UC, UH, UA = np.zeros((m, B)), np.zeros((m, B)), np.zeros((m, B))
-    DDQ = np.full((nq, B), np.nan)
-    WK = np.zeros(B)
-    G = np.ascontiguousarray(ctrl.gains(B), dtype=float)
-    n_rows = nx + nq + 2 * m
-
-    def block_inputs(k0, k1):
-        t = np.arange(k0, k1) * dt
-        refs = np.asarray(trial.reference.sample_many(t), dtype=float)  # (n, 5, nq)
-        if refs.shape[2] != nq:
-            raise ConfigError("reference", f"has {refs.shape[2]} joints, the plant has {nq}")
-        feats = ctrl.features(refs)
-        rv = np.ascontiguousarray(np.concatenate([refs.reshape(len(t), -1), feats], axis=1))
-        nz = noise.block(k1 - k0) if noise is not None else np.zeros((1, nq, B))
-        return (t, refs, rv, _pulses(stim, k0, k1, dt), t >= trial.settle_s,
-                np.ascontiguousarray(refs[:, 1, :] > 0), np.ascontiguousarray(refs[:, 1, :] < 0),
-                nz)
-
-    def cfg(sense_only):
-        return (float(dt), float(h), int(nsub), int(nq), int(m), int(nx), has_stim, lower,
-                upper, int(limit_mode), int(T_hist), bool(ctrl.needs_acceleration),
-                noise is not None, sense_only)
-
-    blk = block_inputs(0, min(time_block, T))
-    t_b, refs_b, rv, pulses, ssm, ext, flx, nz = blk
-    empty_tr = np.zeros((1, n_rows, B))
-    E = np.zeros((nq, tick.BLOCK))
-    scr_rows = max(int(ctrl.scratch_rows), 1)
-
-    def arrays(S, tr):
-        return (X, P, G, S, SS, SP, Y, UC, UH, UA, DDQ, WK, dbuf, dsamp, limit, da, dw, dp, acc,
-                end, alive, status, hist, X0, E, np.zeros((scr_rows, 1)), tr)
-
-    # Tick 0 is sensed before the controller's init (RISE keeps e2(0), NN draws weights).
-    S_dummy = np.zeros((1, B))
-    fn(0, 1, 0, cfg(True), arrays(S_dummy, empty_tr), rv, pulses, ssm, ext, flx, nz, 0, 0,
-       scr_rows)
-    y0 = Measurement.from_rows(Y, nq)
-    S = flatten(ctrl.init(B, 0.0, y0, refs_b[0]), B)
-    widx = 0
-    k0 = 0
-    while k0 < T:
-        k1 = min(k0 + time_block, T)
-        if k0 > 0:
-            t_b, refs_b, rv, pulses, ssm, ext, flx, nz = block_inputs(k0, k1)
-        n_dec = (k1 - k0 + trace_every - 1) // trace_every if trace_every else 0
-        tr = np.empty((n_dec, n_rows, B)) if n_dec else empty_tr
-        fn(k0, k1, k0, cfg(False), arrays(S, tr), rv, pulses, ssm, ext, flx, nz, widx,
-           trace_every, scr_rows)
-        if n_dec and trace_sink is not None:
-            sel = np.arange(0, k1 - k0, trace_every)
-            trace_sink(k0 + sel, t_b[sel], refs_b[sel], tr)
-        widx = (widx + (k1 - k0)) % L
-        k0 = k1
-        if progress is not None:
-            progress(k0, T)
-    return TrialResult(metrics=finalize(acc, trial.settle_s, nq),
-                       status=status_strings(status, end, dt),
-                       end_index=end, x_final=np.ascontiguousarray(X[:nx].T))
+    return Session(trial, trace_every=trace_every, trace_sink=trace_sink, time_block=time_block,
+                   threads=threads).advance(progress=progress).result()
 
 
 def finalize(acc: np.ndarray, settle_s: float, nq: int = 1) -> dict:

@@ -1,0 +1,64 @@
+"""A trial held open (Session): stopping and going on changes nothing, and gain rows
+set between ticks are what the next ticks use."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from nmes.controllers.constant import Constant
+from nmes.engine.build import Session, run
+from nmes.experiments.registry import build, get_scenario
+from nmes.signals.disturbances import spasticity
+from nmes.signals.sensors import EncoderSensor
+from nmes.sim.loop import make_trial, subject_rngs
+
+
+def _trial(controller=None, batch=3):
+    b = build(get_scenario("rise-dual-period", ["sim.duration_s=0.5"]), batch=batch, seed=3)
+    sensor = dataclasses.replace(b.sensor, noise_rad=2e-4) if isinstance(
+        b.sensor, EncoderSensor) else b.sensor
+    return make_trial(b.plant, controller or b.controller, b.reference, dt=b.dt,
+                      duration_s=b.duration_s, integration_step_s=b.integration_step_s,
+                      input_delay_s=b.input_delay_s, stimulation=b.stimulation, sensor=sensor,
+                      disturbance=spasticity(subject_rngs(5, batch), rms_nm=0.4), batch=batch,
+                      seed=3, settle_s=0.2)
+
+
+def test_advancing_in_pieces_equals_one_run():
+    trial = _trial()
+    whole = run(trial, time_block=200)
+    s = Session(trial, time_block=200)
+    for stop in (1, 7, 199, 200, 201, 333, 10_000):  # inside blocks and on their edges
+        s.advance(stop)
+    assert s.k == trial.T
+    part = s.result()
+    np.testing.assert_array_equal(part.x_final, whole.x_final)
+    for k, v in whole.metrics.items():
+        np.testing.assert_array_equal(part.metrics[k], v, err_msg=k)
+
+
+def test_traces_of_pieces_equal_one_run():
+    trial = _trial()
+    one, got = [], []
+    run(trial, time_block=200, trace_every=5, trace_sink=lambda k, t, r, tr: one.append(tr))
+    s = Session(trial, time_block=200, trace_every=5,
+                trace_sink=lambda k, t, r, tr: got.append(tr.copy()))
+    for stop in (5, 150, 200, 205, 495):
+        s.advance(stop)
+    s.advance()
+    np.testing.assert_array_equal(np.concatenate(got), np.concatenate(one))
+
+
+def test_gain_rows_set_between_ticks_are_the_commands():
+    """Constant's gain rows are its commands: an action set from outside (a gym step)."""
+    c = Constant(value=0.0, dt=1e-3)
+    s = Session(_trial(c, batch=2))
+    s.G[0] = [25.0, 40.0]
+    s.advance(1)
+    np.testing.assert_array_equal(s.UC[0], [25.0, 40.0])
+    s.G[0] = [30.0, 0.0]
+    s.advance(2)
+    np.testing.assert_array_equal(s.UC[0], [30.0, 0.0])
+    assert s.alive.all()
