@@ -12,7 +12,8 @@ from nmes.argtypes import int_range, nonneg_int, pos_float, pos_int
 def _common(s):
     s.add_argument("scenario", help="a built-in scenario name (nmes list) or a .toml file")
     s.add_argument("--subjects", type=pos_int, required=True,
-                   help="number of virtual subjects (two legs each)")
+                   help="number of virtual subjects (knee: two legs each; robot and "
+                        "state-delayed plant: one member each)")
     s.add_argument("--seed", type=nonneg_int, default=0, help="cohort seed (default 0)")
     s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value (repeatable)")
@@ -43,7 +44,8 @@ def _cmd_cohort(args) -> int:
         progress=not args.quiet, engine=args.engine, unique_out=not args.out,
     )
     out = summary["out"]
-    print(f"{summary['scenario']}: {summary['subjects']} subjects, {summary['legs']} legs, "
+    legs = f", {summary['legs']} legs" if "legs" in summary else ""
+    print(f"{summary['scenario']}: {summary['subjects']} subjects{legs}, "
           f"{summary['completed']} completed, {summary['aborted']} aborted "
           f"({summary['backend']} backend)")
     for k, v in summary["metrics"].items():

@@ -23,8 +23,8 @@ from nmes import batch as engine
 from nmes.batch import from_built
 from nmes.errors import ConfigError
 from nmes.population import generate, trial_variation
+from nmes.units import DEG_PER_RAD, RAD_PER_DEG
 
-DEG = np.pi / 180.0
 VARIATION_NOISE_DEG = 0.05  # encoder noise when the scenario has none (as rise-trial-15s)
 BACKENDS = ("local", "dask")
 
@@ -41,7 +41,6 @@ class ChunkTask:
     trial: int = 0
     variation: bool = True
     trace_every: int = 0  # ticks; 0 = no traces
-    gains: tuple = ()  # ((name, (2n,) array), ...) controller gains per leg (gain search)
     threads: bool = True
     engine: str = "auto"
     tag: int = 0  # returned with the result (which gain set a chunk belongs to)
@@ -55,12 +54,19 @@ def _scenario(task: ChunkTask):
 
 def chunk_spec(task: ChunkTask):
     """The engine :class:`~nmes.engine.build.Trial` of a chunk, and its cohort."""
-    from nmes.experiments.components import KneeConfig, knee_from_config
-    from nmes.experiments.registry import build
+    from nmes.experiments.components import KneeConfig
 
     sc = _scenario(task)
-    if not isinstance(sc.plant, KneeConfig):
-        raise ConfigError("plant.kind", "cohorts run the knee plant")
+    if isinstance(sc.plant, KneeConfig):
+        return _knee_chunk(task, sc)
+    return _plant_chunk(task, sc)
+
+
+def _knee_chunk(task: ChunkTask, sc):
+    """Subjects with two legs (:mod:`nmes.population.subjects`)."""
+    from nmes.experiments.components import knee_from_config
+    from nmes.experiments.registry import build
+
     if sc.sim.input_delay_s == "emd":
         raise ConfigError("sim.input_delay_s", "'emd' draws a delay per single run; a cohort "
                                                "draws each subject's delay from the population "
@@ -72,10 +78,6 @@ def chunk_spec(task: ChunkTask):
     plant = knee_from_config(sc.plant, cohort.overrides())
     ref_built = build(sc, batch=1, seed=task.seed)
     built = build(sc, batch=B, seed=task.seed, plant=plant)
-    ctrl = built.controller
-    if task.gains:
-        ctrl = dataclasses.replace(ctrl, **{k: np.asarray(v, float).reshape(B, 1)
-                                            for k, v in task.gains})
     sensor = built.sensor
     dist = built.disturbance
     seeds = "scenario"
@@ -84,20 +86,45 @@ def chunk_spec(task: ChunkTask):
         dist = tv.disturbance
         if hasattr(sensor, "noise_rad"):
             if sensor.noise_rad == 0.0:
-                sensor = dataclasses.replace(sensor, noise_rad=VARIATION_NOISE_DEG * DEG)
+                sensor = dataclasses.replace(sensor, noise_rad=VARIATION_NOISE_DEG * RAD_PER_DEG)
             seeds = tv.noise_seeds
-    built = dataclasses.replace(built, controller=ctrl, reference=ref_built.reference,
-                                sensor=sensor, disturbance=dist)
+    built = dataclasses.replace(built, reference=ref_built.reference, sensor=sensor,
+                                disturbance=dist)
     return from_built(built, input_delay_s=cohort.delay_s, noise_seeds=seeds), cohort
 
 
-def preflight(task: ChunkTask) -> None:
+def _plant_chunk(task: ChunkTask, sc):
+    """Robots and state-delayed plants, one member each (:mod:`nmes.population.plants`):
+    the plant's parameters vary, the scenario's delay, reference and sensor do not."""
+    from nmes.experiments.registry import build
+    from nmes.population.plants import generate_members, population_for
+
+    nominal = build(sc, batch=1, seed=task.seed)
+    pop = population_for(nominal.plant)
+    if pop is None:
+        raise ConfigError("plant.kind", f"{sc.plant.kind!r} has no population (knee, two_link "
+                                        "and state_delayed have: docs/population.md)")
+    table, kind, get, put = pop
+    delay = float(nominal.input_delay_s)
+    members = generate_members(task.n, seed=task.seed, first=task.first,
+                               nominal=get(nominal.plant), table=table, delay_s=delay, kind=kind)
+    B = members.size
+    plant = put(nominal.plant, dataclasses.replace(get(nominal.plant), **members.overrides()))
+    # The controller is built on the nominal plant: what it knows of the plant (the
+    # compensator's inverse inertia, DCAL's regressors) is the model, not each member.
+    built = build(sc, batch=B, seed=task.seed)
+    built = dataclasses.replace(built, plant=plant, reference=nominal.reference)
+    return from_built(built, input_delay_s=members.delay_s, noise_seeds="scenario"), members
+
+
+def preflight(task: ChunkTask):
     """Everything a chunk checks, on one subject, without simulating: an unsupported
     scenario is refused here, before a cluster starts or an output folder is claimed."""
     from nmes.engine.build import check_trial
 
     spec, _ = chunk_spec(dataclasses.replace(task, first=0, n=1))
     check_trial(spec)
+    return spec
 
 
 def run_chunk(task: ChunkTask) -> dict:
@@ -138,18 +165,19 @@ def trace_columns(cohort, parts, unit: str) -> dict:
     qd = np.concatenate([p[1] for p in parts])
     tr = np.concatenate([p[2] for p in parts], axis=1)  # (N_TRACE, n_t, B)
     B, nt = cohort.size, t.size
-    deg = 180.0 / np.pi
-    return {
-        "subject": np.repeat(cohort.subject, nt),
-        "leg": np.repeat(np.array([("left", "right")[v] for v in cohort.leg]), nt),
+    out = {"subject": np.repeat(cohort.subject, nt)}
+    if hasattr(cohort, "leg"):
+        out["leg"] = np.repeat(np.array([("left", "right")[v] for v in cohort.leg]), nt)
+    out.update({
         "time_s": np.tile(t, B),
-        "q_des_deg": np.tile(qd, B) * deg,
-        "q_deg": tr[TR_Q].T.reshape(-1) * deg,
-        "dq_deg_s": tr[TR_DQ].T.reshape(-1) * deg,
-        "q_meas_deg": tr[TR_QM].T.reshape(-1) * deg,
+        "q_des_deg": np.tile(qd, B) * DEG_PER_RAD,
+        "q_deg": tr[TR_Q].T.reshape(-1) * DEG_PER_RAD,
+        "dq_deg_s": tr[TR_DQ].T.reshape(-1) * DEG_PER_RAD,
+        "q_meas_deg": tr[TR_QM].T.reshape(-1) * DEG_PER_RAD,
         f"u_cmd_{unit}": tr[TR_UCMD].T.reshape(-1),
         f"u_applied_{unit}": tr[TR_UA].T.reshape(-1),
-    }
+    })
+    return out
 
 
 def chunks(subjects: int, chunk: int) -> list[tuple[int, int]]:

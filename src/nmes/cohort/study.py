@@ -13,9 +13,17 @@ from pathlib import Path
 
 import numpy as np
 
-from nmes.batch import METRIC_NAMES
 from nmes.cohort.runner import ChunkTask, check_scheduler, chunks, map_chunks, preflight
+from nmes.engine.build import metric_names
 from nmes.errors import ConfigError
+
+
+def metric_keys(table) -> tuple[str, ...]:
+    """The metric columns of a cohort table (one set per joint for multi-joint plants)."""
+    nq = 1
+    while f"rms_error_deg_j{nq + 1}" in table:
+        nq += 1
+    return metric_names(nq)
 
 
 def summarize(table, *, wall_s: float, simulated_s: float, extra: dict) -> dict:
@@ -23,7 +31,9 @@ def summarize(table, *, wall_s: float, simulated_s: float, extra: dict) -> dict:
     out = {
         **extra,
         "subjects": int(len(np.unique(table["subject"]))),
-        "legs": int(status.size),
+        # a knee subject has two legs; a robot or a state-delayed plant is one member
+        **({"legs": int(status.size)} if "leg" in table else {}),
+        "members": int(status.size),
         "completed": int(np.sum(status == "completed")),
         "aborted": int(np.sum(status != "completed")),
         "wall_time_s": round(wall_s, 3),
@@ -31,7 +41,7 @@ def summarize(table, *, wall_s: float, simulated_s: float, extra: dict) -> dict:
         "subject_seconds_per_s": simulated_s / wall_s if wall_s > 0 else None,
         "metrics": {},
     }
-    for k in METRIC_NAMES:
+    for k in metric_keys(table):
         v = np.asarray(table[k], dtype=float)
         v = v[np.isfinite(v)]
         out["metrics"][k] = {

@@ -20,6 +20,7 @@ import numpy as np
 
 from nmes.batch import METRIC_NAMES
 from nmes.cohort.runner import ChunkTask, chunks, map_chunks
+from nmes.engine.build import metric_names
 from nmes.errors import ConfigError
 
 ALIASES = {"max_input": "max_abs_input"}
@@ -49,9 +50,12 @@ class Constraint:
 
 
 def parse_param(text: str) -> Param:
-    m = re.fullmatch(r"\s*controller\.(\w+)\s*=\s*([^:]+):([^:]+)(:log)?\s*", text)
+    """``controller.NAME=LO:HI[:log]``; ``controller.NAME[i]=...`` tunes element i of a
+    per-joint gain (e.g. ``controller.kp[1]`` for link 2 of the robot)."""
+    m = re.fullmatch(r"\s*controller\.(\w+(?:\[\d\])?)\s*=\s*([^:]+):([^:]+)(:log)?\s*", text)
     if not m:
-        raise ConfigError("--param", f"expected controller.NAME=LO:HI[:log], got {text!r}")
+        raise ConfigError("--param", f"expected controller.NAME=LO:HI[:log] or "
+                                     f"controller.NAME[i]=LO:HI[:log], got {text!r}")
     try:
         lo, hi = float(m.group(2)), float(m.group(3))
     except ValueError:
@@ -64,12 +68,39 @@ def parse_param(text: str) -> Param:
     return Param(m.group(1), lo, hi, log)
 
 
+def split_name(name: str) -> tuple[str, int | None]:
+    """``"kp[1]"`` -> ("kp", 1); ``"ks"`` -> ("ks", None)."""
+    m = re.fullmatch(r"(\w+)(?:\[(\d)\])?", name)
+    return m.group(1), (None if m.group(2) is None else int(m.group(2)))
+
+
+def set_value(controller, name: str, value: float):
+    """The config value of the gain ``name`` (a field or an element of one) set to
+    ``value``, as a ``--set`` override string."""
+    field, i = split_name(name)
+    if i is None:
+        return f"controller.{field}={value!r}"
+    v = [float(x) for x in getattr(controller, field)]
+    v[i] = float(value)
+    return f"controller.{field}={v!r}"
+
+
+def gain_value(controller, name: str) -> float:
+    field, i = split_name(name)
+    v = getattr(controller, field)
+    return float(v if i is None else v[i])
+
+
 def parse_metric(name: str, option: str = "--objective") -> str:
-    name = ALIASES.get(name.strip(), name.strip())
-    if name not in METRIC_NAMES:
+    """A metric name, with a joint suffix ``_j1``/``_j2`` for multi-joint plants."""
+    name = name.strip()
+    base, sfx = re.fullmatch(r"(.*?)((?:_j[1-9])?)", name).groups()
+    base = ALIASES.get(base, base)
+    if base not in METRIC_NAMES:
         raise ConfigError(option, f"unknown metric {name!r}; allowed: "
-                                  f"{', '.join(METRIC_NAMES)} (or max_input)")
-    return name
+                                  f"{', '.join(METRIC_NAMES)} (or max_input), with _j1, _j2 "
+                                  f"for a joint of the two-link robot")
+    return base + sfx
 
 
 def parse_constraint(text: str) -> Constraint:
@@ -100,15 +131,20 @@ def check_params(scenario: str, overrides, ps: list[Param], controller) -> None:
         if p.name in seen:
             raise ConfigError("--param", f"controller.{p.name} is given twice")
         seen.add(p.name)
-        if p.name == "kind" or p.name not in type(controller).model_fields:
-            raise ConfigError("--param", f"controller {controller.kind!r} has no gain {p.name!r}")
-        v = getattr(controller, p.name)
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            raise ConfigError("--param", f"controller.{p.name} is not a single number "
-                                         f"(it is {v!r}); --param tunes scalar gains")
+        field, i = split_name(p.name)
+        if field == "kind" or field not in type(controller).model_fields:
+            raise ConfigError("--param", f"controller {controller.kind!r} has no gain {field!r}")
+        v = getattr(controller, field)
+        if i is None and (isinstance(v, bool) or not isinstance(v, int | float)):
+            raise ConfigError("--param", f"controller.{field} is not a single number "
+                                         f"(it is {v!r}); tune one element with "
+                                         f"controller.{field}[i]" if isinstance(v, list)
+                              else f"controller.{field} is not a number (it is {v!r})")
+        if i is not None and not (isinstance(v, list) and i < len(v)):
+            raise ConfigError("--param", f"controller.{field} has no element {i} (it is {v!r})")
         for end in (p.lo, p.hi):
             try:
-                get_scenario(scenario, [*overrides, f"controller.{p.name}={end!r}"])
+                get_scenario(scenario, [*overrides, set_value(controller, p.name, end)])
             except ConfigError as exc:
                 raise ConfigError("--param", f"controller.{p.name}={p.lo:g}:{p.hi:g} reaches "
                                              f"{end:g}, which the scenario refuses ({exc})"
@@ -133,13 +169,17 @@ def aggregate(v: np.ndarray, agg: str) -> float:
 def evaluate(scenario, overrides, gain_sets: list[dict], *, subjects, seed, chunk, backend,
              scheduler=None, client=None, engine="auto", variation=True) -> list[dict]:
     """Per-leg metric columns for each gain set (dicts of controller field -> value)."""
+    from nmes.experiments.registry import get_scenario
+
+    ctrl = get_scenario(scenario, list(overrides)).controller
     tasks = []
     for gi, gains in enumerate(gain_sets):
+        # a gain set is scenario overrides: the controller is built from its config
+        # (units and derived fields as for `--set`), the same for every member
+        ov = tuple(overrides) + tuple(set_value(ctrl, k, v) for k, v in sorted(gains.items()))
         for a, n in chunks(subjects, chunk):
-            g = tuple((k, np.full(2 * n, float(v))) for k, v in gains.items())
-            tasks.append(ChunkTask(scenario=scenario, overrides=tuple(overrides), seed=seed,
-                                   first=a, n=n, gains=g, engine=engine, tag=gi,
-                                   variation=variation))
+            tasks.append(ChunkTask(scenario=scenario, overrides=ov, seed=seed, first=a, n=n,
+                                   engine=engine, tag=gi, variation=variation))
     results: dict[tuple[int, int], dict] = {}
 
     def on_result(r):
@@ -180,7 +220,7 @@ def run_tune(scenario: str, *, params: list[str], subjects: int, objective: str,
     check_params(scenario, overrides, ps, sc.controller)
     obj = parse_metric(objective)
     cons = [parse_constraint(c) for c in constraints]
-    defaults = {p.name: float(getattr(sc.controller, p.name)) for p in ps}
+    defaults = {p.name: gain_value(sc.controller, p.name) for p in ps}
     hs = seed + 1_000_003 if holdout_seed is None else holdout_seed
     hn = subjects if holdout_subjects is None else holdout_subjects
     npop = popsize * len(ps)
@@ -190,9 +230,14 @@ def run_tune(scenario: str, *, params: list[str], subjects: int, objective: str,
     budget.check("--popsize", f"{(maxiter + 1) * npop} cohorts of {subjects:,} subjects x "
                               f"{sc.sim.duration_s:g} s (and 2 held-out ones)",
                  bytes_=b, seconds=sec)
-    preflight(ChunkTask(scenario=scenario, overrides=tuple(overrides), seed=seed,
-                        gains=tuple((k, np.full(2, v)) for k, v in defaults.items()),
-                        engine=engine, variation=variation))
+    spec = preflight(ChunkTask(scenario=scenario, overrides=tuple(overrides), seed=seed,
+                               engine=engine, variation=variation))
+    names = metric_names(spec.plant.n_q)
+    for m in (obj, *(c.metric for c in cons)):
+        if m not in names:
+            raise ConfigError("--objective" if m == obj else "--constraint",
+                              f"{m!r} is not a metric of this plant; it has "
+                              f"{', '.join(names)}")
     if checked is not None:
         checked()
 
@@ -264,7 +309,7 @@ def run_tune(scenario: str, *, params: list[str], subjects: int, objective: str,
     ok = np.isfinite(a) & np.isfinite(b)
     t = stats.ttest_rel(a[ok], b[ok], alternative="less") if ok.sum() > 1 else None
     summary = {k: {"best": aggregate(tb[k], "mean"), "defaults": aggregate(td[k], "mean"),
-                   "best_sd": _sd(tb[k]), "defaults_sd": _sd(td[k])} for k in METRIC_NAMES}
+                   "best_sd": _sd(tb[k]), "defaults_sd": _sd(td[k])} for k in names}
     return {
         "scenario": sc.name, "objective": obj,
         "constraints": [f"{c.agg}({c.metric}){c.op}{c.value:g}" for c in cons],

@@ -40,7 +40,7 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from nmes.controllers.base import Measurement, law_step, sgn
-from nmes.engine.layout import stack_rows
+from nmes.engine.layout import rows, stack_rows
 from nmes.errors import ConfigError
 
 
@@ -221,11 +221,13 @@ class RiseDcal:
         a[: self.order] = filtered_error_coefficients(self.alphas)
         t1 = np.zeros(p1) if self.theta1_0 is None else np.asarray(self.theta1_0, float)
         t2 = np.zeros(p2) if self.theta2_0 is None else np.asarray(self.theta2_0, float)
-        col = np.concatenate([[self.ks, self.beta, self.order], a,
-                              [self.alphas[-1], p1, p2],
+        col = np.concatenate([[self.order], a, [self.alphas[-1], p1, p2],
                               _gain_matrix(self.gamma1, p1).reshape(-1),
                               _gain_matrix(self.gamma2, p2).reshape(-1), t1, t2])
-        return stack_rows(np.repeat(col[:, None], batch, axis=1))
+        # ks and beta may differ per subject (a gain search over a population)
+        return stack_rows(rows(self.ks, batch, 1, "controller.ks"),
+                          rows(self.beta, batch, 1, "controller.beta"),
+                          np.repeat(col[:, None], batch, axis=1))
 
     def features(self, refs: np.ndarray) -> np.ndarray:
         """Y_i, Y_i', Y_i'' along x_d (i = 1, 2), each flattened, per reference sample."""

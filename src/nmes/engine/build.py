@@ -358,6 +358,13 @@ def run(trial: Trial, *, trace_every: int = 0, trace_sink=None, time_block: int 
                    threads=threads).advance(progress=progress).result()
 
 
+def metric_names(nq: int = 1) -> tuple[str, ...]:
+    """The metric keys of a plant with ``nq`` joints (suffixes ``_j1``.. when nq > 1)."""
+    if nq == 1:
+        return METRIC_NAMES
+    return tuple(f"{k}_j{j + 1}" for j in range(nq) for k in METRIC_NAMES)
+
+
 def finalize(acc: np.ndarray, settle_s: float, nq: int = 1) -> dict:
     """Metric rows ``(B,)`` from the streaming accumulators (joint suffixes if nq > 1)."""
     out = {}

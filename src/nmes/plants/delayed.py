@@ -42,14 +42,34 @@ FIELDS_643 = ("a_f", "a_g1", "a_g2", "d_amp", "b")
 AF, AG1, AG2, DAMP, BU = range(len(FIELDS_643))
 
 
+__inline__ = ("f_643", "delta1_643", "g_643", "delta2_643")
+
+
+def f_643(x1, p):
+    """f(x) = a_f sin x1 of (6-43)."""
+    return p[AF] * np.sin(x1)
+
+
+def delta1_643(x2):
+    """delta1(x) = sin(5 x2) of (6-43)."""
+    return np.sin(5.0 * x2)
+
+
+def g_643(d1, x2, p):
+    """g = a_g1 x1(t - tau)^2 + a_g2 cos x2(t) of (6-43) (the cosine not delayed)."""
+    return p[AG1] * d1 * d1 + p[AG2] * np.cos(x2)
+
+
+def delta2_643(d1):
+    """delta2 = 0.5 x1(t - tau)^2 sin(2 x1(t - tau)) of (6-43)."""
+    return 0.5 * d1 * d1 * np.sin(2.0 * d1)
+
+
 def rhs_643(t, x1, x2, x3, x4, u, u1, w, d1, d2, d3, d4, p):
     """(6-1) with the functions of (6-43): x1' = x2, x2' = f + delta1 + g + delta2 + d +
     b u + w, with d1 = x1(t - tau) (see :class:`Example643`)."""
-    f = p[AF] * np.sin(x1)
-    delta1 = np.sin(5.0 * x2)
-    g = p[AG1] * d1 * d1 + p[AG2] * np.cos(x2)
-    delta2 = 0.5 * d1 * d1 * np.sin(2.0 * d1)
-    top = ((((f + delta1) + g) + delta2) + p[DAMP] * np.sin(t)) + p[BU] * u + w
+    top = ((((f_643(x1, p) + delta1_643(x2)) + g_643(d1, x2, p)) + delta2_643(d1))
+           + p[DAMP] * np.sin(t)) + p[BU] * u + w
     return x2, top, 0.0 * x3, 0.0 * x4
 
 
@@ -77,20 +97,25 @@ class Example643:
     engine_rhs = staticmethod(rhs_643)
 
     def packed(self, batch: int) -> np.ndarray:
-        return np.array([[float(getattr(self, k))] * batch for k in FIELDS_643])
+        """Rows of :data:`FIELDS_643`, ``(5, B)``; each field a float or a (B,) array."""
+        return np.stack([np.broadcast_to(np.asarray(getattr(self, k), dtype=float).reshape(-1),
+                                         (batch,)) for k in FIELDS_643]).astype(float)
+
+    # The terms for a batch of states (B, n m), from the functions the engine compiles.
+    def _p(self, x):
+        return self.packed(x.shape[0])[:, :, None]
 
     def f(self, x):
-        return self.a_f * np.sin(x[:, 0:1])
+        return f_643(x[:, 0:1], self._p(x))
 
     def delta1(self, x):
-        return np.sin(5.0 * x[:, 1:2])
+        return delta1_643(x[:, 1:2])
 
     def g(self, x, x_tau):
-        return self.a_g1 * x_tau[:, 0:1] * x_tau[:, 0:1] + self.a_g2 * np.cos(x[:, 1:2])
+        return g_643(x_tau[:, 0:1], x[:, 1:2], self._p(x))
 
     def delta2(self, x_tau):
-        x1 = x_tau[:, 0:1]
-        return 0.5 * x1 * x1 * np.sin(2.0 * x1)
+        return delta2_643(x_tau[:, 0:1])
 
     def d(self, t):
         return np.array([[self.d_amp * np.sin(t)]])
@@ -203,5 +228,12 @@ class StateDelayedPlant:
         dyn = self.dynamics
         m = dyn.m
         xd = np.broadcast_to(x_delayed, x.shape)
+        if hasattr(dyn, "engine_rhs"):  # the law the engine compiles, with numpy
+            B, nx = x.shape
+            z = np.zeros(B)
+            c = [x[:, i] if i < nx else z for i in range(4)]
+            dc = [xd[:, i] if i < nx else z for i in range(4)]
+            f = dyn.engine_rhs(t, *c, u[:, 0], u[:, 0], w[:, 0], *dc, dyn.packed(B))
+            return np.stack([np.broadcast_to(f[i], (B,)) for i in range(nx)], axis=1)
         top = dyn.f(x) + dyn.delta1(x) + dyn.g(x, xd) + dyn.delta2(xd) + dyn.d(t) + dyn.b * u + w
         return np.concatenate([x[:, m:], top], axis=1)
