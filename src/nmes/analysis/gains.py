@@ -152,30 +152,20 @@ def feedforward_along(plant, reference, t, *, u_guess=20.0, iters=8) -> np.ndarr
     T = len(t)
     u = np.full((T, m), float(u_guess))
     w = np.zeros((T, n))
+    tt = np.asarray(t, dtype=float)  # the plant laws are elementwise in t: one batch of T
+
+    def accel(uu):
+        return plant.derivative(tt, x, uu, w, x)[:, n: 2 * n]
+
     for _ in range(iters):
-        f0 = np.stack(
-            [
-                plant.derivative(float(tk), x[i : i + 1], u[i : i + 1], w[i : i + 1], x[i : i + 1])[
-                    0, n : 2 * n
-                ]
-                for i, tk in enumerate(t)
-            ]
-        )
+        f0 = accel(u)
         J = np.empty((T, n, m))
         for j in range(m):
             du = np.zeros(m)
             du[j] = 1e-3 * max(1.0, float(np.max(np.abs(u))))
-            fj = np.stack(
-                [
-                    plant.derivative(
-                        float(tk), x[i : i + 1], u[i : i + 1] + du, w[i : i + 1], x[i : i + 1]
-                    )[0, n : 2 * n]
-                    for i, tk in enumerate(t)
-                ]
-            )
-            J[:, :, j] = (fj - f0) / du[j]
+            J[:, :, j] = (accel(u + du) - f0) / du[j]
         res = refs[:, 2, :] - f0
-        u = u + np.stack([np.linalg.lstsq(J[i], res[i], rcond=None)[0] for i in range(T)])
+        u = u + (np.linalg.pinv(J) @ res[..., None])[..., 0]  # least squares per sample
     return u
 
 

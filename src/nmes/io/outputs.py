@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from nmes.errors import ConfigError, warn
+from nmes.units import DEG_PER_RAD
 
 DEPENDENCIES = ("numpy", "scipy", "pandas", "pyarrow", "matplotlib", "pydantic", "numba", "tqdm")
 
@@ -230,11 +231,10 @@ def write_json(path: Path, data) -> None:
     Path(path).write_text(json.dumps(clean(data), indent=2, default=_json_default) + "\n")
 
 
-def timeseries_frame(res, subject: int = 0):
-    """One subject's trial as a pandas DataFrame; units are in the column names."""
-    import pandas as pd
-
-    deg = 180.0 / np.pi
+def timeseries_frame(res, subject: int = 0) -> dict:
+    """One subject's trial as columns (name -> array); units are in the column names.
+    (A dict, not a DataFrame: ``nmes run`` need not import pandas to write it.)"""
+    deg = DEG_PER_RAD
     n = res.q.shape[2]
     unit = res.input_unit
     cols = {"time_s": res.t}
@@ -250,14 +250,29 @@ def timeseries_frame(res, subject: int = 0):
         cols[f"u_applied{sfx}_{unit}"] = res.u_applied[subject, :, i]
     for i, name in enumerate(res.state_names):
         cols[f"x_{name}"] = res.x[subject, :, i]
-    return pd.DataFrame(cols)
+    return cols
+
+
+def _arrow_column(pa, v):
+    """A float64 column straight from its buffer (``pa.array`` on numpy input imports
+    pandas, half a second of ``nmes run``); other dtypes through ``pa.array``."""
+    a = np.asarray(v)
+    if a.dtype == np.float64 and a.ndim == 1:
+        a = np.ascontiguousarray(a)
+        return pa.Array.from_buffers(pa.float64(), len(a), [None, pa.py_buffer(a)])
+    return pa.array(a)
 
 
 def write_parquet(path: Path, frame, metadata_: dict | None = None) -> None:
+    """Write a DataFrame or a dict of equal-length columns as Parquet, with metadata."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    table = pa.Table.from_pandas(frame, preserve_index=False)
+    if isinstance(frame, dict):
+        table = pa.Table.from_arrays([_arrow_column(pa, v) for v in frame.values()],
+                                     names=list(frame))
+    else:
+        table = pa.Table.from_pandas(frame, preserve_index=False)
     meta = dict(table.schema.metadata or {})
     for k, v in (metadata_ or {}).items():
         meta[k.encode()] = json.dumps(v, default=_json_default).encode()
