@@ -126,6 +126,41 @@ def kernel(plant_rhs, n_params: int, sense_law, ctrl_law, variant: str, delayed:
     return fn
 
 
+_STEPPERS: dict = {}
+
+
+def plant_step(plant):
+    """``step(t, h, n, x, u, w) -> x``: n RK4 steps of one subject of ``plant``, input
+    ``u`` (m,) and disturbance ``w`` held, with the engine's integrator and the plant's
+    compiled law (for a caller that owns time: the hardware emulator)."""
+    if plant.state_delay_s > 0:
+        raise ConfigError("plant.tau_s", "a state-delayed plant is integrated by the engine's "
+                          "trial only (its history lives there)")
+    P = np.ascontiguousarray(plant.packed(1), dtype=float)
+    key = (plant.engine_rhs, P.shape[0])
+    fn = _STEPPERS.get(key)
+    if fn is None:
+        g = dict(jit.law_globals(tick))
+        g["plant_rhs"] = jit.inline_law(plant.engine_rhs)
+        g["rk4_subject"] = jit.rebind(tick.rk4_subject, g)
+        tag = jit.source_tag(tick, plant.engine_rhs) + f"{P.shape[0]}"
+        fn = _STEPPERS[key] = jit.rebind(tick.rk4_one, g, nb.njit(
+            error_model="numpy", cache=True, nogil=True), f"rk4_one_{tag}")
+    p = tuple(float(v) for v in P[:, 0])
+    nx = len(plant.state_names)
+    m = plant.n_u
+
+    def step(t, h, n, x, u, w):
+        xx = np.zeros(4)
+        xx[:nx] = np.asarray(x, dtype=float).reshape(-1)[:nx]
+        uu = np.asarray(u, dtype=float).reshape(-1)
+        y = fn(float(t), float(h), int(n), xx, float(uu[0]), float(uu[m - 1]),
+               float(np.asarray(w, dtype=float).reshape(-1)[0]), p)
+        return np.array(y[:nx]).reshape(1, nx)
+
+    return step
+
+
 def _variant(batch: int, threads: bool) -> str:
     if batch == 1:
         return "one"

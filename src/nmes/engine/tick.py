@@ -145,6 +145,17 @@ def rk4_subject(s0, h, q, v, xa, ph, ua, ub, w, pb, delayed, da, dm, de):
             ph + h6 * (a[3] + 2.0 * (c[3] + d[3]) + e[3]))
 
 
+def rk4_one(t, h, n, x, ua, ub, w, p):
+    """``n`` RK4 steps of one subject (state ``x`` (4,), packed parameters ``p``), input
+    and disturbance held: the integrator of :func:`rk4_subject` for a caller that owns
+    time, such as the emulated subject of the hardware loop."""
+    z = (0.0, 0.0, 0.0, 0.0)
+    y = (x[0], x[1], x[2], x[3])
+    for j in range(n):
+        y = rk4_subject(t + j * h, h, y[0], y[1], y[2], y[3], ua, ub, w, p, False, z, z, z)
+    return y
+
+
 def rk4_plain(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0):
     """RK4 over the substeps for subjects [b0, b0 + n), input and disturbance held.
 

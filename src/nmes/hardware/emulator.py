@@ -59,6 +59,8 @@ from typing import Any
 
 import numpy as np
 
+from nmes.engine.build import plant_step
+
 from . import sciencemode as sm
 from .calibration import Calibration
 from .interfaces import AngleSample
@@ -87,17 +89,31 @@ class StandInKnee:
     def initial_state(self, batch: int) -> np.ndarray:
         return np.zeros((batch, 3))
 
+    def packed(self, batch: int) -> np.ndarray:
+        return np.repeat(np.array([[getattr(self, k)] for k in STANDIN_FIELDS], float),
+                         batch, axis=1)
+
+    @property
+    def engine_rhs(self):
+        return standin_rhs
+
     def derivative(self, t, x, u, w, x_delayed):
-        q, dq, a = x[:, 0], x[:, 1], x[:, 2]
-        ddq = (
-            -self.damping * dq
-            - self.stiffness * q
-            - self.mgl * np.sin(q)
-            + self.torque_per_volt * a
-            + w[:, 0]
-        ) / self.inertia
-        da = (u[:, 0] - a) / self.tau_activation_s
-        return np.stack([dq, ddq, da], axis=1)
+        """The law :func:`standin_rhs` (the one the emulator integrates) with numpy."""
+        B = x.shape[0]
+        z = np.zeros(B)
+        f = standin_rhs(t, x[:, 0], x[:, 1], x[:, 2], z, u[:, 0], u[:, 0], w[:, 0], z, z, z,
+                        z, self.packed(B))
+        return np.stack([np.broadcast_to(f[c], (B,)) for c in range(3)], axis=1)
+
+
+STANDIN_FIELDS = ("inertia", "damping", "stiffness", "mgl", "torque_per_volt",
+                  "tau_activation_s")
+
+
+def standin_rhs(t, q, dq, a, x3, u, u1, w, d0, d1, d2, d3, p):
+    """J q'' = -b q' - k q - m g l sin q + g_u a + tau_d; a' = (u - a) / tau_a."""
+    ddq = (-p[1] * dq - p[2] * q - p[3] * np.sin(q) + p[4] * a + w) / p[0]
+    return dq, ddq, (u - a) / p[5], 0.0 * x3
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -221,6 +237,8 @@ class _Device:
         # the subject
         plant = subject.plant if subject.plant is not None else StandInKnee()
         self.plant = plant
+        # the engine's RK4 over the plant's compiled law (the simulator's integrator)
+        self._step = plant_step(plant)
         x0 = subject.x0 if subject.x0 is not None else plant.initial_state(1)
         self.x = np.array(x0, dtype=float).reshape(1, -1)
         self.h = max(float(subject.integration_step_s), 0.0005)
@@ -239,7 +257,7 @@ class _Device:
     def warm_up(self) -> None:
         u = np.zeros((1, self.nu))
         for _ in range(3):
-            _rk4(self.plant, 0.0, self.x, u, self.w, self.h)
+            self._step(0.0, self.h, 1, self.x, u, self.w)
         self._publish()
         self.t_sim = self.t_pub = time.monotonic()
         self.last_valid_rx = self.t_sim
@@ -508,7 +526,7 @@ class _Device:
         for _ in range(n):
             t = self.t_sim - self.t0
             u = np.full((1, self.nu), self._u_at(self.t_sim - d))
-            self.x = _rk4(self.plant, t, self.x, u, self.w, h)
+            self.x = self._step(t, h, 1, self.x, u, self.w)
             self.t_sim += h
         if n:
             self._publish()
@@ -525,17 +543,6 @@ class _Device:
             q, dq = m.q, m.dq
         self.t_pub = self.t_sim
         self.shared.write(self.t_sim, float(q[0, 0]), float(dq[0, 0]))
-
-
-def _rk4(plant, t, x, u, w, h):
-    def f(tt, xx):
-        return plant.derivative(tt, xx, u, w, xx)
-
-    k1 = f(t, x)
-    k2 = f(t + h / 2, x + h / 2 * k1)
-    k3 = f(t + h / 2, x + h / 2 * k2)
-    k4 = f(t + h, x + h * k3)
-    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
 class _SharedSample:
