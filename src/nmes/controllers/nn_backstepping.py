@@ -57,43 +57,6 @@ class NNBackState(NamedTuple):
     U: np.ndarray  # (B, 7, N2)
 
 
-def _per_matrix(g):
-    """A gain as a factor of (B, i, j) arrays: a (B, 1) or (B,) gain becomes (B, 1, 1)."""
-    g = np.asarray(g, dtype=float)
-    return g.reshape(-1, 1, 1) if g.ndim else g
-
-
-def _per_member(g):
-    """A bound compared with per-member norms (B,): a (B, 1) bound becomes (B,)."""
-    g = np.asarray(g, dtype=float)
-    return g.reshape(-1) if g.ndim else g
-
-
-def recruitment(V, V_min, V_max):
-    """sat[V] of (4-6), the controller's estimate."""
-    return np.clip((V - V_min) / (V_max - V_min), 0.0, 1.0)
-
-
-def step_activation(x_hat, sat, w_hat, dt):
-    """Exact step of (4-16) with sat held: a convex combination, so x^ stays in [0, 1]."""
-    a = np.exp(-0.5 * w_hat * dt)
-    return sat + (x_hat - sat) * a
-
-
-def fatigue_rate(phi, x, phi_min, T_f, T_r):
-    """Right-hand side of (4-15)/(4-7)."""
-    return (phi_min - phi) * x / T_f + (1.0 - phi) * (1.0 - x) / T_r
-
-
-def step_fatigue(phi, x, phi_min, T_f, T_r, dt):
-    """Exact step of (4-15) with x^ held: phi^ relaxes towards its equilibrium
-    phi* = (phi_min x / T_f + (1 - x) / T_r) / (x / T_f + (1 - x) / T_r) in
-    [phi_min, 1], so it stays in [phi_min, 1] (and > 0)."""
-    c = x / T_f + (1.0 - x) / T_r
-    phi_star = (phi_min * x / T_f + (1.0 - x) / T_r) / c
-    return phi_star + (phi - phi_star) * np.exp(-c * dt)
-
-
 # Gain rows (one each): alpha, ks, k, gamma1, gamma2, W_B, U_B (per member), then
 # w_hat, T_f_hat, T_r_hat, phi_min, V_min, V_max, N2. State rows: x^, phi^, W (N2 + 1),
 # U (7 N2, row i N2 + j is U[i, j]). Scratch: sigma (N2), sigma' (N2), the projected
@@ -291,64 +254,6 @@ class NNBackstepping:
             W=np.broadcast_to(W0, (batch,) + W0.shape).copy(),
             U=np.broadcast_to(U0, (batch,) + U0.shape).copy(),
         )
-
-    def signals(self, state: NNBackState, y: Measurement, ref: np.ndarray) -> dict:
-        """Every intermediate signal of the law at one sample (for tests and plots)."""
-        a = self.alpha
-        e = ref[0] - y.q
-        de = ref[1] - y.dq
-        r = de + a * e
-        dr = ref[2] - y.ddq + a * de
-        xh, ph = state.x_hat, state.phi_hat
-        one = np.ones_like(e)
-        yv = np.concatenate([one, y.q, y.dq, np.broadcast_to(ref[2], e.shape), e, r, xh], axis=1)
-        sig = nn.hidden(state.U, yv)
-        dsig = nn.hidden_jacobian(state.U, yv)
-        S_hat = np.einsum("bij,bi->bj", state.W, sig)
-        g1, g2 = _per_matrix(self.gamma1), _per_matrix(self.gamma2)
-        W_B, U_B = _per_member(self.W_B), _per_member(self.U_B)
-        rate_W = nn.projection(state.W, g1 * sig[:, :, None] * r[:, None, :], W_B)
-        sWr = np.einsum("bij,bik,bk->bj", dsig, state.W, r)  # sigma'^T W r, (B, N2)
-        rate_U = nn.projection(state.U, g2 * yv[:, :, None] * sWr[:, None, :], U_B)
-        x_d = (S_hat + self.ks * r) / ph
-        e_x = xh - x_d
-        dph = fatigue_rate(ph, xh, self.phi_min, self.T_f_hat, self.T_r_hat)
-        return dict(
-            e=e,
-            de=de,
-            r=r,
-            dr=dr,
-            y=yv,
-            sig=sig,
-            dsig=dsig,
-            S_hat=S_hat,
-            rate_W=rate_W,
-            rate_U=rate_U,
-            x_d=x_d,
-            e_x=e_x,
-            dphi=dph,
-        )
-
-    def _xd_dot(self, state, s, y, ref, dxh):
-        """x_d' from (4-28) given x^' (y' contains x^')."""
-        dy = np.concatenate(
-            [
-                np.zeros_like(s["e"]),
-                y.dq,
-                y.ddq,
-                np.broadcast_to(ref[3], s["e"].shape),
-                s["de"],
-                s["dr"],
-                dxh,
-            ],
-            axis=1,
-        )
-        dUy = np.einsum("bij,bi->bj", s["rate_U"], s["y"]) + np.einsum("bij,bi->bj", state.U, dy)
-        dS = np.einsum("bij,bi->bj", s["rate_W"], s["sig"]) + np.einsum(
-            "bij,bik,bk->bj", state.W, s["dsig"], dUy
-        )
-        ph = state.phi_hat
-        return (dS + self.ks * s["dr"]) / ph - s["dphi"] * (s["S_hat"] + self.ks * s["r"]) / ph**2
 
     def step(self, state: NNBackState, t: float, dt: float, y: Measurement, ref: np.ndarray):
         return law_step(self, state, t, dt, y, ref)
