@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from nmes.experiments.studies import ch5_robot as rb
+from nmes.units import DEG_PER_RAD
 
 SMALL_GRID = ((1.0, 1.0), (4.0, 1.0))
 SMALL_TRAD = (1.0, 0.25, 0.0625)
@@ -26,7 +27,7 @@ def test_member_equals_the_setting_run_alone(family):
     ctrl = rb._comp_controller("pd_comp", built.controller, got["scale"], 0.05)
     alone = dataclasses.replace(built, controller=ctrl).simulate()
     assert alone.status[0] == got["status"] == "completed"
-    e = alone.error[0] * rb.DEG
+    e = alone.error[0] * DEG_PER_RAD
     np.testing.assert_allclose(got["rms_deg"], np.sqrt(np.mean(e**2, axis=0)), rtol=1e-9)
     np.testing.assert_allclose(got["q"], alone.q[0], atol=1e-9)
 

@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from nmes.units import DEG_PER_RAD
+
 # The name the project's units module uses (DESIGN.md); this package has none yet.
-DEG_PER_RAD = 180.0 / np.pi
-DEG = DEG_PER_RAD  # kept for existing importers
 
 # The trajectories of ch. 3 have periods of 1.5-6 s (0.17-0.67 Hz): tracking lag lives
 # there and at its first harmonics; the 70 ms delay's limit cycles run at 2-4 Hz. The

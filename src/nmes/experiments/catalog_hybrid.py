@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-import numpy as np
 from pydantic import Field, field_validator
 
 from nmes.controllers.phase_switched import PhaseSwitched
@@ -16,8 +15,7 @@ from nmes.experiments.registry import (
     register_component,
     validate_component,
 )
-
-DEG = np.pi / 180.0
+from nmes.units import RAD_PER_DEG
 
 
 class PhaseSwitchedConfig(Strict):
@@ -43,7 +41,7 @@ class PhaseSwitchedConfig(Strict):
 def _phase_switched(cfg: PhaseSwitchedConfig, ctx):
     return PhaseSwitched(extension=build_component("controller", cfg.extension, ctx),
                          flexion=build_component("controller", cfg.flexion, ctx),
-                         blend_rad_s=cfg.blend_deg_s * DEG)
+                         blend_rad_s=cfg.blend_deg_s * RAD_PER_DEG)
 
 
 register_component("controller", "phase_switched", PhaseSwitchedConfig, _phase_switched)

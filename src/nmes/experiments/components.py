@@ -9,7 +9,6 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
-import numpy as np
 from pydantic import Field, create_model, model_validator
 
 from nmes.controllers.constant import Constant
@@ -25,8 +24,7 @@ from nmes.signals.references import (
     periods_to_omegas,
 )
 from nmes.signals.sensors import EncoderSensor, IdealSensor
-
-DEG = np.pi / 180.0
+from nmes.units import RAD_PER_DEG
 
 # --------------------------------------------------------------------------- knee plant
 
@@ -161,7 +159,7 @@ def _start_angle(start, ctx) -> float:
         if rest is None:
             return 0.0
         return float(rest(1)[0])
-    return float(start) * DEG
+    return float(start) * RAD_PER_DEG
 
 
 class SinesConfig(Strict):
@@ -192,10 +190,10 @@ class SinesConfig(Strict):
 
 def _sines(cfg: SinesConfig, ctx):
     return SumOfSines(
-        offset=cfg.offset_deg * DEG,
-        amplitudes=tuple(a * DEG for a in cfg.amplitudes_deg),
+        offset=cfg.offset_deg * RAD_PER_DEG,
+        amplitudes=tuple(a * RAD_PER_DEG for a in cfg.amplitudes_deg),
         omegas=periods_to_omegas(cfg.periods_s),
-        phases=tuple(p * DEG for p in cfg.phases_deg or ()),
+        phases=tuple(p * RAD_PER_DEG for p in cfg.phases_deg or ()),
         start=_start_angle(cfg.start, ctx),
         window_c=0.0 if cfg.ramp_s == 0 else 1.0 / cfg.ramp_s**3,
         n=cfg.joints,
@@ -228,8 +226,8 @@ class CyclesConfig(Strict):
 
 def _cycles(cfg: CyclesConfig, ctx):
     return CycleSequence(
-        offset=cfg.offset_deg * DEG,
-        amplitude=cfg.amplitude_deg * DEG,
+        offset=cfg.offset_deg * RAD_PER_DEG,
+        amplitude=cfg.amplitude_deg * RAD_PER_DEG,
         periods=tuple(float(p) for p in cfg.periods_s),
         blend_s=cfg.blend_s,
         start=_start_angle(cfg.start, ctx),
@@ -258,7 +256,7 @@ class StepsConfig(Strict):
 def _steps(cfg: StepsConfig, ctx):
     return SmoothSteps(
         start=_start_angle(cfg.start, ctx),
-        steps=tuple(s * DEG for s in cfg.steps_deg),
+        steps=tuple(s * RAD_PER_DEG for s in cfg.steps_deg),
         times=tuple(cfg.times_s),
         rise_s=cfg.rise_s,
         n=cfg.joints,
@@ -298,7 +296,7 @@ register_component(
         counts_per_rev=cfg.counts_per_rev,
         velocity_cutoff_hz=cfg.velocity_cutoff_hz,
         acceleration_cutoff_hz=cfg.acceleration_cutoff_hz,
-        noise_rad=cfg.noise_deg * DEG,
+        noise_rad=cfg.noise_deg * RAD_PER_DEG,
         acceleration=cfg.acceleration,
     ),
 )

@@ -15,10 +15,9 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from nmes.errors import ConfigError
+from nmes.units import RAD_PER_DEG
 
 from .interfaces import AngleSample
-
-DEG = math.pi / 180.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -202,7 +201,7 @@ class _FaultySensor:
         if n == "sensor-spike":
             if not self._spiked:
                 self._spiked = True
-                return replace(s, q=s.q + 40 * DEG)
+                return replace(s, q=s.q + 40 * RAD_PER_DEG)
             return s
         if n == "sensor-stuck":
             self._frozen = self._frozen or s
@@ -219,8 +218,8 @@ class _FaultySensor:
             # twice would move with no time passing, which S2 rightly rejects
             if self._t_drift is None:
                 self._t_drift = s.t
-            drift = min(max(s.t - self._t_drift, 0.0), 1.0) * 90 * DEG
-            return replace(s, q=s.q + drift, dq=s.dq + 90 * DEG)
+            drift = min(max(s.t - self._t_drift, 0.0), 1.0) * 90 * RAD_PER_DEG
+            return replace(s, q=s.q + drift, dq=s.dq + 90 * RAD_PER_DEG)
         return s
 
 

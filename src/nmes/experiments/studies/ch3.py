@@ -18,11 +18,10 @@ from nmes.experiments.studies.base import (
     claim_from_test,
     same_input_claim,
 )
+from nmes.units import DEG_PER_RAD
 
 KNEE = "nmes.experiments.studies.trials:knee_trial"
 # The name the project's units module uses (DESIGN.md).
-DEG_PER_RAD = 180.0 / np.pi
-DEG = DEG_PER_RAD
 
 # Trial conditions of every ch. 3 trial (defaults defensible from the dissertation): the
 # optical encoder's quantisation only (ch. 3.3.2.1: no noise model is given), and no
@@ -93,8 +92,9 @@ def metric(res, name) -> np.ndarray:
 
 
 def column(res, leg: int, title: str, *, unit="V") -> dict:
-    return {"t": res["t"], "q_des": res["q_des"][:, 0] * DEG, "q": res["q"][leg, :, 0] * DEG,
-            "u": res["u"][leg, :, 0], "unit": unit, "title": title}
+    return {"t": res["t"], "q_des": res["q_des"][:, 0] * DEG_PER_RAD,
+            "q": res["q"][leg, :, 0] * DEG_PER_RAD, "u": res["u"][leg, :, 0], "unit": unit,
+            "title": title}
 
 
 def fig(columns, order=("angle", "error", "input"), suptitle=""):
@@ -391,7 +391,7 @@ def _f36_trials():
 
 def _window_max(r, leg, t0, t1):
     t = r["t"]
-    e = np.abs(r["q_des"][:, 0] - r["q"][leg, :, 0]) * DEG
+    e = np.abs(r["q_des"][:, 0] - r["q"][leg, :, 0]) * DEG_PER_RAD
     sel = (t >= t0) & (t < t1)
     return float(np.max(e[sel]))
 
@@ -791,10 +791,11 @@ def _f313_analyze(res):
     r = res["ch3/f313"]
     m = r["metrics"][0]
     t = r["t"]
-    e = (r["q_des"][:, 0] - r["q"][0, :, 0]) * DEG
+    e = (r["q_des"][:, 0] - r["q"][0, :, 0]) * DEG_PER_RAD
     final = float(np.mean(e[t >= 14.0]))  # signed, e = q_d - q, over the last second
     worst = float(np.max(np.abs(e[t >= 12.0])))
-    out.rows += [Row("desired angle at the start", "deg", 0.0, float(r["q_des"][0, 0] * DEG)),
+    out.rows += [Row("desired angle at the start", "deg", 0.0,
+                     float(r["q_des"][0, 0] * DEG_PER_RAD)),
                  Row("RMS error", "deg", F313["rms_error_deg"], m["rms_error_deg"]),
                  Row("RMS voltage", "V", F313["rms_input"], m["rms_input"]),
                  Row("final error, signed (mean over 14-15 s)", "deg", F313["final_error_deg"],

@@ -11,7 +11,8 @@ import numpy as np
 
 from nmes.experiments.studies import register
 from nmes.experiments.studies.base import Claim, Row, Study, StudyOutput, Trial
-from nmes.experiments.studies.ch3 import DEG, column, fig
+from nmes.experiments.studies.ch3 import column, fig
+from nmes.units import DEG_PER_RAD
 
 KNEE = "nmes.experiments.studies.trials:knee_trial"
 DURATION_S = 60.0  # not stated; long enough for fatigue (T_f = 30 s) to act [guess]
@@ -39,7 +40,7 @@ def _trials():
 
 
 def _err(r):
-    return (r["q_des"][:, 0] - r["q"][0, :, 0]) * DEG
+    return (r["q_des"][:, 0] - r["q"][0, :, 0]) * DEG_PER_RAD
 
 
 def _win(r, t0, t1):

@@ -15,8 +15,9 @@ from nmes.experiments.studies.base import (
     claim_from_test,
     same_input_claim,
 )
-from nmes.experiments.studies.ch5_robot import DEG, DELAYS_MS
+from nmes.experiments.studies.ch5_robot import DELAYS_MS
 from nmes.experiments.studies.ch5_robot import result_key as _key
+from nmes.units import DEG_PER_RAD
 
 ROBOT = "nmes.experiments.studies.ch5_robot:robot_family"
 CTRLS = ("pid", "pid_comp", "pd", "pd_comp")
@@ -199,8 +200,8 @@ def _t51_figures(out, get):
             row = []
             for base in ("pid", "pd"):
                 a, b = get[(base + "_comp", 50)], get[(base, 50)]
-                ea = (a["q_des"][:, j] - a["q"][:, j]) * DEG
-                eb = (b["q_des"][:, j] - b["q"][:, j]) * DEG
+                ea = (a["q_des"][:, j] - a["q"][:, j]) * DEG_PER_RAD
+                eb = (b["q_des"][:, j] - b["q"][:, j]) * DEG_PER_RAD
                 row.append({"t": a["t"], "lines": [(f"{LABEL[base]} + CPTR", ea, "C0-"),
                                                    (LABEL[base], eb, "C3-.")],
                             "ylabel": f"link {j + 1} error (deg)",
@@ -513,7 +514,7 @@ def _t54_analyze(res):
     d0 = float(r["delay_30hz_s"][0])
     t = r["fig_t"] - 0.5
     n = int(round(d0 / (t[1] - t[0])))
-    q = np.concatenate([np.full(n, r["fig_q"][0]), r["fig_q"][:-n or None]]) * DEG
+    q = np.concatenate([np.full(n, r["fig_q"][0]), r["fig_q"][:-n or None]]) * DEG_PER_RAD
     sel = (t >= -0.05) & (t <= 0.3)
 
     def fig55(path):

@@ -11,7 +11,6 @@ import numpy as np
 
 from nmes.controllers.base import Measurement
 
-DEG = 180.0 / np.pi
 COUNT_RAD = 2 * np.pi / 8192  # one count of the default encoder [code default]
 ONSET_S = 0.5  # impulse onset, on the pulse grid of every tested frequency
 IMPULSE_S = 0.2  # impulse length [seed, ch. 5.5.1]

@@ -34,7 +34,8 @@ import dataclasses
 
 import numpy as np
 
-DEG = 180.0 / np.pi  # deg per rad, for the tables
+from nmes.units import DEG_PER_RAD
+
 DELAYS_MS = (1, 2, 5, 10, 50, 100, 200)  # Table 5-1 [seed]
 ROBUST_MS = 100  # the delay of Tables 5-2, 5-3 [seed]
 PD_SCEN, PID_SCEN = "robot-pd-comp-100ms", "robot-pid-comp-100ms"
@@ -124,7 +125,7 @@ class _Batch:
 
     def __init__(self, res):
         self.res = res
-        self.err_deg = res.error * DEG
+        self.err_deg = res.error * DEG_PER_RAD
         self.status, self.end_index, self.t = res.status, res.end_index, res.t
 
     def __getattr__(self, name):
