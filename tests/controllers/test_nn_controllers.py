@@ -172,5 +172,5 @@ def test_nn_rise_weights_stay_in_their_balls(seed):
 
 def test_conformance():
     assert check_controller(NNRise(ks=5.0, beta=1.0, alpha1=2.0, alpha2=2.0, dt=1e-3))
-    assert check_controller(NNBackstepping())
-    assert NNBackstepping().needs_acceleration
+    assert check_controller(NNBackstepping(dt=1e-3))
+    assert NNBackstepping(dt=1e-3).needs_acceleration

@@ -101,8 +101,9 @@ def test_pid_compensated_hand_sequence():
 
 def test_zero_assumed_delay_reduces_pd_comp_to_the_baseline():
     rng = np.random.default_rng(0)
-    pdc = PDCompensated(k_b=[3.0, 1.0], alpha=[2.0, 4.0], B=np.eye(2), delay_s=0.0, n_out=2)
-    pd = pd_like_compensated(np.array([3.0, 1.0]), np.array([2.0, 4.0]), n_out=2)
+    pdc = PDCompensated(k_b=[3.0, 1.0], alpha=[2.0, 4.0], B=np.eye(2), delay_s=0.0, n_out=2,
+                        dt=1e-3)
+    pd = pd_like_compensated(np.array([3.0, 1.0]), np.array([2.0, 4.0]), n_out=2, dt=1e-3)
     y0 = Measurement(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)))
     r0 = np.zeros((5, 2))
     states = [c.init(1, 0.0, y0, r0) for c in (pdc, pd)]
@@ -117,7 +118,7 @@ def test_zero_assumed_delay_reduces_pd_comp_to_the_baseline():
 
 
 def test_pid_like_compensated_gains():
-    pid = pid_like_compensated(5.0, 2.0, 1.5, n_out=2)
+    pid = pid_like_compensated(5.0, 2.0, 1.5, n_out=2, dt=1e-3)
     assert (pid.kp, pid.ki, pid.kd) == (5.0 * 3.5, 5.0 * 3.0, 5.0)
 
 
@@ -139,11 +140,11 @@ def test_conformance():
     from nmes.plants.two_link import TwoLinkParams
 
     for c in (
-        PDCompensated(k_b=2.0, alpha=3.0, B=np.eye(2), delay_s=0.005, n_out=2),
+        PDCompensated(k_b=2.0, alpha=3.0, B=np.eye(2), delay_s=0.005, n_out=2, dt=1e-3),
         PIDCompensated(k_a=2.0, alpha1=1.0, alpha2=1.0, delay_s=0.005,
-                       inertia=TwoLinkParams()),
-        PD(kp=1.0, kd=1.0, n_out=2),
-        PID(kp=1.0, ki=1.0, kd=1.0, n_out=2),
+                       inertia=TwoLinkParams(), dt=1e-3),
+        PD(kp=1.0, kd=1.0, n_out=2, dt=1e-3),
+        PID(kp=1.0, ki=1.0, kd=1.0, n_out=2, dt=1e-3),
     ):
         assert check_controller(c)
 
@@ -266,9 +267,9 @@ def test_implicit_form_is_stable_where_the_explicit_is_not(c_gain):
     import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        ex = PDCompensated(k_b=c_gain / 1e-3, alpha=0.0, B=1.0, delay_s=0.1, n_out=1)
+        ex = PDCompensated(k_b=c_gain / 1e-3, alpha=0.0, B=1.0, delay_s=0.1, n_out=1, dt=1e-3)
         im = PDCompensated(k_b=c_gain / 1e-3, alpha=0.0, B=1.0, delay_s=0.1, n_out=1,
-                           discretisation="implicit")
+                           discretisation="implicit", dt=1e-3)
         with np.errstate(over="ignore", invalid="ignore"):
             ue, ui = _impulse_response(ex, 1500), _impulse_response(im, 1500)
     late = np.abs(ue[-200:])
@@ -288,27 +289,29 @@ def test_explicit_form_warns_when_lambda_max_reaches_one():
 
     y0 = Measurement(np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)))
     r0 = np.zeros((5, 1))
-    big = PDCompensated(k_b=1100.0, alpha=1.0, B=1.0, delay_s=0.1, n_out=1)  # c = 1.1
+    big = PDCompensated(k_b=1100.0, alpha=1.0, B=1.0, delay_s=0.1, n_out=1, dt=1e-3)  # c = 1.1
     assert big.own_loop_gain() == pytest.approx(1.1)
     with pytest.warns(ExplicitSumUnstable, match=r"controller.k_b: lambda_max = 1.1 >= 1"):
         big.init(1, 0.0, y0, r0)
     pid = PIDCompensated(k_a=2000.0, alpha1=1.0, alpha2=1.0, delay_s=0.1, n_out=1,
-                         inertia=2.0)
+                         inertia=2.0, dt=1e-3)
     with pytest.warns(ExplicitSumUnstable, match=r"controller.k_a: lambda_max = 1 >= 1"):
         pid.init(1, 0.0, y0, r0)
     import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no warning: below 1, implicit, or no delay
-        PDCompensated(k_b=900.0, alpha=1.0, B=1.0, delay_s=0.1, n_out=1).init(1, 0.0, y0, r0)
+        PDCompensated(k_b=900.0, alpha=1.0, B=1.0, delay_s=0.1, n_out=1,
+                      dt=1e-3).init(1, 0.0, y0, r0)
         PDCompensated(k_b=1100.0, alpha=1.0, B=1.0, delay_s=0.1, n_out=1,
-                      discretisation="implicit").init(1, 0.0, y0, r0)
-        PDCompensated(k_b=1100.0, alpha=1.0, B=1.0, delay_s=0.0, n_out=1).init(1, 0.0, y0, r0)
+                      discretisation="implicit", dt=1e-3).init(1, 0.0, y0, r0)
+        PDCompensated(k_b=1100.0, alpha=1.0, B=1.0, delay_s=0.0, n_out=1,
+                      dt=1e-3).init(1, 0.0, y0, r0)
 
 
 def test_unknown_discretisation_is_refused():
     with pytest.raises(ValueError, match=r"controller.discretisation: must be one of "
                                          r"explicit, implicit \(got 'euler'\)"):
-        PDCompensated(k_b=1.0, alpha=1.0, B=1.0, delay_s=0.1, discretisation="euler")
+        PDCompensated(k_b=1.0, alpha=1.0, B=1.0, delay_s=0.1, discretisation="euler", dt=1e-3)
 
 
 @pytest.mark.parametrize("kind", ["pd", "pid"])
@@ -335,6 +338,6 @@ def test_implicit_per_member_delays_equal_members_alone(kind):
         np.testing.assert_allclose(together[:, b], alone[:, 0], rtol=1e-12, atol=1e-12)
     # with no assumed delay the implicit PD is the traditional PD
     if kind == "pd":
-        base = pd_like_compensated(np.array([30.0, 20.0]), 4.0, n_out=2)
+        base = pd_like_compensated(np.array([30.0, 20.0]), 4.0, n_out=2, dt=1e-3)
         np.testing.assert_allclose(together[:, 0], _run(base, 1, q[:, :1], dq[:, :1], qd,
                                                         dqd)[:, 0], atol=1e-12)

@@ -112,5 +112,6 @@ def test_conformance_and_third_order_needs_acceleration():
         gamma2=1.0,
         regressor1=SinX1(),
         regressor2=X1SqCosX2(),
+        dt=1e-3,
     )
     assert c3.needs_acceleration

@@ -94,7 +94,8 @@ class DelayedOracle:
         return self.plant.initial_state(batch)
 
     def history(self, t, batch=1):
-        return self.plant.history(t, batch)
+        """The state before t = 0: the initial state, held (as the engine holds it)."""
+        return self.plant.initial_state(batch)
 
     def derivative(self, t, x, u, w, x_delayed):
         dyn = self.plant.dynamics

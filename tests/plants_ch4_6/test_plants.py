@@ -61,9 +61,6 @@ def test_delayed_example_by_hand():
     )
     dx = plant.derivative(t, x, u, np.zeros((1, 1)), xd)
     assert np.allclose(dx, [[-0.3, top]])
-    assert plant.history(-1.0, 3).shape == (3, 2)
-    hp = StateDelayedPlant(tau_s=1.0, history_fn=lambda s: np.array([np.sin(s), np.cos(s)]))
-    assert np.allclose(hp.history(-0.5, 2), [[np.sin(-0.5), np.cos(-0.5)]] * 2)
 
 
 def test_emd_fit_and_subjects():

@@ -95,7 +95,7 @@ def test_the_old_100ms_gains_were_unstable_in_the_explicit_sum_only():
     sc, build = rb._base("pd_comp", 0.1)
     B = build(sc, batch=1, seed=0).controller._B()
     old = PDCompensated(k_b=np.array([1600.0, 160.0]), alpha=np.array([10.0, 20.0]), B=B,
-                        delay_s=0.1)
+                        delay_s=0.1, dt=1e-3)
     g = np.sort(np.linalg.eigvals(np.diag(old.k_b) @ B * old.dt).real)
     np.testing.assert_allclose(g, [0.343, 1.279], atol=1e-3)
     assert old.own_loop_gain() == pytest.approx(1.279, abs=1e-3)

@@ -33,6 +33,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from nmes.plants.base import RigidBodyPlant
+
 
 @dataclass(frozen=True, slots=True)
 class GainCheck:
@@ -223,7 +225,7 @@ def check_built(built) -> list[GainCheck]:
             lam = max(own_loop_gain(c.k_a, m, c.dt) for m in minv[:: max(1, len(q) // 200)])
             out += explicit_sum(lam, "largest along q_d")
         return out
-    if isinstance(c, PDCompensated) and hasattr(plant, "inertia"):
+    if isinstance(c, PDCompensated) and isinstance(plant, RigidBodyPlant):
         q = ref.sample_many(t)[:, 0, :]
         M = plant.inertia(q)
         m2 = float(np.max(np.linalg.eigvalsh(M)))

@@ -64,7 +64,7 @@ class PD:
     kp: float | np.ndarray  # command unit per rad
     kd: float | np.ndarray  # command unit per rad/s
     bias: float | np.ndarray = 0.0  # command unit
-    dt: float = 1e-3  # s, sample period
+    dt: float  # s, sample period
     n_out: int = 1
     unit: str = "N m"
     needs_acceleration: bool = False
@@ -100,7 +100,7 @@ class PID:
     ki: float | np.ndarray  # command unit per rad s
     kd: float | np.ndarray
     bias: float | np.ndarray = 0.0
-    dt: float = 1e-3
+    dt: float  # s, sample period
     n_out: int = 1
     unit: str = "N m"
     needs_acceleration: bool = False

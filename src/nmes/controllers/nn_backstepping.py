@@ -221,7 +221,7 @@ class NNBackstepping:
     x0: float = 0.0  # x^(0) in [0, 1]
     V_min: float = 15.0  # V, controller's recruitment threshold (4-6) [guess]
     V_max: float = 200.0  # V, controller's recruitment saturation (4-6) [guess]
-    dt: float = 1e-3
+    dt: float  # s, sample period
     n_out: int = 1
     unit: str = "V"
     needs_acceleration: bool = True

@@ -238,7 +238,7 @@ class PIDCompensated:
     # The known inertia: (p1, p2, p3) of the two-link M(q) of (5-1), kg m^2 (an object
     # with those attributes, e.g. TwoLinkParams), or for one joint the constant M.
     inertia: object
-    dt: float = 1e-3  # s
+    dt: float  # s, sample period
     n_out: int = 2
     unit: str = "N m"
     needs_acceleration: bool = False
@@ -408,7 +408,7 @@ class PDCompensated:
     bias: float | np.ndarray = 0.0  # command unit, constant u_0 added to (5-42)
     u_min: float = -np.inf  # command unit, lower limit of the delivered input
     u_max: float = np.inf  # command unit, upper limit of the delivered input
-    dt: float = 1e-3
+    dt: float  # s, sample period
     n_out: int = 2
     unit: str = "N m"
     needs_acceleration: bool = False

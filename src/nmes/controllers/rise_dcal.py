@@ -206,7 +206,7 @@ class RiseDcal:
     regressor2: Regressor
     theta1_0: np.ndarray | None = field(default=None)  # (p1,), zeros when omitted
     theta2_0: np.ndarray | None = field(default=None)  # (p2,)
-    dt: float = 1e-3  # s
+    dt: float  # s, sample period
     n_out: int = 1
     unit: str = "1"
     needs_acceleration: bool = False

@@ -18,6 +18,7 @@ from nmes.controllers.nn_rise import NNRise
 from nmes.controllers.predictor import PDCompensated, PIDCompensated
 from nmes.controllers.rise_dcal import RiseDcal
 from nmes.experiments.registry import Strict, dataclass_fields, register_component
+from nmes.plants.base import RigidBodyPlant
 from nmes.plants.delayed import Example643, SinX1, StateDelayedPlant, X1SqCosX2
 from nmes.plants.two_link import TwoLinkParams, TwoLinkPlant
 
@@ -125,10 +126,9 @@ class PIDCompConfig(Strict):
 
 def _pd_comp(cfg: PDCompConfig, ctx):
     if cfg.B is None:
-        inv = getattr(ctx.plant, "inverse_inertia", None)
-        if inv is None:
+        if not isinstance(ctx.plant, RigidBodyPlant):
             raise ValueError("controller.B: this plant has no known inverse inertia; give B")
-        B = inv(np.zeros((1, ctx.plant.n_q)))[0] * cfg.B_scale
+        B = ctx.plant.inverse_inertia(np.zeros((1, ctx.plant.n_q)))[0] * cfg.B_scale
     else:
         B = _arr(cfg.B) * cfg.B_scale
     stim = getattr(ctx.scenario, "stimulation", None)

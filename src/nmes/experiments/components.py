@@ -14,6 +14,7 @@ from pydantic import Field, create_model, model_validator
 from nmes.controllers.constant import Constant
 from nmes.controllers.rise import Rise
 from nmes.experiments.registry import Strict, dataclass_fields, register_component
+from nmes.plants.base import RestingPlant
 from nmes.plants.knee import KneeParams, KneePlant
 from nmes.plants.muscle import MuscleParams
 from nmes.signals.disturbances import NoDisturbance, spasticity
@@ -155,10 +156,9 @@ register_component(
 
 def _start_angle(start, ctx) -> float:
     if start == "rest":
-        rest = getattr(ctx.plant, "rest_angle", None)
-        if rest is None:
+        if not isinstance(ctx.plant, RestingPlant):
             return 0.0
-        return float(rest(1)[0])
+        return float(ctx.plant.rest_angle(1)[0])
     return float(start) * RAD_PER_DEG
 
 

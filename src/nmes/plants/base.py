@@ -23,11 +23,15 @@ class Plant(Protocol):
         n_u: number of inputs.
         state_names: one name (with unit) per state column.
         input_unit: unit of the input ("V", "us", "N m").
-        state_delay_s: constant state delay used by ``derivative`` (0 for none).
+        state_delay_s: constant state delay used by ``derivative`` (0 for none); the
+            simulator holds the initial state as the state before t = 0.
+        engine_rhs: the plant law ``f(t, x0..x3, u0, u1, w, d0..d3, p) -> (x0'..x3')``
+            over scalars (or arrays, elementwise) and the packed parameter rows ``p`` of
+            :meth:`packed`; ``d0..d3`` is the state at t - state_delay_s. The engine
+            compiles it into its tick (docs/extending.md).
 
-    A state-delayed plant may define ``history(t, batch) -> (B, n_x)``, the given state
-    for t < 0 (ch. 6: "history before t = 0 is a given function"); without it the
-    simulator holds the initial state.
+    The simulator owns time: a plant never integrates itself. Optional capabilities are
+    declared by :class:`RestingPlant` and :class:`RigidBodyPlant`.
     """
 
     n_q: int
@@ -35,6 +39,11 @@ class Plant(Protocol):
     state_names: tuple[str, ...]
     input_unit: str
     state_delay_s: float
+    engine_rhs: object
+
+    def packed(self, batch: int) -> np.ndarray:
+        """The parameters as rows ``(n_params, B)`` for :attr:`engine_rhs`."""
+        ...
 
     def initial_state(self, batch: int) -> np.ndarray:
         """A ``(B, n_x)`` initial state (the plant at rest unless configured otherwise)."""
@@ -49,6 +58,29 @@ class Plant(Protocol):
         w: additive disturbance torque ``(B, n_q)`` (tau_d of (2-1), N m).
         x_delayed: the state at ``t - state_delay_s`` (equal to ``x`` when there is none).
         """
+        ...
+
+
+@runtime_checkable
+class RestingPlant(Protocol):
+    """A plant with a passive rest posture (the knee): references may start there."""
+
+    def rest_angle(self, batch: int = 1) -> np.ndarray:
+        """The angle (rad, ``(B,)``) where the unforced limb rests."""
+        ...
+
+
+@runtime_checkable
+class RigidBodyPlant(Protocol):
+    """A plant with a configuration-dependent inertia M(q) (the robot of (5-1)): a
+    delay compensator may take its M^-1 as the known model."""
+
+    def inertia(self, q: np.ndarray) -> np.ndarray:
+        """M(q), ``(B, n_q, n_q)``."""
+        ...
+
+    def inverse_inertia(self, q: np.ndarray) -> np.ndarray:
+        """M(q)^-1, ``(B, n_q, n_q)``."""
         ...
 
 

@@ -14,7 +14,6 @@ a given function (the constant initial state unless another is passed).
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -162,13 +161,12 @@ class X1SqCosX2:
 @dataclass(frozen=True, slots=True, kw_only=True)
 class StateDelayedPlant:
     """A plant of the family (6-1) with a constant state delay ``tau_s`` (unknown to the
-    controller). ``x0`` is the initial state (n*m,); ``history_fn(t) -> (n*m,)`` gives
-    the state for t < 0 (default: the constant x0)."""
+    controller). ``x0`` is the initial state (n*m,); the engine holds it as the state
+    before t = 0 (ch. 6: the history before t = 0 is given; here it is constant)."""
 
     dynamics: DelayedDynamics = field(default_factory=Example643)
     tau_s: float = 3.0  # s, the state delay [seed: 3 s and 10 s]
     x0: tuple[float, ...] | None = None  # initial state, zeros when omitted [guess]
-    history_fn: Callable[[float], np.ndarray] | None = None
 
     def __post_init__(self):
         if self.dynamics.n < 2:
@@ -203,18 +201,9 @@ class StateDelayedPlant:
     def initial_state(self, batch: int) -> np.ndarray:
         return np.tile(self._x0(), (batch, 1))
 
-    def history(self, t: float, batch: int = 1) -> np.ndarray:
-        """The given state before t = 0, shape (B, n*m)."""
-        h = self._x0() if self.history_fn is None else np.asarray(self.history_fn(t), float)
-        return np.broadcast_to(h, (batch, h.shape[-1])).copy()
-
     @property
     def engine_rhs(self):
-        """The engine's plant law (only dynamics with a compiled form, e.g. (6-43)); the
-        history before t = 0 is then the constant initial state."""
-        if self.history_fn is not None:
-            raise ConfigError("plant.history_fn", "the engine holds the initial state before "
-                              "t = 0; a history function is not supported")
+        """The engine's plant law (only dynamics with a compiled form, e.g. (6-43))."""
         if not hasattr(self.dynamics, "engine_rhs"):
             raise ConfigError("plant.dynamics", f"{type(self.dynamics).__name__} has no "
                               "compiled form (engine_rhs, packed)")

@@ -1,19 +1,10 @@
 """Virtual legs for the studies.
 
 Uses :mod:`nmes.population` (the shared virtual-subject generator, its distributions in
-docs/population.md) and its trial-to-trial variation; the stand-in below is used only if
-that package is absent.
-Either way a cohort is ``n_subjects`` subjects with a left and a right leg, one
-``SeedSequence`` child per subject (a subject replays alone), and the result is a dict
-of ``(B,)`` arrays accepted by :func:`nmes.experiments.components.knee_from_config`.
-
-Stand-in distributions (documented in docs/experiments.md; all [guess] unless noted):
-a subject draws shank+foot mass m ~ N(4.3, 0.45) kg [code mean], COM distance
-l ~ N(0.28, 0.015) m, I_com = 0.05 (m / 4.3) kg m^2, elastic gain k1 and viscous B3 with
-a 20 % log-normal spread, muscle strength F_max with 20 %, recruitment threshold
-V_min ~ U(10, 20) V [seed range], calcium rate w ~ N(25, 2.5) rad/s and fatigue constants
-T_f, T_r with 15 % spreads. Each leg then varies around its subject by 5 % (strength,
-threshold, passive moments).
+docs/population.md) and its trial-to-trial variation: a cohort is ``n_subjects``
+subjects with a left and a right leg, one ``SeedSequence`` child per subject (a subject
+replays alone), and the result is a dict of ``(B,)`` arrays accepted by
+:func:`nmes.experiments.components.knee_from_config`.
 """
 
 from __future__ import annotations
@@ -29,7 +20,7 @@ class Cohort:
     overrides: dict  # parameter name -> (B,) array
     seed: int
     rows: tuple[int, ...] = ()  # rows of the full (2n,) cohort that were picked
-    population: object = None  # the nmes.population Cohort when it is used
+    population: object = None  # the nmes.population Cohort
 
     @property
     def size(self) -> int:
@@ -39,45 +30,10 @@ class Cohort:
 _SUBJECT_NAMES = "ABCDEFGHIJKLMNOPQRSTUVWXYZ"
 
 
-def _stand_in_subject(rng: np.random.Generator) -> dict:
-    m = float(np.clip(rng.normal(4.3, 0.45), 3.2, 5.6))
-    return {
-        "m": m,
-        "l": float(np.clip(rng.normal(0.28, 0.015), 0.24, 0.32)),
-        "I_com": 0.05 * m / 4.3,
-        "k1": 1.7 * float(rng.lognormal(0.0, 0.2)),
-        "B3": 0.4 * float(rng.lognormal(0.0, 0.2)),
-        "F_max": 5200.0 * float(rng.lognormal(0.0, 0.2)),
-        "V_min": float(rng.uniform(10.0, 20.0)),
-        "w": float(np.clip(rng.normal(25.0, 2.5), 15.0, 35.0)),
-        "T_f": 30.0 * float(rng.lognormal(0.0, 0.15)),
-        "T_r": 50.0 * float(rng.lognormal(0.0, 0.15)),
-    }
-
-
-_LEG_VARIED = ("F_max", "V_min", "k1", "B3")
-
-
-def _stand_in_legs(n_subjects: int, seed: int) -> tuple[list[str], list[dict]]:
-    labels, legs = [], []
-    for i, ss in enumerate(np.random.SeedSequence(seed).spawn(n_subjects)):
-        rng = np.random.default_rng(ss)
-        subj = _stand_in_subject(rng)
-        for side in ("left", "right"):
-            leg = dict(subj)
-            for k in _LEG_VARIED:
-                leg[k] = subj[k] * float(rng.lognormal(0.0, 0.05))
-            legs.append(leg)
-            labels.append(f"{_SUBJECT_NAMES[i % 26]}{'' if i < 26 else i // 26} {side}")
-    return labels, legs
-
-
 def _population_legs(n_subjects: int, seed: int):
-    """Legs from :mod:`nmes.population` (labels, per-leg rows, its Cohort); else None."""
-    try:
-        import nmes.population as pop
-    except ImportError:
-        return None
+    """Legs from :mod:`nmes.population` (labels, per-leg rows, its Cohort)."""
+    import nmes.population as pop
+
     c = pop.generate(n_subjects, seed=seed)
     over = c.overrides()
     labels = [f"{_SUBJECT_NAMES[int(i) % 26]}{'' if i < 26 else int(i) // 26} "
@@ -90,12 +46,7 @@ def cohort(n_subjects: int, seed: int, *, legs: str | list[tuple[int, str]] = "b
     """``n_subjects`` virtual subjects; ``legs`` = "both", "left", or explicit
     (subject index, "left" | "right") pairs (e.g. Table 3-4's four subjects with both
     legs and three with one)."""
-    got = _population_legs(n_subjects, seed)
-    if got is None:
-        labels, rows = _stand_in_legs(n_subjects, seed)
-        population = None
-    else:
-        labels, rows, population = got
+    labels, rows, population = _population_legs(n_subjects, seed)
     if legs == "both":
         pick = list(range(len(rows)))
     elif legs in ("left", "right"):
@@ -110,13 +61,11 @@ def cohort(n_subjects: int, seed: int, *, legs: str | list[tuple[int, str]] = "b
 
 def trial_disturbance(c: Cohort, trial: int, *, rms_nm: float | None = None):
     """The spasticity-like torque of trial ``trial`` of each picked leg (from
-    :func:`nmes.population.trial_variation`), or None with the stand-in generator.
+    :func:`nmes.population.trial_variation`).
 
     ``rms_nm`` is the scenario's level: each leg keeps its level relative to the
     population median (SPASTICITY_MEDIAN_NM), so the median leg gets ``rms_nm``.
     None keeps the population's own levels."""
-    if c.population is None:
-        return None
     from nmes.population import SPASTICITY_MEDIAN_NM, trial_variation
     from nmes.signals.disturbances import SumOfSinesDisturbance
 
