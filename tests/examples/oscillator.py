@@ -68,7 +68,7 @@ def offset_p_law(b0, n, t, dt, Y, ref, G, S, U, scr):
 class OffsetP:
     kp: float | np.ndarray  # command per rad
     u0: float | np.ndarray = 0.0  # constant offset
-    dt: float = 1e-3
+    dt: float  # s, the sample period (always given by the caller)
     n_out: int = 1
     unit: str = "V"
     needs_acceleration: bool = False
