@@ -151,11 +151,11 @@ def bench_cohort(n):
 
 def _loop_pieces(duration_s):
     built = built_trial(duration_s)
-    from nmes.sim.integrators import delay_samples
+    from nmes.sim.integrators import input_delay_samples
     from oracle.delay import DelayLine  # the baselines step the reference pieces
 
     T = int(round(duration_s / built.dt))
-    d = delay_samples(built.input_delay_s, built.dt)
+    d = input_delay_samples(built.input_delay_s, built.dt)
     refs = built.reference.sample_many(np.arange(T) * built.dt)
     pulses = built.stimulation.pulse_ticks(T, built.dt)
     return built, T, DelayLine(d, (1, 1)), refs, pulses
@@ -202,9 +202,9 @@ def python_control_trial(duration_s):
     built, T, _, refs, pulses = _loop_pieces(duration_s)
     plant, ctrl, sensor, stim, dt = (built.plant, built.controller, built.sensor,
                                      built.stimulation, built.dt)
-    from nmes.sim.integrators import delay_samples
+    from nmes.sim.integrators import input_delay_samples
 
-    d = delay_samples(built.input_delay_s, dt)
+    d = input_delay_samples(built.input_delay_s, dt)
     zero = np.zeros((1, 1))
 
     def f(t, x, u):

@@ -6,3 +6,17 @@ import math
 
 RAD_PER_DEG = math.pi / 180.0  # multiply degrees by this to get radians
 DEG_PER_RAD = 180.0 / math.pi  # multiply radians by this to get degrees
+
+
+def whole_samples(seconds, dt: float, field: str):
+    """A duration in whole samples of ``dt``, rounded to the nearest (76.4 ms at 1 kHz ->
+    76): an int for a number, an int array for a ``(B,)`` array. ``field`` names the
+    setting in the error for a negative or non-finite value."""
+    import numpy as np
+
+    arr = np.asarray(seconds, dtype=float)
+    if arr.ndim > 1 or not (np.all(np.isfinite(arr)) and np.all(arr >= 0)):
+        raise ValueError(f"{field}: must be finite numbers >= 0, one or one per subject "
+                         f"(got {seconds!r})")
+    d = np.rint(arr / dt).astype(np.int64)
+    return int(d) if d.ndim == 0 else d

@@ -22,7 +22,7 @@ def _ref(qd, dqd):
 def test_pd_compensated_hand_sequence():
     # 1 channel, dt = 0.1, assumed delay 0.2 s -> d = 2 samples; B = 0.5, k_b = 2, alpha = 3.
     c = PDCompensated(k_b=2.0, alpha=3.0, B=0.5, delay_s=0.2, dt=0.1, n_out=1)
-    assert c.delay_samples == 2
+    assert c.assumed_delay_samples == 2
     s = c.init(1, 0.0, _y(0, 0), _ref(0, 0))
     seq = [
         (0.0, 0.0, 0.1, 0.0),

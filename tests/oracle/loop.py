@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from nmes.sim.integrators import delay_samples, substeps_per_sample
+from nmes.sim.integrators import input_delay_samples, substeps_per_sample
 from nmes.sim.results import Result
 from oracle.delay import DelayLine
 from oracle.integrators import rk4_step
@@ -111,7 +111,7 @@ def simulate(
         raise ValueError("sensor.acceleration: this controller needs q''; set it to true")
     T = int(round(duration_s / dt))
     n, m = plant.n_q, plant.n_u
-    d = delay_samples(input_delay_s, dt)
+    d = input_delay_samples(input_delay_s, dt)
     if np.ndim(d) and np.shape(d) != (batch,):
         raise ValueError(f"sim.input_delay_s: per-subject delays need shape ({batch},)")
     x = plant.initial_state(batch) if x0 is None else np.array(x0, dtype=float, copy=True)
@@ -228,7 +228,7 @@ def simulate(
         input_unit=getattr(controller, "unit", plant.input_unit),
         status=status,
         end_index=end_index,
-        extras={"delay_samples": d if np.ndim(d) == 0 else d.tolist(), "substeps": nsub},
+        extras={"input_delay_samples": d if np.ndim(d) == 0 else d.tolist(), "substeps": nsub},
     )
 
 

@@ -6,7 +6,7 @@ from hypothesis import strategies as st
 
 from examples.oscillator import OffsetP, Oscillator
 from nmes.signals.references import SumOfSines
-from nmes.sim.integrators import delay_samples
+from nmes.sim.integrators import input_delay_samples
 from nmes.sim.loop import simulate
 
 DT = 1e-3
@@ -33,6 +33,6 @@ def test_each_subject_is_shifted_by_its_own_delay(ds, n, kp):
 
 
 def test_delay_samples_rounds_to_nearest_sample():
-    assert delay_samples(0.070, 1e-3) == 70
-    assert delay_samples(0.0764, 1e-3) == 76
-    assert delay_samples(0.0, 1e-3) == 0
+    assert input_delay_samples(0.070, 1e-3) == 70
+    assert input_delay_samples(0.0764, 1e-3) == 76
+    assert input_delay_samples(0.0, 1e-3) == 0

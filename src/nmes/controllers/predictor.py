@@ -2,7 +2,7 @@
 
 Both controllers compensate a known constant input delay tau with a finite integral of
 their own past commands. That history lives in the controller state (a ring of the last
-``delay_samples`` commands); the delay the controller *assumes* (``delay_s``) is its own
+``input_delay_samples`` commands); the delay the controller *assumes* (``delay_s``) is its own
 parameter, independent of the physical delay line owned by the simulator, so a
 delay-mismatch study (Table 5-3) is a change of one argument.
 
@@ -44,6 +44,7 @@ import numpy as np
 from nmes.controllers.base import Measurement, law_step, no_features
 from nmes.engine.layout import rows, stack_rows
 from nmes.errors import ConfigError
+from nmes.units import whole_samples
 
 FORMS = ("explicit", "implicit")
 
@@ -81,22 +82,13 @@ def _warn_explicit(field: str, lam: float, delayed: bool) -> None:
                       stacklevel=3)
 
 
-def delay_samples(delay_s: float, dt: float) -> int:
-    """Number of samples d = round(tau / dt) in the assumed delay."""
-    if delay_s < 0:
-        raise ConfigError("controller.delay_s", f"must be >= 0 (got {delay_s})")
-    return int(round(delay_s / dt))
-
-
 def member_delays(delay_s, dt: float) -> np.ndarray | int:
-    """d = round(tau / dt): an int for one assumed delay, an int array for one per member."""
-    d = np.asarray(delay_s, dtype=float)
-    if d.ndim == 0:
-        return delay_samples(float(d), dt)
-    if d.ndim != 1 or not np.all(np.isfinite(d)) or np.any(d < 0):
-        raise ConfigError("controller.delay_s", "must be a number >= 0 or one per batch "
-                          f"member, shape (B,) (got {delay_s!r})")
-    return np.rint(d / dt).astype(np.int64)
+    """d = round(tau / dt) of the assumed delay: an int for one, an int array for one per
+    member."""
+    try:
+        return whole_samples(delay_s, dt, "controller.delay_s")
+    except ValueError as exc:
+        raise ConfigError("", str(exc)) from None
 
 
 def _check_batch(d, batch: int):
@@ -266,7 +258,7 @@ class PIDCompensated:
         return stack_rows(*(rows(getattr(self, k), batch, m, f"controller.{k}")
                             for k in ("k_a", "alpha1", "alpha2")), self._inertia_rows(batch),
                           _member_rows(d, batch),
-                          np.full((1, batch), float(self.delay_samples + 1)),
+                          np.full((1, batch), float(self.assumed_delay_samples + 1)),
                           np.full((1, batch), float(self.discretisation == "implicit")))
 
     def inverse_inertia(self, q: np.ndarray) -> np.ndarray:
@@ -280,7 +272,7 @@ class PIDCompensated:
         return out
 
     @property
-    def delay_samples(self) -> int:
+    def assumed_delay_samples(self) -> int:
         """The longest assumed delay in samples (the history length is this + 1)."""
         return int(np.max(member_delays(self.delay_s, self.dt)))
 
@@ -300,7 +292,7 @@ class PIDCompensated:
         return PIDCompState(
             e2_0=e2_0,
             integral=np.zeros((batch, n)),
-            history=np.zeros((batch, self.delay_samples + 1, n)),
+            history=np.zeros((batch, self.assumed_delay_samples + 1, n)),
             prev=np.zeros((batch, n)),
         )
 
@@ -438,11 +430,11 @@ class PDCompensated:
                           rows(self.bias, batch, m, "controller.bias"), _member_rows(d, batch),
                           np.full((1, batch), float(self.u_min)),
                           np.full((1, batch), float(self.u_max)),
-                          np.full((1, batch), float(self.delay_samples)),
+                          np.full((1, batch), float(self.assumed_delay_samples)),
                           np.full((1, batch), float(self.discretisation == "implicit")))
 
     @property
-    def delay_samples(self) -> int:
+    def assumed_delay_samples(self) -> int:
         """The longest assumed delay in samples (the history length)."""
         return int(np.max(member_delays(self.delay_s, self.dt)))
 
@@ -474,7 +466,7 @@ class PDCompensated:
         if self.discretisation == "explicit":
             _warn_explicit("controller.k_b", self.own_loop_gain(), bool(np.max(d) > 0))
         # The finite integral starts empty: the history holds u_0 (zero deviation).
-        shape = (batch, self.delay_samples, self.n_out)
+        shape = (batch, self.assumed_delay_samples, self.n_out)
         u0 = np.asarray(self.bias, dtype=float)
         u0 = u0.reshape(-1, 1, 1) if u0.ndim == 2 else u0
         return PDCompState(history=np.broadcast_to(u0, shape).astype(float))

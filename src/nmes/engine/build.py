@@ -38,7 +38,7 @@ VARIANTS = ("one", "serial", "parallel")
 class Trial:
     """One closed-loop trial of ``batch`` subjects, as the engine runs it.
 
-    ``delay_samples``: (B,) whole samples of physical input delay per subject.
+    ``input_delay_samples``: (B,) whole samples of physical input delay per subject.
     ``input_limit``: None or (m,) bounds on |u| with ``limit_policy`` "abort" (the
     subject's trial ends) or "saturate" (the command is clipped).
     ``noise_seeds``: one SeedSequence per subject for the sensor noise, or None.
@@ -53,7 +53,7 @@ class Trial:
     dt: float
     duration_s: float
     integration_step_s: float
-    delay_samples: np.ndarray
+    input_delay_samples: np.ndarray
     settle_s: float
     batch: int
     x0: np.ndarray
@@ -267,7 +267,7 @@ class Session:
                                  if plant.state_delay_s > 0 else 0)
         hist = np.zeros((T_hist + 2 if T_hist else 1, 4, B))
         hist[0] = X0
-        dsamp = np.ascontiguousarray(trial.delay_samples, dtype=np.int64).reshape(B)
+        dsamp = np.ascontiguousarray(trial.input_delay_samples, dtype=np.int64).reshape(B)
         self._L = int(dsamp.max()) + 1
         dbuf = np.zeros((self._L, m, B))
         limit = np.full(m, np.inf) if trial.input_limit is None else np.ascontiguousarray(

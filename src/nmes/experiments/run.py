@@ -85,7 +85,7 @@ def _run(built, tmp: Path, progress: bool) -> dict:
         "seed": built.seed,
         "command": command_line(),
         "versions": versions(),
-        "delay_samples": res.extras.get("delay_samples"),
+        "input_delay_samples": res.extras.get("input_delay_samples"),
         "integration_substeps": res.extras.get("substeps"),
     }
     frame = timeseries_frame(res)

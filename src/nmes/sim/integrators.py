@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from nmes.units import whole_samples
+
 
 def substeps_per_sample(dt: float, h: float) -> int:
     """Number of integration steps per control sample; dt must be an integer multiple of h."""
@@ -21,13 +23,7 @@ def substeps_per_sample(dt: float, h: float) -> int:
     return n
 
 
-def delay_samples(delay_s, dt: float):
-    """Delay in whole control samples, rounded to the nearest (76.4 ms at 1 kHz -> 76).
-
-    A scalar gives an int; a ``(B,)`` array of per-subject delays gives an int array.
-    """
-    arr = np.asarray(delay_s, dtype=float)
-    if not (np.all(np.isfinite(arr)) and np.all(arr >= 0)):
-        raise ValueError(f"sim.input_delay_s: must be finite numbers >= 0 (got {delay_s})")
-    d = np.rint(arr / dt).astype(int)
-    return int(d) if d.ndim == 0 else d
+def input_delay_samples(delay_s, dt: float):
+    """The physical input delay in whole control samples (the plant's, ``sim.input_delay_s``;
+    the delay a compensator assumes is the controller's own, ``assumed_delay_samples``)."""
+    return whole_samples(delay_s, dt, "sim.input_delay_s")

@@ -20,7 +20,7 @@ import numpy as np
 from nmes.engine import build as engine
 from nmes.errors import ConfigError
 from nmes.signals.sensors import IdealSensor
-from nmes.sim.integrators import delay_samples, substeps_per_sample
+from nmes.sim.integrators import input_delay_samples, substeps_per_sample
 from nmes.sim.results import Result
 
 LIMIT_POLICIES = engine.LIMIT_POLICIES
@@ -54,7 +54,7 @@ def make_trial(plant, controller, reference, *, dt: float, duration_s: float,
         raise ConfigError("sim.limit_policy", f"must be one of {LIMIT_POLICIES}")
     sensor = IdealSensor() if sensor is None else sensor
     try:
-        d = delay_samples(input_delay_s, dt)
+        d = input_delay_samples(input_delay_s, dt)
     except ValueError as exc:
         raise ConfigError("", str(exc)) from None
     d = np.asarray(d, dtype=np.int64)
@@ -71,7 +71,7 @@ def make_trial(plant, controller, reference, *, dt: float, duration_s: float,
     return engine.Trial(
         plant=plant, controller=controller, reference=reference, stimulation=stimulation,
         sensor=sensor, disturbance=disturbance, dt=dt, duration_s=duration_s,
-        integration_step_s=h, delay_samples=np.broadcast_to(d, (batch,)).copy(),
+        integration_step_s=h, input_delay_samples=np.broadcast_to(d, (batch,)).copy(),
         settle_s=settle_s, batch=batch, x0=x, input_limit=input_limit,
         limit_policy=limit_policy, noise_seeds=tuple(noise_seeds), meta=dict(meta or {}))
 
@@ -137,7 +137,7 @@ def simulate(
         refs[k] = r
 
     out = engine.run(trial, trace_every=1, trace_sink=sink, progress=progress)
-    d = trial.delay_samples
+    d = trial.input_delay_samples
     return Result(
         t=np.arange(T) * dt,
         q=xs[:, :, :nq],
@@ -151,6 +151,6 @@ def simulate(
         input_unit=getattr(controller, "unit", plant.input_unit),
         status=out.status,
         end_index=out.end_index,
-        extras={"delay_samples": int(d[0]) if np.all(d == d[0]) else d.tolist(),
+        extras={"input_delay_samples": int(d[0]) if np.all(d == d[0]) else d.tolist(),
                 "substeps": trial.nsub, "metrics": out.rows()},
     )

@@ -336,7 +336,7 @@ def _pd_components(res, i, c, scale, delay_s, every):
     controller, so no rounding can feed back through the predictor's own loop)."""
     ctrl = _comp_controller("pd_comp", c, scale, delay_s)
     T = int(res.end_index[i])
-    d = ctrl.delay_samples
+    d = ctrl.assumed_delay_samples
     kb, al, B = np.asarray(ctrl.k_b), np.asarray(ctrl.alpha), ctrl._B()
     ref = res.q_des[:T]  # (T, 5, 2)
     pd = kb * ((ref[:, 1] - res.dq[i, :T]) + al * (ref[:, 0] - res.q[i, :T]))
