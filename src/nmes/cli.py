@@ -213,8 +213,11 @@ def _os_error(exc: OSError) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command; returns the exit status (errors are one line on stderr)."""
+    from nmes.io.provenance import invocation
+
     code = EXIT_INTERNAL
-    with _Signals():
+    prog = ("nmes", *(sys.argv[1:] if argv is None else argv))
+    with _Signals(), invocation(prog):
         try:
             try:
                 parser = make_parser()

@@ -95,6 +95,9 @@ def _cmd_tune(args) -> int:
         print(f"  paired one-tailed t-test (best < defaults): t = "
               f"{h['paired_t_less']['statistic']:.2f}, p = {h['paired_t_less']['p_value']:.2g}")
     if claim is not None:
+        from nmes.io.provenance import provenance
+
+        r["provenance"] = provenance(seeds={"seed": args.seed, "holdout_seed": h["seed"]})
         with claim:
             write_json(claim.tmp / "tune.json", r)
         print(f"results in {claim.out}/")

@@ -16,6 +16,7 @@ import numpy as np
 from nmes.batch import METRIC_NAMES
 from nmes.cohort.runner import ChunkTask, check_scheduler, chunks, map_chunks, preflight
 from nmes.errors import ConfigError
+from nmes.io.provenance import provenance
 
 
 def summarize(table, *, wall_s: float, simulated_s: float, extra: dict) -> dict:
@@ -144,6 +145,7 @@ def _run(tasks, sc, tmp, backend, scheduler, progress, seed, chunk, workers):
         "trial_variation": tasks[0].variation,
         "seed_note": "the seed selects the subjects (and their trial variation): another "
                      "seed is another cohort",
+        "provenance": provenance(seeds={"seed": seed}),
     })
     if tmp is not None:
         from nmes.io.outputs import write_parquet

@@ -1,4 +1,4 @@
-"""``nmes reproduce [STUDY ... | all] [--out DIR] [--jobs N]``.
+"""``nmes reproduce [STUDY ... | all] [--out DIR] [--jobs N] [--seed N]``.
 
 Runs the dissertation's studies on virtual subjects and writes DIR/report.html (figures
 embedded), DIR/report.md, DIR/reproduction.json and one folder per study with its
@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from nmes.argtypes import int_range
+from nmes.argtypes import int_range, nonneg_int
 
 
 def _cmd(args) -> int:
@@ -24,7 +24,7 @@ def _cmd(args) -> int:
     claim = OutputClaim(out, unique=not args.out)  # before any trial runs
     out = claim.out
     t0 = time.perf_counter()
-    doc = reproduce(names, claim, jobs=args.jobs, progress=not args.quiet)
+    doc = reproduce(names, claim, jobs=args.jobs, progress=not args.quiet, seed=args.seed)
     wall = time.perf_counter() - t0
     n = sum(len(s["claims"]) for s in doc["studies"])
     held = sum(c["holds"] for s in doc["studies"] for c in s["claims"])
@@ -45,5 +45,8 @@ def register(subparsers) -> None:
     s.add_argument("--out", help="output directory (default runs/reproduce-<time>)")
     s.add_argument("--jobs", type=int_range(1, 64), default=1,
                    help="parallel processes (default 1)")
+    s.add_argument("--seed", type=nonneg_int, default=0,
+                   help="mixed into every trial's seeds: other subjects and noise "
+                        "(default 0: the studies' own seeds)")
     s.add_argument("--quiet", action="store_true", help="no progress bars")
     s.set_defaults(func=_cmd)

@@ -15,6 +15,7 @@ from nmes.io.outputs import (
     write_json,
     write_parquet,
 )
+from nmes.io.provenance import provenance
 
 
 def gain_conditions(built) -> list[dict]:
@@ -76,10 +77,12 @@ def _run(built, tmp: Path, progress: bool) -> dict:
     note = settle_note(sc)
     if note:
         metrics["settle_note"] = note
+    prov = provenance(seeds={"seed": built.seed})
     # The checks take derivative bounds from q_d sampled every 10 ms (analysis.gains):
     # a trial shorter than three such samples has none (it raised IndexError).
     if built.duration_s >= 0.03:
         metrics["gain_conditions"] = gain_conditions(built)
+    metrics["provenance"] = prov
     manifest = {
         "scenario": sc.to_dict(),
         "seed": built.seed,
@@ -87,6 +90,7 @@ def _run(built, tmp: Path, progress: bool) -> dict:
         "versions": versions(),
         "delay_samples": res.extras.get("delay_samples"),
         "integration_substeps": res.extras.get("substeps"),
+        "provenance": prov,
     }
     frame = timeseries_frame(res)
     write_parquet(tmp / "timeseries.parquet", frame,

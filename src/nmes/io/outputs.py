@@ -16,7 +16,6 @@ import secrets
 import shutil
 import socket
 import stat
-import sys
 from contextlib import contextmanager
 from importlib import metadata
 from pathlib import Path
@@ -265,4 +264,7 @@ def write_parquet(path: Path, frame, metadata_: dict | None = None) -> None:
 
 
 def command_line() -> str:
-    return " ".join([Path(sys.argv[0]).name, *sys.argv[1:]])
+    """The current command line (see :mod:`nmes.io.provenance`)."""
+    from nmes.io.provenance import command_line as current
+
+    return current()

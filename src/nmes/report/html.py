@@ -6,7 +6,7 @@ import base64
 import html
 from pathlib import Path
 
-from nmes.report.md import fmt
+from nmes.report.md import fmt, provenance_lines
 
 _CSS = """
 body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
@@ -60,7 +60,7 @@ def write_html(path: Path, doc: dict, root: Path) -> None:
                      + "</ul>")
         if s["rows"]:
             p.append("<table><tr><th>quantity</th><th>unit</th><th>dissertation</th>"
-                     "<th>simulated</th></tr>")
+                     "<th>simulated</th></tr>")  # numbers: SIG_DIGITS significant digits
             for r in s["rows"]:
                 p.append(f"<tr><td>{_e(r['quantity'])}</td><td>{_e(r['unit'])}</td>"
                          f"<td>{_e(fmt(r['dissertation']))}</td>"
@@ -71,5 +71,10 @@ def write_html(path: Path, doc: dict, root: Path) -> None:
         if s["tables"]:
             p.append("<p class='note'>Tables (CSV, next to this file): "
                      + ", ".join(_e(t) for t in s["tables"]) + "</p>")
+    if doc.get("provenance"):
+        p.append("<h2 id='provenance'>Provenance</h2><table>")
+        for k, v in provenance_lines(doc["provenance"]):
+            p.append(f"<tr><th>{_e(k)}</th><td><code>{_e(v)}</code></td></tr>")
+        p.append("</table>")
     p.append("</body></html>")
     Path(path).write_text("\n".join(p) + "\n")

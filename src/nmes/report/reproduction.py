@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 from nmes.io.outputs import versions, write_json
+from nmes.io.provenance import provenance
 
 
 def _clean(v):
@@ -49,7 +50,7 @@ def study_record(study, output, folder: Path) -> dict:
 
 
 def write_all(out: Path, studies, outputs: dict, *, wall_s: float, jobs: int,
-              timings: dict | None = None) -> dict:
+              timings: dict | None = None, seeds: dict | None = None) -> dict:
     from nmes.report.html import write_html
     from nmes.report.md import write_markdown
 
@@ -68,6 +69,7 @@ def write_all(out: Path, studies, outputs: dict, *, wall_s: float, jobs: int,
         "trial_seconds": {k: round(v, 2) for k, v in
                           sorted((timings or {}).items(), key=lambda kv: -kv[1])},
         "versions": versions(),
+        "provenance": provenance(seeds=seeds or {"seed": 0}),
     }
     write_json(out / "reproduction.json", doc)
     write_markdown(out / "report.md", doc)

@@ -8,7 +8,10 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from pathlib import Path
+
+import numpy as np
 
 from nmes.experiments.studies import all_studies, get_study
 from nmes.experiments.studies.base import Study, StudyOutput, Trial, require_completed
@@ -42,6 +45,43 @@ def collect_trials(studies: list[Study]) -> dict[str, Trial]:
                 raise ValueError(f"trial key {t.key!r} is used for two different trials")
             trials[t.key] = t
     return trials
+
+
+# Trial arguments that are seeds (``cohort`` is a dict whose "seed" draws the subjects).
+SEED_KEYS = ("seed", "cohort_seed")
+
+
+def _mix(base: int, seed: int) -> int:
+    return int(np.random.SeedSequence([base, int(seed)]).generate_state(1)[0])
+
+
+def reseed(trial: Trial, base: int) -> Trial:
+    """The trial with every seed it takes mixed with ``base`` (``nmes reproduce --seed``).
+
+    ``base`` 0 leaves the studies' own seeds (the published reproduction); another base
+    draws other subjects and other noise for every trial, the same way in every process.
+    Trials without a seed argument are deterministic and are returned unchanged."""
+    if base == 0:
+        return trial
+    kw = dict(trial.kwargs)
+    for k in SEED_KEYS:
+        if k in kw:
+            kw[k] = _mix(base, kw[k])
+    if isinstance(kw.get("cohort"), dict) and "seed" in kw["cohort"]:
+        kw["cohort"] = {**kw["cohort"], "seed": _mix(base, kw["cohort"]["seed"])}
+    return replace(trial, kwargs=kw)
+
+
+def trial_seeds(trials: dict[str, Trial]) -> dict[str, dict]:
+    """The seeds each trial ran with, by trial key (for the provenance record)."""
+    out = {}
+    for key, t in sorted(trials.items()):
+        seeds = {k: t.kwargs[k] for k in SEED_KEYS if k in t.kwargs}
+        if isinstance(t.kwargs.get("cohort"), dict) and "seed" in t.kwargs["cohort"]:
+            seeds["cohort.seed"] = t.kwargs["cohort"]["seed"]
+        if seeds:
+            out[key] = seeds
+    return out
 
 
 def _run_one(trial: Trial) -> tuple[str, dict, float]:
@@ -134,9 +174,11 @@ def analyze(studies: list[Study], results: dict, *, progress: bool = True) -> di
     return outs
 
 
-def reproduce(names: list[str], out, *, jobs: int = 1, progress: bool = True) -> dict:
+def reproduce(names: list[str], out, *, jobs: int = 1, progress: bool = True,
+              seed: int = 0) -> dict:
     """Run, analyse and write the report; returns the reproduction.json content.
 
+    ``seed`` is mixed into every trial's seeds (:func:`reseed`; 0: the studies' own).
     ``out`` (a Path, or an :class:`~nmes.io.outputs.OutputClaim` claimed by the caller)
     is claimed before any trial runs and appears, complete, only at the end."""
     from nmes.io.outputs import OutputClaim
@@ -147,9 +189,10 @@ def reproduce(names: list[str], out, *, jobs: int = 1, progress: bool = True) ->
     with claim:
         t0 = time.perf_counter()
         timings: dict[str, float] = {}
-        results = run_trials(collect_trials(studies), jobs=jobs, progress=progress,
-                             timings=timings)
+        trials = {k: reseed(t, seed) for k, t in collect_trials(studies).items()}
+        results = run_trials(trials, jobs=jobs, progress=progress, timings=timings)
         outputs = analyze(studies, results, progress=progress)
         wall = time.perf_counter() - t0
-        doc = write_all(claim.tmp, studies, outputs, wall_s=wall, jobs=jobs, timings=timings)
+        doc = write_all(claim.tmp, studies, outputs, wall_s=wall, jobs=jobs, timings=timings,
+                        seeds={"seed": seed, "trials": trial_seeds(trials)})
     return doc
