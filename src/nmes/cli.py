@@ -31,6 +31,7 @@ PLUGINS = {
     "nmes.hardware.cli": (("hw",), "hardware"),
     "nmes.experiments.reproduce_cli": (("reproduce",), None),
     "nmes.cohort.cli": (("cohort", "tune"), "dask"),
+    "nmes.interop.cli": (("export", "import"), None),
 }
 
 

@@ -1,0 +1,183 @@
+"""nmes export: OpenSim .mot/.sto, BIDS-motion and CSV from a simulated and an emulated
+(hardware path) run; round trips, format checks, OpenSim's own reader where installed."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from nmes.cli import main
+from nmes.interop.bids import read_bids_motion
+from nmes.interop.opensim import read_storage, shank_angle_deg
+from nmes.interop.runs import load_run
+
+
+@pytest.fixture(scope="module")
+def sim_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sim") / "run"
+    assert main(["run", "rise-dual-period", "--set", "sim.duration_s=3", "--set",
+                 "sim.settle_s=2", "--seed", "2", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def hw_run(tmp_path_factory):
+    """An emulated trial stopped by the supervisor: a NaN command at 0.5 s."""
+    out = tmp_path_factory.mktemp("hw") / "run"
+    code = main(["hw", "run", "rise-dual-period", "--device", "emulator", "--duration", "1.5",
+                 "--inject", "controller-nan@0.5", "--out", str(out)])
+    assert code == 3
+    return out
+
+
+def _export(run, fmt, tmp_path, *extra):
+    out = tmp_path / fmt
+    assert main(["export", str(run), "--format", fmt, "--out", str(out), *extra]) == 0
+    assert json.loads((out / "export.json").read_text())["format"] == fmt
+    return out
+
+
+def test_mot_round_trip_and_header(sim_run, tmp_path):
+    run = load_run(sim_run)
+    out = _export(sim_run, "opensim", tmp_path)
+    head, cols = read_storage(out / "rise-dual-period.mot")
+    assert head["name"].startswith("rise-dual-period")
+    assert head["version"] == "1" and head["inDegrees"] == "yes"
+    assert int(head["nRows"]) == run.t.size == 3000
+    assert int(head["nColumns"]) == 2 and list(cols) == ["time", "knee_angle_r"]
+    np.testing.assert_allclose(cols["time"], run.t, atol=1e-9)
+    np.testing.assert_allclose(shank_angle_deg(cols["knee_angle_r"]), run.q_deg, atol=1e-6)
+    # the leg hangs near the vertical at rest: about 86 deg of flexion
+    assert 80 < cols["knee_angle_r"][0] < 90
+
+
+def test_flexion_negative_flips_the_coordinate(sim_run, tmp_path):
+    out = _export(sim_run, "opensim", tmp_path, "--flexion-negative", "--coordinate", "knee")
+    _, cols = read_storage(out / "rise-dual-period.mot")
+    np.testing.assert_allclose(shank_angle_deg(cols["knee"], -1), load_run(sim_run).q_deg,
+                               atol=1e-6)
+
+
+def test_sto_holds_stimulation_and_torques_that_balance_the_motion(sim_run, tmp_path):
+    out = _export(sim_run, "opensim", tmp_path)
+    head, cols = read_storage(out / "rise-dual-period.sto")
+    assert head["inDegrees"] == "no"
+    for c in ("stim_cmd_V", "stim_applied_V", "stim_frequency_Hz", "stim_pulse_width_us",
+              "q_des_deg", "q_meas_deg", "muscle_torque_Nm", "passive_moment_Nm"):
+        assert c in cols
+    ts = pd.read_parquet(sim_run / "timeseries.parquet")
+    np.testing.assert_allclose(cols["stim_applied_V"], ts["u_applied_V"], atol=1e-6)
+    assert np.all(cols["stim_frequency_Hz"] == 30.0)
+    # (2-1) without disturbance: J q'' = tau + M_passive, the input held over each step.
+    # Forward differences of the recorded velocity against the exported torques at the
+    # step's start (measured: 0.3 % relative RMS; a wrong delay shift gave 75 %).
+    from nmes.experiments.registry import build, get_scenario
+
+    J = float(build(get_scenario("rise-dual-period"), seed=2).plant.params.inertia(0.0))
+    dq = ts["x_dq_rad_s"].to_numpy()
+    lhs = J * np.diff(dq) / 1e-3
+    rhs = (cols["muscle_torque_Nm"] + cols["passive_moment_Nm"])[:-1]
+    assert np.abs(cols["muscle_torque_Nm"]).max() > 5.0  # the muscle did work
+    resid = np.sqrt(np.mean((lhs - rhs) ** 2)) / np.sqrt(np.mean(rhs ** 2))
+    assert resid < 0.01, resid
+
+
+def test_opensim_reads_the_files(sim_run, hw_run, tmp_path):
+    osim = pytest.importorskip("opensim")
+    for run, n in ((sim_run, 3000), (hw_run, None)):
+        out = _export(run, "opensim", tmp_path / run.parent.name)
+        mot = osim.TimeSeriesTable(str(out / "rise-dual-period.mot"))
+        assert list(mot.getColumnLabels()) == ["knee_angle_r"]
+        assert mot.getTableMetaDataAsString("inDegrees") == "yes"
+        rows = mot.getNumRows()
+        assert rows == (n or load_run(run).t.size)
+        _, cols = read_storage(out / "rise-dual-period.mot")
+        col = mot.getDependentColumn("knee_angle_r")
+        assert col[rows - 1] == pytest.approx(cols["knee_angle_r"][-1], abs=1e-6)
+        assert osim.Storage(str(out / "rise-dual-period.mot")).isInDegrees()
+        sto = osim.TimeSeriesTable(str(out / "rise-dual-period.sto"))
+        assert "stim_applied_V" in sto.getColumnLabels() or \
+            "stim_applied_mA" in sto.getColumnLabels()
+
+
+def test_bids_layout_and_round_trip(sim_run, tmp_path):
+    run = load_run(sim_run)
+    out = _export(sim_run, "bids", tmp_path, "--subject", "P-07")
+    desc = json.loads((out / "dataset_description.json").read_text())
+    assert desc["BIDSVersion"] and desc["Name"]
+    d = out / "sub-P07" / "motion"
+    stem = "sub-P07_task-risedualperiod_tracksys-nmessim"
+    chans, data, side = read_bids_motion(d / f"{stem}_motion.tsv")
+    assert (d / f"{stem}_motion.tsv").read_text().split("\n", 1)[0][0].isdigit()  # no header
+    assert [c["name"] for c in chans][:5] == ["knee_angle", "knee_angle_measured",
+                                               "knee_angle_desired", "stim_command",
+                                               "stim_applied"]
+    assert {c["units"] for c in chans} == {"deg", "V", "N.m"}
+    assert all(c["type"] in ("JNTANG", "MISC") for c in chans)
+    assert data.shape == (3000, len(chans))
+    np.testing.assert_allclose(data[:, 0], run.q_deg, atol=1e-6)
+    np.testing.assert_allclose(data[:, 4], run.u_applied, atol=1e-6)
+    assert side["SamplingFrequency"] == 1000.0 and side["TaskName"] == "risedualperiod"
+    assert side["RecordingDuration"] == pytest.approx(2.999)
+    assert side["MotionChannelCount"] == len(chans)
+    assert side["JNTANGChannelCount"] == 3
+    ev = pd.read_csv(d / "sub-P07_task-risedualperiod_events.tsv", sep="\t")
+    assert list(ev.columns[:3]) == ["onset", "duration", "trial_type"]
+    assert ev["value"].tolist() == ["completed"]
+
+
+def test_bids_events_hold_the_supervisor_fault(hw_run, tmp_path):
+    out = _export(hw_run, "bids", tmp_path)
+    d = out / "sub-01" / "motion"
+    ev = pd.read_csv(d / "sub-01_task-risedualperiod_events.tsv", sep="\t")
+    faults = ev[ev["trial_type"] == "fault"]
+    assert len(faults) >= 1
+    assert 0.45 < faults["onset"].iloc[0] < 0.7  # injected at 0.5 s of the trial
+    assert "running->fault" in ev["value"].tolist() or \
+        any(v.startswith("running->") for v in ev["value"].astype(str))
+    assert ev["trial_type"].iloc[-1] == "end" and ev["value"].iloc[-1] != "completed"
+    chans, data, side = read_bids_motion(d / "sub-01_task-risedualperiod_tracksys-nmeshw_"
+                                         "motion.tsv")
+    assert chans[4]["units"] == "mA"
+    assert side["TrialStatus"] != "completed"
+    assert data.shape[1] == 5  # no torques from a device
+
+
+def test_csv_export_round_trips_through_import(sim_run, tmp_path):
+    run = load_run(sim_run)
+    out = _export(sim_run, "csv", tmp_path)
+    frame = pd.read_csv(out / "rise-dual-period.csv")
+    np.testing.assert_allclose(frame["q_deg"], run.q_deg, atol=1e-6)
+    rec_dir = tmp_path / "rec"
+    assert main(["import", str(out / "rise-dual-period.csv"), "--out", str(rec_dir),
+                 "--angle", "q_meas_deg", "--amplitude", "stim_applied_V"]) == 0
+    from nmes.interop.recording import read_recording
+
+    rec = read_recording(rec_dir / "recording.csv")
+    np.testing.assert_allclose(rec.time_s, run.t, atol=1e-9)
+    np.testing.assert_allclose(rec.angle_deg, run.q_meas_deg, atol=1e-6)
+    np.testing.assert_allclose(rec.amplitude_v, run.u_applied, atol=1e-6)
+    assert np.all(rec.frequency_hz == 30.0) and np.all(rec.pulse_width_us == 100.0)
+
+
+@pytest.mark.parametrize("what", ["not-a-run", "missing"])
+def test_export_of_something_that_is_not_a_run_is_refused(tmp_path, capsys, what):
+    src = tmp_path / what
+    if what == "not-a-run":
+        src.mkdir()
+        (src / "x.txt").write_text("x")
+    out = tmp_path / "out"
+    assert main(["export", str(src), "--format", "bids", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "RUN_DIR" in err
+    assert not out.exists()
+
+
+def test_export_refuses_a_full_out_folder(sim_run, tmp_path, capsys):
+    out = tmp_path / "full"
+    out.mkdir()
+    (out / "keep").write_text("mine")
+    assert main(["export", str(sim_run), "--format", "csv", "--out", str(out)]) == 2
+    assert "--out" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["keep"]
