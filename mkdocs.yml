@@ -30,7 +30,7 @@ nav:
       - Simulate: api/simulate.md
       - Cohorts: api/cohorts.md
       - Hardware: api/hardware.md
-      - Interop and provenance: api/interop.md
+      - Interop, provenance, Gymnasium: api/interop.md
 markdown_extensions:
   - admonition
   - tables
