@@ -2,6 +2,9 @@
 (hardware path) run; round trips, format checks, OpenSim's own reader where installed."""
 
 import json
+import os
+import shutil
+import subprocess
 
 import numpy as np
 import pandas as pd
@@ -122,6 +125,7 @@ def test_bids_layout_and_round_trip(sim_run, tmp_path):
     assert side["RecordingDuration"] == pytest.approx(2.999)
     assert side["MotionChannelCount"] == len(chans)
     assert side["JNTANGChannelCount"] == 3
+    assert "30 Hz, 100 us pulses" in chans[4]["description"]
     ev = pd.read_csv(d / "sub-P07_task-risedualperiod_events.tsv", sep="\t")
     assert list(ev.columns[:3]) == ["onset", "duration", "trial_type"]
     assert ev["value"].tolist() == ["completed"]
@@ -140,7 +144,6 @@ def test_bids_events_hold_the_supervisor_fault(hw_run, tmp_path):
     chans, data, side = read_bids_motion(d / "sub-01_task-risedualperiod_tracksys-nmeshw_"
                                          "motion.tsv")
     assert chans[4]["units"] == "mA"
-    assert side["TrialStatus"] != "completed"
     assert data.shape[1] == 5  # no torques from a device
 
 
@@ -181,3 +184,30 @@ def test_export_refuses_a_full_out_folder(sim_run, tmp_path, capsys):
     assert main(["export", str(sim_run), "--format", "csv", "--out", str(out)]) == 2
     assert "--out" in capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir()) == ["keep"]
+
+
+def test_a_two_joint_run_is_refused_with_its_joint_count(tmp_path, capsys):
+    run = tmp_path / "robot"
+    assert main(["run", "robot-pd-comp-100ms", "--set", "sim.duration_s=0.3", "--out", str(run),
+                 "--quiet"]) in (0, 3)
+    assert main(["export", str(run), "--format", "opensim", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "2-joint run" in err and not (tmp_path / "o").exists()
+
+
+# The legacy validator reads the first row of the headerless *_motion.tsv as a header
+# (and so reports "custom columns"); BIDS-motion has no header row. No authors: ours.
+ALLOWED_WARNINGS = {"CUSTOM_COLUMN_WITHOUT_DESCRIPTION", "NO_AUTHORS"}
+
+
+def test_bids_validator_finds_no_error(sim_run, hw_run, tmp_path):
+    exe = os.environ.get("NMES_BIDS_VALIDATOR") or shutil.which("bids-validator")
+    if not exe:
+        pytest.skip("bids-validator (npm) is not installed")
+    for run in (sim_run, hw_run):
+        out = _export(run, "bids", tmp_path / run.parent.name)
+        r = subprocess.run([exe, str(out), "--json"], capture_output=True, text=True,
+                           timeout=300, check=False)
+        issues = json.loads(r.stdout)["issues"]
+        assert issues["errors"] == [], [e["key"] for e in issues["errors"]]
+        assert {w["key"] for w in issues["warnings"]} <= ALLOWED_WARNINGS

@@ -7,12 +7,15 @@
     OUT/sub-<S>/motion/sub-<S>_task-<T>_tracksys-<K>_motion.json    SamplingFrequency ...
     OUT/sub-<S>/motion/sub-<S>_task-<T>_events.tsv                  onset, duration,
                                                                     trial_type, value
+    OUT/sub-<S>/motion/sub-<S>_task-<T>_events.json                 its columns described
+    OUT/README
 
 ``T`` is the scenario name without its punctuation, ``K`` is ``nmessim`` or ``nmeshw``.
 Channels, in order: the knee angle (JNTANG, deg, shank from the vertical, extension
 positive), the measured angle and the reference (JNTANG, deg), the controller's command
-and the applied stimulation (MISC, V or mA) and, for simulated knee runs, the muscle torque
-and passive moment (MISC, N m). Missing values are ``n/a``. The events of a hardware
+and the applied stimulation (MISC, V or mA; the pulse frequency and width in its
+description) and, for simulated knee runs, the muscle torque and passive moment (MISC,
+N m). Missing values are ``n/a``. The events of a hardware
 trial are the supervisor's state changes and faults, rejected samples and the end.
 """
 
@@ -27,6 +30,12 @@ import numpy as np
 from nmes.interop.runs import RunData
 
 BIDS_VERSION = "1.9.0"
+EVENT_COLUMNS = {
+    "trial_type": "what happened: trial (the whole trial), state (a supervisor state change), "
+                  "fault, reject (a sensor sample refused), interrupt, end, posture, device",
+    "value": "the trial's status, the state change old->new, the fault's kind",
+    "description": "the supervisor's or the device's message",
+}
 
 
 def label(text: str) -> str:
@@ -51,6 +60,20 @@ def channels(run: RunData) -> list[dict]:
     for k, v in run.torques_nm.items():
         rows.append({"name": k, "component": "n/a", "type": "MISC", "tracked_point": "knee",
                      "units": "N.m", "data": v})
+    pulses = f"{run.frequency_hz:.4g} Hz, {run.pulse_width_us:.4g} us pulses"
+    desc = {
+        "knee_angle": "the leg's knee angle, shank from the vertical, extension positive"
+                      + (" (the plant's state)" if run.kind == "sim" else " (the encoder's)"),
+        "knee_angle_measured": "the angle the controller saw (the sensor)",
+        "knee_angle_desired": "the reference q_d",
+        "stim_command": "the controller's stimulation command",
+        "stim_applied": (f"stimulation applied after limits, pulse hold and delay ({pulses})"
+                         if run.kind == "sim" else f"current sent to the stimulator ({pulses})"),
+        "muscle_torque": "muscle torque about the knee, (2-5)-(2-7), from the recorded states",
+        "passive_moment": "elastic, gravity, viscous and stop moments of (2-1)",
+    }
+    for r in rows:
+        r["description"] = desc.get(r["name"], "n/a")
     return rows
 
 
@@ -76,6 +99,8 @@ def write_bids(run: RunData, out: Path, *, subject: str = "01") -> list[Path]:
         "channels": d / f"{stem}_channels.tsv",
         "json": d / f"{stem}_motion.json",
         "events": d / f"sub-{sub}_task-{task}_events.tsv",
+        "events_json": d / f"sub-{sub}_task-{task}_events.json",
+        "readme": out / "README",
     }
     files["desc"].write_text(json.dumps({
         "Name": f"nmes {run.kind} trial: {run.scenario}", "BIDSVersion": BIDS_VERSION,
@@ -84,7 +109,7 @@ def write_bids(run: RunData, out: Path, *, subject: str = "01") -> list[Path]:
                                                                              "unknown")}],
     }, indent=2) + "\n")
     files["motion"].write_text("\n".join("\t".join(_cell(v) for v in row) for row in data) + "\n")
-    cols = ("name", "component", "type", "tracked_point", "units")
+    cols = ("name", "component", "type", "tracked_point", "units", "description")
     files["channels"].write_text("\t".join(cols) + "\n" + "\n".join(
         "\t".join(c[k] for k in cols) for c in chans) + "\n")
     fs = 1.0 / run.dt
@@ -102,9 +127,6 @@ def write_bids(run: RunData, out: Path, *, subject: str = "01") -> list[Path]:
         "MotionChannelCount": len(chans),
         **counts,
         "SoftwareVersions": run.provenance.get("nmes_version", "unknown"),
-        "StimulationFrequency": run.frequency_hz,  # Hz
-        "StimulationPulseWidth": run.pulse_width_us,  # us
-        "TrialStatus": run.status,
     }
     files["json"].write_text(json.dumps(_json_clean(sidecar), indent=2) + "\n")
     ev_cols = ("onset", "duration", "trial_type", "value", "description")
@@ -112,6 +134,13 @@ def write_bids(run: RunData, out: Path, *, subject: str = "01") -> list[Path]:
                for e in run.events]
     files["events"].write_text("\t".join(ev_cols) + "\n" + "".join(
         "\t".join(_cell(v) for v in r) + "\n" for r in ev_rows))
+    files["events_json"].write_text(json.dumps(
+        {k: {"Description": v} for k, v in EVENT_COLUMNS.items()}, indent=2) + "\n")
+    files["readme"].write_text(
+        f"One {'simulated' if run.kind == 'sim' else 'hardware'} knee-tracking trial of the "
+        f"nmes scenario {run.scenario!r} (status: {run.status}), exported by nmes export.\n"
+        "Angles in degrees (shank from the vertical, extension positive), time in seconds; "
+        "units per channel in *_channels.tsv.\n")
     return list(files.values())
 
 

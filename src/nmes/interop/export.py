@@ -50,6 +50,7 @@ def export(run_dir: Path, fmt: str, out: Path, *, subject: str = "01",
             files = write_opensim(run, tmp, coordinate=coordinate, flexion_sign=flexion_sign)
         elif fmt == "bids":
             files = write_bids(run, tmp, subject=subject)
+            (tmp / ".bidsignore").write_text("export.json\n")  # ours, not a BIDS file
         else:
             files = write_csv(run, tmp)
         write_json(tmp / "export.json", {

@@ -17,6 +17,7 @@ Time is seconds from the first tick of the trial.
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -76,9 +77,9 @@ def _load_sim(folder: Path) -> RunData:
     manifest = json.loads((folder / "manifest.json").read_text())
     metrics = json.loads((folder / "metrics.json").read_text())
     if "q_deg" not in frame.columns:
-        joints = sorted(c for c in frame.columns if c.startswith("q_j"))
-        raise ConfigError("RUN_DIR", f"{folder} is a {len(joints) // 3 or 'multi'}-joint run; "
-                                     "export reads single-joint (knee) runs")
+        joints = [c for c in frame.columns if re.fullmatch(r"q_j\d+_deg", c)]
+        raise ConfigError("RUN_DIR", f"{folder} is a {len(joints)}-joint run; export reads "
+                                     "single-joint (knee) runs")
     unit = metrics.get("input_unit", "V")
     stim = manifest["scenario"].get("stimulation") or {}
     t = frame["time_s"].to_numpy(float)
