@@ -170,3 +170,21 @@ def test_bad_options_name_the_field(kw, field):
     with pytest.raises(ConfigError) as exc:
         KneeTrackingEnv(**kw)
     assert exc.value.field == field
+
+
+def test_an_early_end_terminates_with_the_worst_error():
+    env = KneeTrackingEnv(overrides=(*SHORT, "sim.input_limit=[50]"))
+    env.reset(seed=0)
+    _, r, term, trunc, _ = env.step(np.array([40.0], np.float32))
+    assert not term and not trunc
+    _, r, term, trunc, _ = env.step(np.array([80.0], np.float32))  # over the 50 V limit
+    assert term and not trunc
+    assert r == pytest.approx(-np.pi**2 - 0.01 * (80.0 / 90.0) ** 2, rel=1e-12)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.array([20.0], np.float32))
+    venv = KneeTrackingVectorEnv(2, overrides=(*SHORT, "sim.input_limit=[50]"))
+    venv.reset(seed=0)
+    _, r, term, _, _ = venv.step(np.array([[80.0], [40.0]], np.float32))
+    assert term.tolist() == [True, False]
+    _, r, term, _, _ = venv.step(np.array([[40.0], [40.0]], np.float32))
+    assert term.tolist() == [False, False] and r[0] == 0.0 and r[1] < 0

@@ -20,7 +20,8 @@ command -> stimulation limits and pulse hold -> delay line -> plant).
   discomfort), 0.01 by default.
 - **episode**: the scenario's duration (``sim.duration_s`` ticks, 30 s), then
   ``truncated``; ``terminated`` when the engine ends the trial early (a non-finite state,
-  a limit).
+  a limit), and that step's reward takes the error as pi rad, the worst there is, so
+  that ending a trial early never pays.
 - **options** (constructor): ``population=True`` draws one virtual leg per episode from
   the population model (:mod:`nmes.population.subjects`, the electromechanical delay
   included), ``fatigue=True`` switches on the activation and fatigue dynamics (4-5),
@@ -204,7 +205,7 @@ class KneeTrackingEnv(gymnasium.Env):
         e = self._eng
         if e.session is None:
             raise RuntimeError("call reset() before step()")
-        if e.k >= e.T:
+        if e.k >= e.T or e.ended_early()[0]:
             raise RuntimeError("the episode has ended: call reset()")
         u = _check_action(action).reshape(1)
         e1 = e.advance(u)
