@@ -72,6 +72,12 @@ def test_reproduce_seed_is_recorded_in_json_html_and_md(tmp_path):
     for key, seeds in own.items():
         for k, v in seeds.items():
             assert prov["seeds"]["trials"][key][k] != v
+    # another base seed is another virtual subject: the simulated numbers change
+    base = tmp_path / "rep0"
+    assert main(["reproduce", "table-3-1", "--out", str(base), "--quiet"]) == 0
+    sim = [[r["simulated"] for r in json.loads((d / "reproduction.json").read_text())
+            ["studies"][0]["rows"]] for d in (out, base)]
+    assert sim[0] != sim[1]
     for name in ("report.html", "report.md"):
         text = (out / name).read_text()
         assert "Provenance" in text
