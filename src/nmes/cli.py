@@ -4,10 +4,11 @@
     nmes show SCENARIO [--set K=V ...]      the fully resolved scenario (TOML-like JSON)
     nmes run SCENARIO [--set K=V ...] [--seed N] [--out DIR]
 
-Further command groups (``hw``, ``reproduce``, ``cohort``, ``tune``) are added by their
-modules' ``register(subparsers)``. Exit status: 0 success, 2 bad input or an output
-that cannot be written (one line on stderr, no traceback), 3 a trial that ended early
-(aborted) but was recorded, 130 Ctrl-C, 143 SIGTERM (nothing half-written is left).
+Further command groups (``hw``, ``reproduce``, ``cohort``, ``tune``, ``export``,
+``import``) are added by their modules' ``register(subparsers)``. Exit status: 0
+success, 2 bad input or an output that cannot be written (one line on stderr, no
+traceback), 3 a trial that ended early (aborted) but was recorded, 130 Ctrl-C, 143
+SIGTERM (nothing half-written is left).
 """
 
 from __future__ import annotations
