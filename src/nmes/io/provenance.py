@@ -20,7 +20,6 @@ records that list and not the test runner's ``sys.argv``).
 from __future__ import annotations
 
 import contextvars
-import functools
 import platform
 import shlex
 import subprocess
@@ -64,10 +63,10 @@ def _git(root: Path, *args: str) -> str | None:
     return r.stdout.strip() if r.returncode == 0 else None
 
 
-@functools.lru_cache(maxsize=1)
 def git_state() -> tuple[str | None, bool | None]:
     """(commit, dirty) of the checkout the package is imported from; (None, None) for an
-    installed package (a wheel, or any folder that is not a git work tree)."""
+    installed package (a wheel, or any folder that is not a git work tree). Asked anew
+    each time (two git calls, milliseconds): a long process may outlive a commit."""
     import nmes
 
     root = Path(nmes.__file__).resolve().parent.parent.parent  # src/nmes -> repository
