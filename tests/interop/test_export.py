@@ -86,7 +86,8 @@ def test_sto_holds_stimulation_and_torques_that_balance_the_motion(sim_run, tmp_
     assert resid < 0.01, resid
 
 
-def test_opensim_reads_the_files(sim_run, hw_run, tmp_path):
+def test_opensim_reads_the_files(sim_run, hw_run, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # OpenSim writes opensim.log into the working folder
     osim = pytest.importorskip("opensim")
     for run, n in ((sim_run, 3000), (hw_run, None)):
         out = _export(run, "opensim", tmp_path / run.parent.name)
