@@ -4,10 +4,11 @@
     nmes show SCENARIO [--set K=V ...]      the fully resolved scenario (TOML-like JSON)
     nmes run SCENARIO [--set K=V ...] [--seed N] [--out DIR]
 
-Further command groups (``hw``, ``reproduce``, ``cohort``, ``tune``) are added by their
-modules' ``register(subparsers)``. Exit status: 0 success, 2 bad input or an output
-that cannot be written (one line on stderr, no traceback), 3 a trial that ended early
-(aborted) but was recorded, 130 Ctrl-C, 143 SIGTERM (nothing half-written is left).
+Further command groups (``hw``, ``reproduce``, ``cohort``, ``tune``, ``export``,
+``import``) are added by their modules' ``register(subparsers)``. Exit status: 0
+success, 2 bad input or an output that cannot be written (one line on stderr, no
+traceback), 3 a trial that ended early (aborted) but was recorded, 130 Ctrl-C, 143
+SIGTERM (nothing half-written is left).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ PLUGINS = {
     "nmes.hardware.cli": (("hw",), "hardware"),
     "nmes.experiments.reproduce_cli": (("reproduce",), None),
     "nmes.cohort.cli": (("cohort", "tune"), "dask"),
+    "nmes.interop.cli": (("export", "import"), None),
 }
 
 
@@ -213,8 +215,11 @@ def _os_error(exc: OSError) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command; returns the exit status (errors are one line on stderr)."""
+    from nmes.io.provenance import invocation
+
     code = EXIT_INTERNAL
-    with _Signals():
+    prog = ("nmes", *(sys.argv[1:] if argv is None else argv))
+    with _Signals(), invocation(prog):
         try:
             try:
                 parser = make_parser()
