@@ -27,7 +27,9 @@ What it enforces:
 - R10 faults latch; only an explicit ``rearm`` leaves FAULT, and it starts from 0 mA.
 - R11 ``stop`` on every exit path is the caller's ``finally``; in IDLE/ARMED/STOPPED/
   FAULT no command is ever sent; ``emergency_stop`` sends Stop at once (zero current
-  from the next period on).
+  from the next period on). ``request_operator_stop`` (the live view's Stop button,
+  from another thread) sets a flag that the next heartbeat, the loop's tick or the
+  watchdog thread's check, turns into the latched fault ``operator``.
 - R12 every state change and fault goes to the trial log (if one is given).
 
 Sensor scale and sign (R8 S1-S3; docs/safety.md, "Sensor scale and sign checks"). A
@@ -147,6 +149,9 @@ class Supervisor:
         self.stop_confirmed: bool | None = None  # result of the last Stop
         self._posture_ok = False  # S1 passed since the last arm/stop/fault
         self.fault_stop_confirmed: bool | None = None  # result of the Stop sent at the fault
+        # Set from any thread by request_operator_stop; read (no lock) at every heartbeat.
+        self._operator_stop = threading.Event()
+        self.operator_stop_t: float | None = None  # when the last request arrived
 
     # -- state bookkeeping ---------------------------------------------------------
 
@@ -191,6 +196,8 @@ class Supervisor:
             self._arm(t, "rearm")
 
     def _arm(self, t: float, why: str) -> None:
+        if self._take_operator_stop(t):
+            return
         if not self._posture_ok:
             self._latch(
                 t,
@@ -242,6 +249,27 @@ class Supervisor:
         This does not replace the device's hardware emergency switch.
         """
         self.fail("estop", "software emergency stop", t)
+
+    def request_operator_stop(self, source: str = "operator", t: float | None = None) -> None:
+        """Ask for a stop from another thread (R11); never blocks on the loop.
+
+        The flag is acted upon at the next ``check_heartbeat``: every control tick, and
+        every 5 ms from the watchdog thread while ARMED or RUNNING, so a stalled loop
+        does not delay it. It becomes the latched fault ``operator`` (Stop sent, as for
+        any fault); before arming it makes ``arm`` latch that fault instead.
+        """
+        t = self._clock() if t is None else t
+        self.operator_stop_t = t
+        self._operator_stop.set()
+        if self._log is not None:
+            self._log("operator-stop", t, source=source)
+
+    def _take_operator_stop(self, t: float) -> bool:
+        if not self._operator_stop.is_set():
+            return False
+        self._operator_stop.clear()
+        self._latch(t, "operator", "stop requested by the operator")
+        return True
 
     def fail(self, kind: str, message: str, t: float | None = None) -> None:
         """Latch a fault and stop stimulating (R5, R10). Idempotent."""
@@ -297,6 +325,8 @@ class Supervisor:
         with self._lock:
             t = self._clock() if t is None else t
             if self.state not in (State.ARMED, State.RUNNING) or self._t_last_hb is None:
+                return
+            if self._take_operator_stop(t):
                 return
             gap = t - self._t_last_hb
             if gap > self.cfg.limits.heartbeat_timeout_s:
