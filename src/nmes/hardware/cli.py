@@ -2,7 +2,14 @@
 
     nmes hw run SCENARIO --device emulator|rehastim2:PORT [--duration S]
                 [--inject FAULT@T ...] [--out DIR] [--config FILE] [--encoder MOD:FUNC]
+                [--view [PORT]]
+    nmes hw view RUN_DIR|LOG [--port N] [--speed X]
     nmes hw faults
+
+``--view`` serves the live trial view on 127.0.0.1 (view/, the ``view`` extra) from a
+process of its own; its Stop button is an operator stop through the supervisor
+(status "stopped: operator", exit 3). ``hw view`` replays a finished trial's log on
+the same page.
 
 Exit status: 0 trial completed, 3 trial ended safely by a fault or a signal, 2 bad input
 (one line naming what was wrong and what is allowed). The output directory is written
@@ -41,7 +48,7 @@ DEFAULT_SCENARIO = "rise-dual-period"
 
 def register(subparsers) -> None:
     hw = subparsers.add_parser("hw", help="run on a stimulator (real or emulated)")
-    sub = hw.add_subparsers(dest="hw_command", metavar="{run,faults}")
+    sub = hw.add_subparsers(dest="hw_command", metavar="{run,view,faults}")
     sub.required = True
     r = sub.add_parser("run", help="run a scenario's controller in real time")
     r.add_argument("scenario", help=f"scenario name or file (e.g. {DEFAULT_SCENARIO})")
@@ -55,9 +62,63 @@ def register(subparsers) -> None:
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value (repeatable)")
     r.add_argument("--seed", type=nonneg_int, default=0, help="random seed (default 0)")
+    r.add_argument("--view", nargs="?", const=0, type=_port, metavar="PORT",
+                   help="serve the live view on 127.0.0.1:PORT (no PORT: a free one, printed)")
     r.set_defaults(func=cmd_run)
+    v = sub.add_parser("view", help="replay a finished trial's log in the browser")
+    v.add_argument("log", help="a trial's output directory or its trial.log.jsonl")
+    v.add_argument("--port", type=_port, default=0, help="port on 127.0.0.1 (default: a free one)")
+    v.add_argument("--speed", type=_speed, default=0.0,
+                   help="trial seconds per second (default 0: the whole trial at once)")
+    v.set_defaults(func=cmd_view)
     f = sub.add_parser("faults", help="list the injectable faults")
     f.set_defaults(func=cmd_faults)
+
+
+def _port(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if not 0 <= n <= 65535:
+        raise argparse.ArgumentTypeError(f"a port in [0, 65535], 0 for a free one (got {text!r})")
+    return n
+
+
+def _speed(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        x = math.nan
+    if not (math.isfinite(x) and 0.0 <= x <= 100.0):
+        raise argparse.ArgumentTypeError(f"a replay speed in [0, 100] (got {text!r})")
+    return x
+
+
+def cmd_view(args) -> int:
+    """Replay a finished trial log on the live view's page until Ctrl-C."""
+    from .view.launcher import view_available
+
+    path = Path(args.log)
+    if path.is_dir():
+        path = path / "trial.log.jsonl"
+    if not path.is_file():
+        raise ConfigError("log", f"no trial log at {path} (a run directory of 'nmes hw run' "
+                                 "or its trial.log.jsonl)")
+    hint = view_available()
+    if hint:
+        raise ConfigError("view", hint)
+    from .view.server import bind_loopback, make_app, serve
+
+    try:
+        sock = bind_loopback(args.port)
+    except OSError as e:
+        raise ConfigError("--port", f"cannot listen on 127.0.0.1:{args.port}: "
+                                    f"{e.strerror or e}") from None
+    print(f"view: http://127.0.0.1:{sock.getsockname()[1]}/ (replay of {path}; Ctrl-C ends)",
+          flush=True)
+    serve(sock, make_app(path, live=False, speed=args.speed))
+    return EXIT_OK
 
 
 def cmd_faults(args) -> int:
@@ -190,11 +251,6 @@ def _log_has_trial(tmp: Path) -> bool:
 def _run_trial(args, cfg, built, device, port, sensor, injects, duration, out, tmp,
                claim) -> int:
     from .config import dose
-    from .faults import make_injectors
-    from .interfaces import DeviceError
-    from .rehastim2 import Rehastim2
-    from .rtloop import Interrupted, RealTimeLoop
-    from .supervisor import Supervisor
     from .triallog import TrialLog
 
     log = TrialLog(tmp / "trial.log.jsonl")
@@ -202,6 +258,32 @@ def _run_trial(args, cfg, built, device, port, sensor, injects, duration, out, t
     log.event("meta", t_launch, scenario=built.scenario.name, device=args.device,
               duration_s=duration, inject=args.inject, pulse_rate_hz=cfg.pulse_rate_hz,
               current_limit_ma=cfg.current_limit_ma, dose=dose(cfg))
+    view = None
+    if args.view is not None:
+        from .view.launcher import ViewProcess
+
+        try:
+            view = ViewProcess(tmp / "trial.log.jsonl", args.view)
+        except BaseException:
+            log.close()
+            raise
+        print(f"view: {view.url}", flush=True)
+    try:
+        return _run_with_view(args, cfg, built, device, port, sensor, injects, duration,
+                              out, tmp, claim, log, view)
+    finally:
+        if view is not None:
+            view.close(linger_s=0.3)  # the page reads the last batch (the end) first
+
+
+def _run_with_view(args, cfg, built, device, port, sensor, injects, duration, out, tmp,
+                   claim, log, view) -> int:
+    from .faults import make_injectors
+    from .interfaces import DeviceError
+    from .rehastim2 import Rehastim2
+    from .rtloop import Interrupted, RealTimeLoop
+    from .supervisor import Supervisor
+
     emu = None
     driver = None
     record = None
@@ -232,6 +314,11 @@ def _run_trial(args, cfg, built, device, port, sensor, injects, duration, out, t
                     ctrl = inj.wrap_controller(ctrl)
                 driver = Rehastim2(port, cfg, log=log)
                 sup = Supervisor(driver, cfg, log=log)
+                if view is not None:
+                    # the view's Stop only sets the supervisor's flag (never waits on it)
+                    view.on_stop = lambda t, sup=sup: sup.request_operator_stop("view", t)
+                    if view.stop_requests:  # pressed before the supervisor existed
+                        sup.request_operator_stop("view", view.stop_requests[0])
                 stim = built.stimulation
 
                 def prepare(v: float) -> float:
@@ -324,6 +411,8 @@ def _metrics(cfg: HardwareConfig, built, sup, res, record, status, duration) -> 
     fault = sup.fault if sup is not None else None
     if fault is not None:
         m["status"] = "fault" if status == "completed" else status
+        if fault.kind == "operator":
+            m["status"] = "stopped: operator"  # the view's Stop (or another operator stop)
         m["first_fault"] = {"kind": fault.kind, "t_s": fault.t - t0, "message": fault.message}
     m["faults"] = [{"kind": f.kind, "t_s": f.t - t0} for f in (sup.faults if sup else [])]
     # Was the Stop acknowledged: the one sent at the first fault, else the final one.
@@ -361,6 +450,14 @@ def _metrics(cfg: HardwareConfig, built, sup, res, record, status, duration) -> 
         ref_t = fault.t if fault is not None else None
         if ref_t is not None:
             m["stim_off_latency_ms"] = 0.0 if last is None else max(0.0, (last - ref_t) * 1e3)
+        t_req = sup.operator_stop_t if sup is not None else None
+        if t_req is not None:
+            # from the request's arrival in this process to the device's last pulse
+            m["operator_stop"] = {
+                "requested_s": t_req - t0,
+                "stim_off_after_request_ms": 0.0 if last is None or last <= t_req
+                else (last - t_req) * 1e3,
+            }
         for name, t_inj in (res.injected.items() if res is not None else []):
             lat = 0.0 if last is None else max(0.0, (last - t_inj) * 1e3)
             m.setdefault("stim_off_after_injection_ms", {})[name] = lat
