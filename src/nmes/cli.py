@@ -72,19 +72,32 @@ def _cmd_show(args) -> int:
     return EXIT_OK
 
 
+def _joint_suffixes(m: dict) -> list[tuple[str, str]]:
+    """("", "") for one joint; ("_j1", "joint 1: "), ... for multi-joint metrics."""
+    n = 0
+    while f"rms_error_deg_j{n + 1}" in m:
+        n += 1
+    return [("", "")] if n == 0 else [(f"_j{j}", f"joint {j}: ") for j in range(1, n + 1)]
+
+
 def format_metrics(m: dict, unit: str) -> str:
-    rows = [
-        ("status", m["status"], ""),
-        ("RMS error", m.get("rms_error_deg"), "deg"),
-        (f"max steady-state error (t >= {m.get('settle_s', 0):g} s)",
-         m.get("max_steady_state_error_deg"), "deg"),
-        ("RMS error, extension phase", m.get("rms_error_extension_deg"), "deg"),
-        ("RMS error, flexion phase", m.get("rms_error_flexion_deg"), "deg"),
-        ("RMS input", m.get("rms_input"), unit),
-        ("max steady-state input", m.get("max_steady_state_input"), unit),
-        ("error oscillation after settling", m.get("oscillation_amplitude_deg"), "deg"),
-        ("  at", m.get("oscillation_hz"), "Hz"),
-    ]
+    """The run's metrics, per joint for multi-joint plants, then the warnings: a
+    sustained error oscillation and every gain condition that does not hold."""
+    rows: list[tuple[str, object, str]] = [("status", m["status"], "")]
+    joints = _joint_suffixes(m)
+    for sfx, lead in joints:
+        rows += [
+            (f"{lead}RMS error", m.get(f"rms_error_deg{sfx}"), "deg"),
+            (f"{lead}max steady-state error (t >= {m.get(f'settle_s{sfx}', 0):g} s)",
+             m.get(f"max_steady_state_error_deg{sfx}"), "deg"),
+            (f"{lead}RMS error, extension phase", m.get(f"rms_error_extension_deg{sfx}"), "deg"),
+            (f"{lead}RMS error, flexion phase", m.get(f"rms_error_flexion_deg{sfx}"), "deg"),
+            (f"{lead}RMS input", m.get(f"rms_input{sfx}"), unit),
+            (f"{lead}max steady-state input", m.get(f"max_steady_state_input{sfx}"), unit),
+            (f"{lead}error oscillation after settling",
+             m.get(f"oscillation_amplitude_deg{sfx}"), "deg"),
+            ("  at", m.get(f"oscillation_hz{sfx}"), "Hz"),
+        ]
     w = max(len(r[0]) for r in rows)
     out = []
     for name, val, u in rows:
@@ -92,9 +105,19 @@ def format_metrics(m: dict, unit: str) -> str:
             continue
         sval = f"{val:8.3f}" if isinstance(val, float) else str(val)
         out.append(f"  {name:<{w}}  {sval} {u}".rstrip())
-    if m.get("oscillating"):
-        out.append("  warning: the error oscillates after settling (a limit cycle, not "
-                   "tracking lag); see docs/experiments.md")
+    for sfx, lead in joints:
+        if m.get(f"oscillating{sfx}"):
+            out.append(f"  warning: {lead}the error oscillates after settling (a limit cycle, "
+                       "not tracking lag); see docs/experiments.md")
+    checks = m.get("gain_conditions") or []
+    failed = [c for c in checks if not c.get("holds")]
+    for c in failed:
+        note = f"; {c['note']}" if c.get("note") else ""
+        out.append(f"  warning: gain condition {c['equation']} does not hold: "
+                   f"{c['condition']} (margin {c['margin']:.3g}{note})")
+    if checks and not failed:
+        out.append(f"  gain conditions: all {len(checks)} hold ("
+                   + ", ".join(sorted({c["equation"] for c in checks})) + ")")
     return "\n".join(out)
 
 
@@ -116,7 +139,7 @@ def _cmd_run(args) -> int:
         f"{scenario.name}-seed{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
     )
     claim = OutputClaim(out, unique=not args.out)
-    metrics = run_scenario(built, claim, progress=not args.quiet)
+    metrics = run_scenario(built, claim, progress=not args.quiet, overrides=args.set or ())
     print(f"{scenario.name} ({scenario.mirrors or 'custom scenario'}), seed {args.seed} "
           f"({seed_note(scenario)}), {scenario.sim.duration_s:g} s")
     print(format_metrics(metrics, metrics["input_unit"]))

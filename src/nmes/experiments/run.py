@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 from nmes.analysis.gains import check_built
@@ -30,20 +31,22 @@ def seed_note(sc) -> str:
     return "the seed draws: " + ", ".join(rand)
 
 
-def run_scenario(built, out: Path | OutputClaim, *, progress: bool = True) -> dict:
+def run_scenario(built, out: Path | OutputClaim, *, progress: bool = True,
+                 overrides: Sequence[str] = ()) -> dict:
     """Simulate, then write metrics.json, timeseries.parquet, figure.png, manifest.json.
 
     ``out`` is claimed before the simulation starts (a folder another process is
     writing, or a non-empty one, is refused at once); pass an :class:`OutputClaim` to
-    claim it earlier. The folder appears, complete, only at the end."""
+    claim it earlier. The folder appears, complete, only at the end. ``overrides`` (the
+    ``--set`` items) go into the figure's title."""
     claim = out if isinstance(out, OutputClaim) else OutputClaim(Path(out))
     with claim:
-        metrics = _run(built, claim.tmp, progress)
+        metrics = _run(built, claim.tmp, progress, tuple(overrides))
     return metrics
 
 
-def _run(built, tmp: Path, progress: bool) -> dict:
-    from nmes.report.figures import trial_figure
+def _run(built, tmp: Path, progress: bool, overrides: tuple[str, ...] = ()) -> dict:
+    from nmes.report.figures import run_title, trial_figure
 
     sc = built.scenario
     bar = None
@@ -92,7 +95,8 @@ def _run(built, tmp: Path, progress: bool) -> dict:
     write_parquet(tmp / "timeseries.parquet", frame,
                   {"nmes.scenario": sc.name, "nmes.seed": built.seed,
                    "nmes.units": "angles in deg, time in s, input in " + res.input_unit})
-    trial_figure(res, tmp / "figure.png", title=f"{sc.name} ({sc.mirrors})")
+    trial_figure(res, tmp / "figure.png", settle_s=built.settle_s,
+                 title=run_title(sc.name, sc.mirrors, seed=built.seed, overrides=overrides))
     write_json(tmp / "manifest.json", manifest)
     write_json(tmp / "metrics.json", metrics)  # last: its presence marks completion
     return metrics

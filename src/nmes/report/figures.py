@@ -1,10 +1,23 @@
-"""Figures in the dissertation's layouts."""
+"""Figures in the dissertation's layouts, made to be read.
+
+Conventions shared by every figure of the package (study_figures.py too):
+
+- the error is e = q_d - q (the dissertation's (3-5), (4-3), (5-3)): positive while the
+  joint is below the desired angle; its panels say so;
+- legends sit outside the axes, to the right, so they never cover data;
+  :func:`legend_overlaps` checks that on a drawn figure;
+- the steady-state window (t >= settle_s, where the maximum steady-state error of
+  Tables 3-2...3-7 is taken) is shaded where the figure knows it.
+"""
 
 from __future__ import annotations
 
-import numpy as np
+from collections.abc import Sequence
 
-DEG = 180.0 / np.pi
+from nmes.units import DEG_PER_RAD
+
+ERROR_LABEL = "e = q_d - q"
+STEADY_COLOR = "0.9"
 
 
 def _plt():
@@ -16,32 +29,111 @@ def _plt():
     return plt
 
 
-def trial_figure(res, path, *, subject: int = 0, title: str = "", joint: int = 0):
-    """Three panels as in Figs. 3-1...3-10: desired vs actual angle, error, input."""
+def outside_legend(ax, **kw) -> None:
+    """A legend to the right of ``ax``, outside its data area (never over a line)."""
+    kw.setdefault("fontsize", 7)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
+              frameon=False, **kw)
+
+
+def legend_overlaps(fig) -> list[str]:
+    """Axes whose legend overlaps their own or another axes' data area ([] if none)."""
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    boxes = [(i, a.get_window_extent(r)) for i, a in enumerate(fig.axes)]
+    bad = []
+    for i, a in enumerate(fig.axes):
+        leg = a.get_legend()
+        if leg is None:
+            continue
+        lb = leg.get_window_extent(r)
+        for j, ab in boxes:
+            ov_w = min(lb.x1, ab.x1) - max(lb.x0, ab.x0)
+            ov_h = min(lb.y1, ab.y1) - max(lb.y0, ab.y0)
+            if ov_w > 0.5 and ov_h > 0.5:  # pixels; touching edges are no overlap
+                bad.append(f"legend of axes {i} overlaps the data area of axes {j}")
+    return bad
+
+
+def _finish(fig, path, dpi: int) -> None:
+    plt = _plt()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+
+
+def run_title(name: str, mirrors: str = "", *, seed: int | None = None,
+              overrides: Sequence[str] = ()) -> str:
+    """The run figure's title: scenario (what it mirrors), seed and --set overrides."""
+    head = f"{name} ({mirrors})" if mirrors else name
+    sets = ", ".join(overrides) if overrides else "none"
+    tail = f"seed {seed}; " if seed is not None else ""
+    return f"{head}\n{tail}overrides: {sets}"
+
+
+def trial_figure(res, path, *, subject: int = 0, title: str = "", joint: int | None = None,
+                 settle_s: float | None = None):
+    """Desired vs measured angle, error and input, per joint (Figs. 3-1...3-10, 5-9).
+
+    Every joint of ``res`` gets an angle and an error panel (``joint`` picks one), with
+    its RMS and maximum steady-state error above the error panel (the numbers of
+    metrics.json: analysis.metrics.compute_metrics); every input channel gets a panel
+    with the applied input (after limits, pulse hold and the physical delay) drawn over
+    the computed one. ``settle_s`` shades the steady-state window.
+    """
+    from nmes.analysis.metrics import compute_metrics
+
     plt = _plt()
     t = res.t
     end = int(res.end_index[subject])
-    qd = res.q_des[:, 0, joint] * DEG
-    q = res.q[subject, :, joint] * DEG
-    fig, ax = plt.subplots(3, 1, figsize=(7.5, 7.0), sharex=True)
-    ax[0].plot(t[:end], qd[:end], "--", color="0.3", label="desired")
-    ax[0].plot(t[:end], q[:end], color="C0", label="actual")
-    ax[0].set_ylabel("knee angle (deg)" if res.q.shape[2] == 1 else f"joint {joint + 1} (deg)")
-    ax[0].legend(loc="upper right", fontsize=8)
-    ax[1].plot(t[:end], (qd - q)[:end], color="C3")
-    ax[1].axhline(0.0, color="0.6", lw=0.8)
-    ax[1].set_ylabel("error (deg)")
-    u = res.u_cmd[subject, :, min(joint, res.u_cmd.shape[2] - 1)]
-    ax[2].plot(t[:end], u[:end], color="C2", lw=0.9, label="computed")
-    ua = res.u_applied[subject, :, min(joint, res.u_cmd.shape[2] - 1)]
-    ax[2].plot(t[:end], ua[:end], color="0.5", lw=0.6, alpha=0.8, label="applied")
-    ax[2].set_ylabel(f"input ({res.input_unit})")
-    ax[2].set_xlabel("time (s)")
-    ax[2].legend(loc="upper right", fontsize=8)
-    if title:
-        ax[0].set_title(title, fontsize=10)
-    for a in ax:
+    t_end = t[:end]
+    n_j = res.q.shape[2]
+    joints = list(range(n_j)) if joint is None else [joint]
+    n_u = res.u_cmd.shape[2]
+    inputs = list(range(n_u)) if joint is None else [min(joint, n_u - 1)]
+    rows = 2 * len(joints) + len(inputs)
+    fig, ax = plt.subplots(rows, 1, figsize=(8.6, 1.75 * rows + 1.1), sharex=True,
+                           layout="constrained", squeeze=False)
+    ax = ax[:, 0]
+    steady = settle_s is not None and end > 0 and settle_s < t_end[-1]
+    for i, a in enumerate(ax):
+        if steady:  # labelled once, in the top legend
+            a.axvspan(settle_s, t_end[-1], color=STEADY_COLOR, zorder=0, lw=0,
+                      label=f"steady state (t >= {settle_s:g} s)" if i == 0 else None)
         a.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    for r, j in enumerate(joints):
+        name = "knee angle" if n_j == 1 else f"joint {j + 1}"
+        qd = res.q_des[:end, 0, j]
+        q = res.q[subject, :end, j]
+        a = ax[2 * r]
+        a.plot(t_end, qd * DEG_PER_RAD, "--", color="0.25", lw=1.1, label="desired q_d")
+        a.plot(t_end, q * DEG_PER_RAD, color="C0", lw=1.1, label="measured q")
+        a.set_ylabel(f"{name} (deg)")
+        outside_legend(a)
+        e = ax[2 * r + 1]
+        e.plot(t_end, (qd - q) * DEG_PER_RAD, color="C3", lw=0.9, label=ERROR_LABEL)
+        e.axhline(0.0, color="0.5", lw=0.7)
+        e.set_ylabel(f"{name} error (deg)" if n_j > 1 else "error (deg)")
+        outside_legend(e, title="positive: below q_d", title_fontsize=7)
+        if end > 10:
+            u = res.u_cmd[subject, :end, min(j, n_u - 1)]
+            m = compute_metrics(t_end, qd, q, u, settle_s=settle_s if settle_s is not None
+                                else 4.0)
+            txt = f"{name}: RMS error {m['rms_error_deg']:.2f} deg"
+            if steady:
+                txt += (f", max steady-state error {m['max_steady_state_error_deg']:.2f} deg "
+                        f"(t >= {settle_s:g} s)")
+            e.set_title(txt, fontsize=8, loc="left")
+    for r, k in enumerate(inputs):
+        a = ax[2 * len(joints) + r]
+        uc = res.u_cmd[subject, :end, k]
+        ua = res.u_applied[subject, :end, k]
+        a.plot(t_end, uc, color="C2", lw=2.4, alpha=0.45, zorder=2, label="computed")
+        a.plot(t_end, ua, color="k", lw=0.8, zorder=3, drawstyle="steps-post",
+               label="applied (limits, hold, delay)")
+        lab = "input" if n_u == 1 else f"input {k + 1}"
+        a.set_ylabel(f"{lab} ({res.input_unit})")
+        outside_legend(a)
+    ax[-1].set_xlabel("time (s)")
+    if title:
+        fig.suptitle(title, fontsize=9)
+    _finish(fig, path, 110)

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from nmes.report.figures import _plt
+from nmes.report.figures import _finish, _plt, outside_legend
 
 
 def panels(path, columns: Sequence[dict], *, order=("angle", "error", "input"),
@@ -18,11 +18,12 @@ def panels(path, columns: Sequence[dict], *, order=("angle", "error", "input"),
     Each column: {"t", "q_des", "q", "u", "unit", "title"}; "angle" = desired (dashed)
     vs actual (solid), "error" = desired minus actual, "input" = computed input, and any
     other key of the column names an extra panel {"label", "y"} (e.g. the fatigue state).
+    Legends sit outside the axes (figures.py); the error panels state e = q_d - q.
     """
     plt = _plt()
     nc, nr = len(columns), len(order)
-    fig, ax = plt.subplots(nr, nc, figsize=(width * nc, 2.2 * nr + 0.6), sharex="col",
-                           squeeze=False)
+    fig, ax = plt.subplots(nr, nc, figsize=(width * nc + 1.4, 2.2 * nr + 0.9), sharex="col",
+                           squeeze=False, layout="constrained")
     for j, col in enumerate(columns):
         t = col["t"]
         for i, kind in enumerate(order):
@@ -31,11 +32,14 @@ def panels(path, columns: Sequence[dict], *, order=("angle", "error", "input"),
                 a.plot(t, col["q_des"], "--", color="0.3", lw=1.0, label="desired")
                 a.plot(t, col["q"], color="C0", lw=1.0, label="actual")
                 a.set_ylabel(f"angle ({angle_unit})")
-                a.legend(loc="upper right", fontsize=7)
+                if j == nc - 1:
+                    outside_legend(a)
             elif kind == "error":
-                a.plot(t, col["q_des"] - col["q"], color="C3", lw=0.9)
+                a.plot(t, col["q_des"] - col["q"], color="C3", lw=0.9, label="e = q_d - q")
                 a.axhline(0.0, color="0.6", lw=0.6)
                 a.set_ylabel(f"error ({angle_unit})")
+                if j == nc - 1:
+                    outside_legend(a, title="positive: below q_d", title_fontsize=7)
             elif kind == "input":
                 a.plot(t, col["u"], color="C2", lw=0.9)
                 a.set_ylabel(f"input ({col.get('unit', 'V')})")
@@ -48,17 +52,18 @@ def panels(path, columns: Sequence[dict], *, order=("angle", "error", "input"),
         ax[-1, j].set_xlabel("time (s)")
     if suptitle:
         fig.suptitle(suptitle, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    _finish(fig, path, 90)
 
 
 def grid_lines(path, cells: Sequence[Sequence[dict]], *, suptitle: str = "") -> None:
     """A grid of line plots (Figs. 5-2...5-4, 6-1...6-6). Each cell: {"t", "lines":
-    [(label, y, style)], "ylabel", "title"}."""
+    [(label, y, style)], "ylabel", "title"}. Legends sit outside the axes (figures.py)."""
     plt = _plt()
     nr, nc = len(cells), len(cells[0])
-    fig, ax = plt.subplots(nr, nc, figsize=(5.2 * nc, 2.5 * nr + 0.6), squeeze=False)
+    multi = any(len(c["lines"]) > 1 for row in cells for c in row)
+    fig, ax = plt.subplots(nr, nc, figsize=(5.2 * nc + (1.8 * nc if multi else 0),
+                                            2.5 * nr + 0.6), squeeze=False,
+                           layout="constrained")
     for i, row in enumerate(cells):
         for j, cell in enumerate(row):
             a = ax[i, j]
@@ -69,12 +74,10 @@ def grid_lines(path, cells: Sequence[Sequence[dict]], *, suptitle: str = "") -> 
             a.set_xlabel("time (s)")
             a.grid(alpha=0.3)
             if len(cell["lines"]) > 1:
-                a.legend(fontsize=7, loc="upper right")
+                outside_legend(a)
     if suptitle:
         fig.suptitle(suptitle, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    _finish(fig, path, 90)
 
 
 def bars(path, labels: Sequence[str], means, sds, *, xlabel: str, ylabel: str,
@@ -82,7 +85,7 @@ def bars(path, labels: Sequence[str], means, sds, *, xlabel: str, ylabel: str,
     """Mean with SD error bars per group (Figs. 5-6...5-8); ``published`` overlays the
     dissertation's values as markers where it gives them."""
     plt = _plt()
-    fig, a = plt.subplots(figsize=(6.5, 3.4))
+    fig, a = plt.subplots(figsize=(8.0, 3.4), layout="constrained")
     x = np.arange(len(labels))
     a.bar(x, means, yerr=sds, capsize=3, color="C0", alpha=0.8, label="simulated (mean, SD)")
     if published is not None:
@@ -93,8 +96,6 @@ def bars(path, labels: Sequence[str], means, sds, *, xlabel: str, ylabel: str,
     a.set_xlabel(xlabel)
     a.set_ylabel(ylabel)
     a.set_title(title, fontsize=9)
-    a.legend(fontsize=7)
+    outside_legend(a)
     a.grid(alpha=0.3, axis="y")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    _finish(fig, path, 90)
