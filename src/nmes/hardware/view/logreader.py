@@ -100,13 +100,13 @@ class LogTail:
             if not isinstance(t, int | float):
                 continue
             if k == "sample":
-                if self.t0 is None or not r.get("ok", 1):
+                if self.t0 is None:
                     continue
                 rel = t - self.t0
-                if rel - self._last_sample_t >= self.sample_every_s:
+                self.clock_s = max(self.clock_s, rel)  # every tick moves the clock
+                if r.get("ok", 1) and rel - self._last_sample_t >= self.sample_every_s:
                     self._last_sample_t = rel
                     samples.append([round(rel, 4), _deg(r["q"])])
-                    self.clock_s = max(self.clock_s, rel)
             elif k == "cmd":
                 if self.t0 is None:
                     continue
