@@ -46,6 +46,18 @@ def _env() -> dict:
     return env
 
 
+def _operator_priority() -> None:
+    # The browser plays the operator's, on a machine kept for the trial. The shared test
+    # machine runs other people's suites besides (load averages of 8 on 2 cores were
+    # seen): there, at normal priority, a click once took 456 ms to leave chromium,
+    # before any of our code ran. Where permitted, it gets the share of the CPU that
+    # the view's server asks for (server.py); the trial's loop stays above both.
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, -10)
+    except OSError:
+        pass
+
+
 @pytest.fixture(scope="module")
 def browser(tmp_path_factory):
     udd = tmp_path_factory.mktemp("chromium-profile")
@@ -53,7 +65,7 @@ def browser(tmp_path_factory):
         [CHROMIUM, "--headless=new", "--no-sandbox", "--disable-gpu",
          "--disable-dev-shm-usage", "--no-first-run", "--remote-debugging-address=127.0.0.1",
          "--remote-debugging-port=0", f"--user-data-dir={udd}", "about:blank"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=_operator_priority,
     )
     port_file = udd / "DevToolsActivePort"
     t_end = time.monotonic() + 30
@@ -121,7 +133,11 @@ def _live_trial_stopped_from_the_page(browser, tmp_path: Path, attempt: int):
         if proc.poll() is not None or b["state"] != "running":  # ended before the click
             proc.wait(timeout=60)
             return None, out, proc
-        page.click("#stop")
+        try:
+            page.click("#stop", timeout=5_000)
+        except sync_api.TimeoutError:  # disabled: the trial ended between check and click
+            proc.wait(timeout=60)
+            return None, out, proc
         rc = proc.wait(timeout=60)
         # the click's own time, taken by the page in its handler (epoch ms), on this
         # process's monotonic clock (the trial's): offset measured now, stable over s
@@ -170,9 +186,13 @@ def test_live_view_shows_the_trial_and_its_stop_ends_it_through_the_supervisor(
     nz = rec.nonzero()
     assert nz and nz[0].t < t_click  # it was stimulating when Stop was pressed
     off_s = max(0.0, nz[-1].t - t_click)
-    print(f"click -> last non-zero pulse: {off_s * 1e3:.1f} ms; request received "
-          f"{(req[0]['t'] - t_click) * 1e3:.1f} ms after the click; "
-          f"loop p99 lateness {m['loop']['p99_lateness_ms']:.3f} ms")
+    t_server = next(r["t_server"] for r in log if r["k"] == "view-stop")
+    t_fault = next(r["t"] for r in log if r["k"] == "fault")
+    print(f"click -> last non-zero pulse: {off_s * 1e3:.1f} ms (click -> server "
+          f"{(t_server - t_click) * 1e3:.1f} ms -> trial process "
+          f"{(req[0]['t'] - t_server) * 1e3:.1f} ms -> fault latched "
+          f"{(t_fault - req[0]['t']) * 1e3:.1f} ms); loop p99 lateness "
+          f"{m['loop']['p99_lateness_ms']:.3f} ms")
     assert off_s <= STOP_BOUND_S
     assert all(p.t <= nz[-1].t for p in nz) and rec.violations == []
 

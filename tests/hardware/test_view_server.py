@@ -160,7 +160,8 @@ def test_live_server_serves_the_page_its_events_and_passes_stop_on(server):
     # Stop: 202 here, and one "stop" line on stdout for the trial's process
     status, _, body = _get(url + "stop", method="POST")
     assert status == 202 and json.loads(body) == {"requested": "operator stop"}
-    assert proc.stdout.readline() == b"stop\n"
+    word, t_server = proc.stdout.readline().split()
+    assert word == b"stop" and 0 < time.monotonic() - float(t_server) < 10
     # a page that reached us under another name (DNS rebinding) is refused
     assert _get(url + "stop", method="POST", host="evil.example:80")[0] == 403
     assert _get(url, host="evil.example")[0] == 403

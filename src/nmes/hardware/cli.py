@@ -263,7 +263,8 @@ def _run_trial(args, cfg, built, device, port, sensor, injects, duration, out, t
         from .view.launcher import ViewProcess
 
         try:
-            view = ViewProcess(tmp / "trial.log.jsonl", args.view)
+            view = ViewProcess(tmp / "trial.log.jsonl", args.view,
+                               realtime_priority=cfg.loop.realtime_priority)
         except BaseException:
             log.close()
             raise
@@ -316,9 +317,13 @@ def _run_with_view(args, cfg, built, device, port, sensor, injects, duration, ou
                 sup = Supervisor(driver, cfg, log=log)
                 if view is not None:
                     # the view's Stop only sets the supervisor's flag (never waits on it)
-                    view.on_stop = lambda t, sup=sup: sup.request_operator_stop("view", t)
+                    def on_stop(t, t_server, sup=sup):
+                        sup.request_operator_stop("view", t)
+                        log.event("view-stop", t, t_server=t_server)
+
+                    view.on_stop = on_stop
                     if view.stop_requests:  # pressed before the supervisor existed
-                        sup.request_operator_stop("view", view.stop_requests[0])
+                        on_stop(*view.stop_requests[0])
                 stim = built.stimulation
 
                 def prepare(v: float) -> float:

@@ -5,7 +5,12 @@ serving pages there would compete with the control loop for the interpreter lock
 is handed over every 5 ms), so a busy or slow browser could delay a tick. What stays
 in the trial's process is one daemon thread blocked in a read of the child's stdout: it
 wakes only when the child writes a line, and for ``stop`` it calls the supervisor's
-``request_operator_stop``, which only sets a flag (supervisor.py).
+``request_operator_stop``, which only sets a flag (supervisor.py). That thread runs at
+the loop's real-time priority (where permitted): at normal priority the system could
+preempt it while it holds the interpreter lock, and the loop would wait for the lock
+(measured: a 17 ms gap between the Stop's arrival and the next tick on a loaded
+machine). The child's stderr goes to a file (``view.log`` in the trial's folder), so
+no thread here has to drain it.
 """
 
 from __future__ import annotations
@@ -34,22 +39,28 @@ def view_available() -> str:
 class ViewProcess:
     """The live view of one trial: ``url`` once started; ``close()`` ends it.
 
-    ``on_stop(t)`` is called (from the reader thread) with the monotonic time each
-    ``stop`` line arrived; it is set after the start, once the supervisor exists.
+    ``on_stop(t, t_server)`` is called (from the reader thread) with the monotonic
+    times each ``stop`` line arrived here and the request reached the server; it is set
+    after the start, once the supervisor exists.
     """
 
-    def __init__(self, log_path: str | Path, port: int) -> None:
+    def __init__(self, log_path: str | Path, port: int, *, realtime_priority: int = 0,
+                 stderr_path: str | Path | None = None) -> None:
         hint = view_available()
         if hint:
             raise ConfigError("--view", hint)
-        self.on_stop: Callable[[float], None] | None = None
-        self.stop_requests: list[float] = []  # monotonic times, as received here
+        self._priority = realtime_priority
+        err_path = Path(stderr_path) if stderr_path else Path(log_path).with_name("view.log")
+        self._err_path = err_path
+        self.on_stop: Callable[[float, float | None], None] | None = None
+        self.stop_requests: list[tuple[float, float | None]] = []  # (here, at the server)
         cmd = [sys.executable, "-m", "nmes.hardware.view.server", "--log", str(log_path),
                "--port", str(port), "--live"]
         # A session of its own: the terminal's Ctrl-C goes to the trial, which ends the
         # view itself; if the trial's process dies, the child sees its stdin close.
-        self._p = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                   stderr=subprocess.PIPE, start_new_session=True)
+        with open(err_path, "wb") as err:
+            self._p = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                       stderr=err, start_new_session=True)
         self.url = self._read_url(port)
         self._reader = threading.Thread(target=self._read_stops, name="nmes-view-stop",
                                         daemon=True)
@@ -71,33 +82,33 @@ class ViewProcess:
             sel.close()
         text = line.decode(errors="replace").strip()
         if not text.startswith("view: "):
-            err = b""
-            if self._p.poll() is not None:
-                err = self._p.stderr.read()
             self.close()
-            why = " ".join(err.decode(errors="replace").split())[-300:] or "did not start"
+            try:
+                err = self._err_path.read_text(errors="replace")
+                self._err_path.unlink()
+            except OSError:
+                err = ""
+            why = " ".join(err.split())[-300:] or "did not start"
             why = why.removeprefix("nmes: error: --view: ")
             raise ConfigError("--view", f"the view server on port {port}: {why}")
-        # stderr is drained from now on, so a chatty child can never block on it
-        threading.Thread(target=self._drain, args=(self._p.stderr,), daemon=True).start()
         return text.removeprefix("view: ")
 
-    @staticmethod
-    def _drain(stream) -> None:
-        try:
-            for raw in stream:
-                sys.stderr.write(raw.decode(errors="replace"))
-        except (OSError, ValueError):
-            pass
-
     def _read_stops(self) -> None:
+        from nmes.hardware.rtloop import set_realtime_priority
+
+        set_realtime_priority(self._priority)  # this thread only (see the module doc)
         try:
             for raw in self._p.stdout:
-                if raw.strip() == b"stop":
+                word, _, rest = raw.strip().partition(b" ")
+                if word == b"stop":
                     t = time.monotonic()
-                    self.stop_requests.append(t)
+                    try:
+                        t_server = float(rest) if rest else None
+                    except ValueError:
+                        t_server = None
+                    self.stop_requests.append((t, t_server))
                     if self.on_stop is not None:
-                        self.on_stop(t)
+                        self.on_stop(t, t_server)
         except (OSError, ValueError):
             pass
 

@@ -202,7 +202,9 @@ def serve(sock: socket.socket, app: Starlette, *, exit_when_stdin_closes: bool =
 
 
 def _stop_to_stdout() -> None:
-    os.write(sys.stdout.fileno(), b"stop\n")
+    # with this process's receipt time (monotonic, the trial's clock): the log shows
+    # where the time between the click and the stop went
+    os.write(sys.stdout.fileno(), f"stop {time.monotonic()!r}\n".encode())
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -221,6 +223,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     app = make_app(args.log, live=args.live, speed=args.speed,
                    on_stop=_stop_to_stdout if args.live else None)
+    if args.live:
+        # A Stop must get through a loaded machine: a larger share of the CPU than the
+        # other normal processes, where permitted. This cannot delay a tick: where
+        # raising it is permitted the loop runs at a real-time priority (rtloop.py).
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, -10)
+        except (OSError, AttributeError):
+            pass
     print(f"view: http://127.0.0.1:{sock.getsockname()[1]}/", flush=True)
     serve(sock, app, exit_when_stdin_closes=args.live)
     return 0

@@ -39,7 +39,8 @@ function plot(id, series, x0, x1) {
   }
   for (const t of niceTicks(x0, x1, 8)) {
     g.beginPath(); g.moveTo(X(t), T); g.lineTo(X(t), T + ph); g.stroke();
-    g.textAlign = "center"; g.fillText(t + " s", X(t), h - 6);
+    g.textAlign = X(t) > L + pw - 16 ? "right" : "center";  // the last label stays inside
+    g.fillText(t + " s", Math.min(X(t), w - 2), h - 6);
   }
   g.strokeStyle = "#bbb"; g.strokeRect(L, T, pw, ph);
   g.save(); g.beginPath(); g.rect(L, T, pw, ph); g.clip();
