@@ -121,15 +121,29 @@ def _live_trial_stopped_from_the_page(browser, tmp_path: Path, attempt: int):
     try:
         page.goto(url)
         # the page loads and is fed: the supervisor runs and the clock moves
-        page.wait_for_function("() => nmesView.state === 'running' && nmesView.clock > 1.0",
+        # (or the trial ended first, by a fault of the machine's: see below)
+        page.wait_for_function("() => nmesView.end !== null || "
+                               "(nmesView.state === 'running' && nmesView.clock > 1.0)",
                                timeout=60_000)
         a = _view_state(page)
-        page.wait_for_function(f"() => nmesView.clock > {a['clock'] + 1.5}", timeout=30_000)
+        page.wait_for_function(f"() => nmesView.end !== null || "
+                               f"nmesView.clock > {a['clock'] + 1.5}", timeout=30_000)
         page.wait_for_timeout(200)  # one more frame drawn
         b = _view_state(page)
         shot = _shots(tmp_path) / "live_view.png"
         page.screenshot(path=str(shot))
         print(f"\nscreenshot of the live view: {shot}")
+        # the page -> server leg, probed a few times before the click (diagnostics)
+        probes = []
+        for _ in range(5):
+            t_js = page.evaluate("async () => { const t = Date.now(); try { "
+                                 "const r = await fetch('ping'); const j = await r.json(); "
+                                 "return [t, j.t_server]; } catch (e) { return null; } }")
+            if t_js is None:  # the trial ended and its view with it
+                break
+            probes.append((t_js[1] - (t_js[0] / 1e3 - (time.time() - time.monotonic()))) * 1e3)
+        print(f"page -> server before the click: {', '.join(f'{x:.1f}' for x in probes)} ms")
+        b = _view_state(page)
         if proc.poll() is not None or b["state"] != "running":  # ended before the click
             proc.wait(timeout=60)
             return None, out, proc

@@ -86,6 +86,10 @@ def make_app(log_path: str | Path, *, live: bool, speed: float = 0.0,
         return StreamingResponse(_sse(gen, mode), media_type="text/event-stream",
                                  headers={"Cache-Control": "no-store"})
 
+    async def ping(request: Request) -> Response:
+        # the page's link check (and the tests'): this process's receipt time
+        return JSONResponse({"t_server": time.monotonic()}, headers={"Cache-Control": "no-store"})
+
     async def stop(request: Request) -> Response:
         if not _local(request):
             return JSONResponse({"error": "loopback only"}, status_code=403)
@@ -99,6 +103,7 @@ def make_app(log_path: str | Path, *, live: bool, speed: float = 0.0,
         Route("/", index),
         Route("/view.js", js),
         Route("/events", events),
+        Route("/ping", ping),
         Route("/stop", stop, methods=["POST"]),
     ])
 

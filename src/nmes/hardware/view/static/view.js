@@ -110,7 +110,10 @@ es.onerror = () => {
   $("mode").textContent = V.mode ? V.mode + " (link lost)" : "no server";
 };
 
-$("stop").addEventListener("click", async () => {
+// On press (pointerdown), not on release: a stop must not wait for the finger to lift.
+// "click" still comes for the keyboard (Enter, Space); one request either way.
+async function requestStop() {
+  if (V.stopSent) return;
   V.stopClickedAt = Date.now();  // epoch ms: the test converts it to the trial's clock
   V.stopSent = true; show();
   $("stop").textContent = "STOPPING";
@@ -123,5 +126,7 @@ $("stop").addEventListener("click", async () => {
     $("foot").textContent = "Stop could not reach the server (" + e +
       "): use the stimulator's emergency switch.";
   }
-});
+}
+$("stop").addEventListener("pointerdown", requestStop);
+$("stop").addEventListener("click", requestStop);
 window.addEventListener("resize", schedule);
