@@ -94,7 +94,8 @@ def _shots(tmp_path: Path) -> Path:
     return d
 
 
-def _start_trial(tmp_path: Path, out: Path, duration: float = 30.0):
+def _start_trial(tmp_path: Path, out: Path, duration: float = 90.0):
+    # long enough for a page slowed by a loaded machine: the test stops it anyway
     cfg = tmp_path / "ci.toml"
     cfg.write_text(CI_CONFIG)
     argv = [sys.executable, "-m", "nmes.cli", "hw", "run", "rise-dual-period", "--device",
@@ -116,10 +117,12 @@ def _view_state(page) -> dict:
 
 def _live_trial_stopped_from_the_page(browser, tmp_path: Path, attempt: int):
     out = tmp_path / f"trial-{attempt}"
+    t_start = time.monotonic()
     proc, url = _start_trial(tmp_path, out)
     page = browser.new_page(viewport={"width": 1200, "height": 820})
     try:
         page.goto(url)
+        print(f"\npage loaded {time.monotonic() - t_start:.1f} s after the start")
         # the page loads and is fed: the supervisor runs and the clock moves
         # (or the trial ended first, by a fault of the machine's: see below)
         page.wait_for_function("() => nmesView.end !== null || "
@@ -130,6 +133,8 @@ def _live_trial_stopped_from_the_page(browser, tmp_path: Path, attempt: int):
                                f"nmesView.clock > {a['clock'] + 1.5}", timeout=30_000)
         page.wait_for_timeout(200)  # one more frame drawn
         b = _view_state(page)
+        print(f"plot advanced from {a['clock']:.1f} to {b['clock']:.1f} s of trial time "
+              f"({time.monotonic() - t_start:.1f} s after the start)")
         shot = _shots(tmp_path) / "live_view.png"
         page.screenshot(path=str(shot))
         print(f"\nscreenshot of the live view: {shot}")

@@ -82,7 +82,9 @@ function show() {
   $("fault").textContent = V.fault
     ? `${V.fault.kind}${V.fault.t !== null ? " at " + V.fault.t.toFixed(3) + " s" : ""}: ${V.fault.message}`
     : "none";
+  $("fault").style.color = V.fault ? "#a40000" : "#555";
   const stop = $("stop");
+  if (V.stopSent) stop.textContent = V.end ? "STOPPED" : "STOPPING";
   stop.disabled = V.mode !== "live" || !!V.end || V.stopSent || V.state === "fault";
   if (V.mode === "replay") stop.title = "replay of a finished trial: nothing to stop";
 }
@@ -116,7 +118,6 @@ async function requestStop() {
   if (V.stopSent) return;
   V.stopClickedAt = Date.now();  // epoch ms: the test converts it to the trial's clock
   V.stopSent = true; show();
-  $("stop").textContent = "STOPPING";
   try {
     const r = await fetch("stop", { method: "POST" });
     const j = await r.json();
