@@ -2,10 +2,11 @@
 
     python benchmarks/view_lateness.py [--rounds 4] [--duration 8]
 
-Each round runs three trials, interleaved so that the machine's other load falls on
+Each round runs one trial per condition, interleaved so that the machine's other load falls on
 all of them alike:
 
     none      no view
+    server    --view, no page open (the server process alone)
     browser   --view, a headless chromium page showing the trial the whole time
     stalled   --view, a client that asks for /events and then never reads (a slow or
               hung browser), plus one that connects and goes away (a closed tab)
@@ -53,7 +54,9 @@ def _trial(work: Path, name: str, duration: float, view: str, browser) -> dict:
     if view != "none":
         url = proc.stdout.readline().split()[1]
         host, port = url.split("//")[1].rstrip("/").split(":")
-        if view == "browser":
+        if view == "server":
+            pass
+        elif view == "browser":
             page = browser.new_page(viewport={"width": 1200, "height": 820})
             page.goto(url)
         else:
@@ -78,6 +81,8 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--rounds", type=int, default=4)
     ap.add_argument("--duration", type=float, default=8.0)
+    ap.add_argument("--conditions", default="none,server,browser,stalled",
+                    help="comma-separated, of: none, server, browser, stalled")
     args = ap.parse_args()
     chromium = shutil.which("chromium")
     if chromium is None:
@@ -96,7 +101,8 @@ def main() -> int:
     port_file = udd / "DevToolsActivePort"
     while not port_file.exists() or not port_file.read_text().strip():
         time.sleep(0.1)
-    rows: dict[str, list[dict]] = {"none": [], "browser": [], "stalled": []}
+    ap_conditions = args.conditions.split(",")
+    rows: dict[str, list[dict]] = {c: [] for c in ap_conditions}
     try:
         with sync_playwright() as pw:
             browser = pw.chromium.connect_over_cdp(
