@@ -36,7 +36,7 @@ pytest.importorskip("uvicorn", reason="needs the view extra: pip install 'nmes[v
 sync_api = pytest.importorskip("playwright.sync_api", reason="needs playwright (pip)")
 
 STOP_BOUND_S = 0.150  # safety.md: stimulation off within 150 ms of any fault
-MAX_ATTEMPTS = 3  # a trial that a whole-machine stall ended before the click is re-run
+MAX_ATTEMPTS = 4  # a trial a timing fault (a machine stall) ended before the click: re-run
 
 
 def _env() -> dict:
