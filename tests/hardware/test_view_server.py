@@ -225,3 +225,40 @@ def test_replay_of_a_missing_log_is_a_one_line_error(tmp_path, capsys):
     rc = cli.main(["hw", "view", str(tmp_path / "nope")])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "no trial log" in err[0]
+
+
+def test_sigint_ends_a_trial_with_a_view_and_its_server(tmp_path):
+    pytest.importorskip("starlette", reason="needs the view extra")
+    pytest.importorskip("uvicorn", reason="needs the view extra")
+    import signal
+
+    from hw_helpers import CI_CONFIG
+
+    cfg = tmp_path / "ci.toml"
+    cfg.write_text(CI_CONFIG)
+    out = tmp_path / "trial"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "nmes.cli", "hw", "run", "rise-dual-period", "--device",
+         "emulator", "--duration", "60", "--out", str(out), "--config", str(cfg), "--view"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=_env())
+    try:
+        url = proc.stdout.readline().decode().split()[1]
+        port = int(url.rstrip("/").rsplit(":", 1)[1])
+        t_end = time.monotonic() + 60
+        state = ""
+        while state != "running" and time.monotonic() < t_end:
+            time.sleep(0.5)
+            state = _first_event(url)["state"]
+        assert state == "running"
+        t_sig = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        rc = proc.wait(timeout=30)
+        print(f"\nexit {(time.monotonic() - t_sig) * 1e3:.0f} ms after SIGINT")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert rc == 3
+    assert json.loads((out / "metrics.json").read_text())["status"] == "interrupted"
+    with pytest.raises(OSError):  # the view's server went with the trial
+        socket.create_connection(("127.0.0.1", port), timeout=1).close()

@@ -269,12 +269,15 @@ def _run_trial(args, cfg, built, device, port, sensor, injects, duration, out, t
             log.close()
             raise
         print(f"view: {view.url}", flush=True)
+    rc = None
     try:
-        return _run_with_view(args, cfg, built, device, port, sensor, injects, duration,
-                              out, tmp, claim, log, view)
+        rc = _run_with_view(args, cfg, built, device, port, sensor, injects, duration,
+                            out, tmp, claim, log, view)
+        return rc
     finally:
         if view is not None:
-            view.close(linger_s=0.3)  # the page reads the last batch (the end) first
+            # the page reads the last batch (the end) first; after a signal, no waiting
+            view.close(linger_s=0.3, hurry=rc is None or view.interrupted)
 
 
 def _run_with_view(args, cfg, built, device, port, sensor, injects, duration, out, tmp,
@@ -362,6 +365,8 @@ def _run_with_view(args, cfg, built, device, port, sensor, injects, duration, ou
                     record = emu.close()
             if sigs.fired and status != "interrupted":
                 status = "interrupted"
+            if view is not None and status == "interrupted":
+                view.interrupted = True
         metrics = _metrics(cfg, built, sup, res, record, status, duration)
         log.event("end", time.monotonic(), status=metrics["status"])
         log.close()

@@ -16,6 +16,7 @@ no thread here has to drain it.
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -54,6 +55,7 @@ class ViewProcess:
         self._err_path = err_path
         self.on_stop: Callable[[float, float | None], None] | None = None
         self.stop_requests: list[tuple[float, float | None]] = []  # (here, at the server)
+        self.interrupted = False  # set by the CLI after SIGINT/SIGTERM: close in a hurry
         cmd = [sys.executable, "-m", "nmes.hardware.view.server", "--log", str(log_path),
                "--port", str(port), "--live"]
         # A session of its own: the terminal's Ctrl-C goes to the trial, which ends the
@@ -112,21 +114,31 @@ class ViewProcess:
         except (OSError, ValueError):
             pass
 
-    def close(self, linger_s: float = 0.0) -> None:
-        """End the server (after ``linger_s``, so pages can read the last batch)."""
-        if self._p.poll() is None and linger_s > 0:
+    def close(self, linger_s: float = 0.0, *, hurry: bool = False) -> None:
+        """End the server (after ``linger_s``, so pages can read the last batch).
+
+        ``hurry`` (after SIGINT/SIGTERM: the process must be gone within 1 s, R11) ends
+        it with SIGTERM at once instead of letting it close its streams.
+        """
+        if self._p.poll() is None and linger_s > 0 and not hurry:
             time.sleep(linger_s)
-        for stream in (self._p.stdin,):
+        try:
+            self._p.stdin.close()  # the child exits when its stdin closes
+        except OSError:
+            pass
+        if hurry and self._p.poll() is None:
             try:
-                stream.close()  # the child exits when its stdin closes
-            except OSError:
+                os.killpg(self._p.pid, signal.SIGTERM)
+            except (ProcessLookupError, PermissionError):
                 pass
         try:
-            self._p.wait(timeout=1.0)
+            self._p.wait(timeout=0.2 if hurry else 1.0)
+            return
         except subprocess.TimeoutExpired:
-            try:
-                os.killpg(self._p.pid, 15)
-                self._p.wait(timeout=1.0)
-            except (ProcessLookupError, subprocess.TimeoutExpired, PermissionError):
-                self._p.kill()
-                self._p.wait()
+            pass
+        try:
+            os.killpg(self._p.pid, signal.SIGTERM if not hurry else signal.SIGKILL)
+            self._p.wait(timeout=1.0)
+        except (ProcessLookupError, subprocess.TimeoutExpired, PermissionError):
+            self._p.kill()
+            self._p.wait()
