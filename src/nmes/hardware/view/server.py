@@ -88,6 +88,8 @@ def make_app(log_path: str | Path, *, live: bool, speed: float = 0.0,
 
     async def ping(request: Request) -> Response:
         # the page's link check (and the tests'): this process's receipt time
+        if not _local(request):
+            return JSONResponse({"error": "loopback only"}, status_code=403)
         return JSONResponse({"t_server": time.monotonic()}, headers={"Cache-Control": "no-store"})
 
     async def stop(request: Request) -> Response:
