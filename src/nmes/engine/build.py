@@ -294,7 +294,7 @@ class Session:
         UC, UH, UA = np.zeros((m, B)), np.zeros((m, B)), np.zeros((m, B))
         DDQ = np.full((nq, B), np.nan)
         #: the controller's gain rows ``(rows, B)``, read by every tick (writable)
-        self.G = np.ascontiguousarray(ctrl.gains(B), dtype=float)
+        self.G = np.array(ctrl.gains(B), dtype=float, order="C")  # a copy: always writable
         self.X, self.acc, self.UC, self.UA = X, acc, UC, UA
         self._n_rows = nx + nq + 2 * m
         self._scr_rows = max(int(ctrl.scratch_rows), 1)

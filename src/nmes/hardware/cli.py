@@ -35,6 +35,7 @@ import numpy as np
 from nmes.argtypes import nonneg_int
 from nmes.errors import ConfigError, NmesError
 from nmes.io.outputs import OutputClaim
+from nmes.io.provenance import provenance
 
 if TYPE_CHECKING:
     from .config import HardwareConfig
@@ -368,6 +369,7 @@ def _run_with_view(args, cfg, built, device, port, sensor, injects, duration, ou
             if view is not None and status == "interrupted":
                 view.interrupted = True
         metrics = _metrics(cfg, built, sup, res, record, status, duration)
+        metrics["provenance"] = provenance(seeds={"seed": args.seed})
         log.event("end", time.monotonic(), status=metrics["status"])
         log.close()
         (tmp / "metrics.json").write_text(

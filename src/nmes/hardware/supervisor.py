@@ -74,10 +74,11 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from nmes.units import RAD_PER_DEG
+
 from .config import HardwareConfig
 from .interfaces import AngleSample, DeviceError, Stimulator
 
-DEG = math.pi / 180.0
 # The angle change is checked against the sensor's velocity (R8 S2) over at most this
 # spacing of two valid samples; the tolerance grows as dt^2 (limits.
 # max_acceleration_deg_s2), to 3 deg at 100 ms, beyond which the check could no longer
@@ -466,11 +467,12 @@ class Supervisor:
             elif prev is None or s.q != prev.q:
                 self._stuck_since = None
             self._last_valid = s
-            if active and not (lim.angle_min_deg * DEG <= s.q <= lim.angle_max_deg * DEG):
+            lo, hi = lim.angle_min_deg * RAD_PER_DEG, lim.angle_max_deg * RAD_PER_DEG
+            if active and not (lo <= s.q <= hi):
                 self._latch(
                     t,
                     "angle-limit",
-                    f"knee angle {s.q / DEG:.1f} deg outside "
+                    f"knee angle {s.q / RAD_PER_DEG:.1f} deg outside "
                     f"[{lim.angle_min_deg}, {lim.angle_max_deg}] deg",
                 )
             return s
@@ -529,7 +531,7 @@ class Supervisor:
             # R9: tracking error too large for too long (also catches a wrong sensor sign
             # or scale)
             err = abs(q_des - q)
-            if math.isfinite(err) and err > lim.tracking_error_max_deg * DEG:
+            if math.isfinite(err) and err > lim.tracking_error_max_deg * RAD_PER_DEG:
                 self._err_since = t if self._err_since is None else self._err_since
                 if t - self._err_since > lim.tracking_error_time_s:
                     self._latch(
@@ -622,15 +624,15 @@ def step_tolerance(lim, dt: float) -> float:
 def _reject_reason(s: AngleSample, last: AngleSample | None, lim) -> str:
     if not (math.isfinite(s.q) and math.isfinite(s.dq) and math.isfinite(s.t)):
         return "non-finite"
-    if not (lim.sensor_min_deg * DEG <= s.q <= lim.sensor_max_deg * DEG):
+    if not (lim.sensor_min_deg * RAD_PER_DEG <= s.q <= lim.sensor_max_deg * RAD_PER_DEG):
         return "out of range"
-    if abs(s.dq) > lim.max_velocity_deg_s * DEG:
+    if abs(s.dq) > lim.max_velocity_deg_s * RAD_PER_DEG:
         return "implausible velocity"
     if last is not None:
-        if abs(s.q - last.q) > lim.max_jump_deg * DEG:
+        if abs(s.q - last.q) > lim.max_jump_deg * RAD_PER_DEG:
             return "jump"
         dt = s.t - last.t
-        if dt > 0 and abs(s.q - last.q) / dt > lim.max_velocity_deg_s * DEG:
+        if dt > 0 and abs(s.q - last.q) / dt > lim.max_velocity_deg_s * RAD_PER_DEG:
             return "implausible velocity"
         # R8 S2: the angle moved as the sensor's own velocity says. The velocity estimate
         # above depends on how far apart the samples are (8 deg in 10 ms is a plausible
