@@ -59,20 +59,6 @@ class TrackingReward:
         return -(e1_rad * e1_rad) - self.effort_weight * (u / u_max) ** 2
 
 
-def _action_law():
-    from nmes.controllers.constant import Constant
-
-    @dataclass(frozen=True, slots=True, kw_only=True)
-    class ExternalAmplitude(Constant):
-        """:class:`Constant` whose gain rows (the commands) are a writable array: for one
-        subject ``Constant.gains`` is a read-only broadcast view."""
-
-        def gains(self, batch: int) -> np.ndarray:
-            return np.array(Constant.gains(self, batch), dtype=float)
-
-    return ExternalAmplitude
-
-
 class _Engine:
     """The scenario's trial for ``batch`` legs, held open in a Session."""
 
@@ -109,7 +95,9 @@ class _Engine:
         from nmes.population.subjects import generate
 
         sc, B = self.sc, self.batch
-        ctrl = _ACTION(value=self.lower, dt=self.dt, n_out=1, unit="V")
+        from nmes.controllers.constant import Constant
+
+        ctrl = Constant(value=self.lower, dt=self.dt, n_out=1, unit="V")
         delay = None
         plant = None
         if self.population:
@@ -154,7 +142,6 @@ class _Engine:
         return ~self.session.alive
 
 
-_ACTION = _action_law()
 # q, q_d in rad (a knee moves within [-0.5, 1.48] rad between the machine's stops);
 # q', q_d' in rad/s (a knee reaches ~20 rad/s): bounds with a wide margin
 _HIGH = np.array([np.pi, 100.0, np.pi, 100.0], dtype=np.float32)
