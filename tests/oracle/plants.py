@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from nmes.plants import muscle as mus
-from nmes.plants.knee import elastic_moment, stop_moment, viscous_moment
+from oracle import knee_terms as mus
+from oracle.knee_terms import elastic_moment, stop_moment, viscous_moment
 
 
 class KneeOracle:
-    """(2-1)...(2-8), (4-1)...(4-7) from the readable functions of muscle.py / knee.py."""
+    """(2-1)...(2-8), (4-1)...(4-7) from the per-equation functions of oracle.knee_terms."""
 
     def __init__(self, plant):
         self.plant = plant

@@ -95,9 +95,12 @@ class KneeParams:
         return (self.m * self.l + self.load(t) * self.load_radius) * G
 
 
+# The passive terms the engine compiles (nmes.plants.knee_kernel), with numpy.
+
+
 def elastic_moment(p: KneeParams, q):
     """M_e(q) = -k1 exp(-k2 q)(q - k3), (2-3)."""
-    return -p.k1 * np.exp(-p.k2 * q) * (q - p.k3)
+    return kk.elastic_moment(q, kk.row(knee_params=p))
 
 
 def elastic_potential(p: KneeParams, q):
@@ -107,16 +110,12 @@ def elastic_potential(p: KneeParams, q):
 
 def viscous_moment(p: KneeParams, dq):
     """M_v(q') = B1 tanh(-B2 q') - B3 q', (2-4)."""
-    return p.B1 * np.tanh(-p.B2 * dq) - p.B3 * dq
+    return kk.viscous_moment(dq, kk.row(knee_params=p))
 
 
 def stop_moment(p: KneeParams, q, dq):
     """Stiff one-sided springs (with contact damping) at the two mechanical stops."""
-    over = np.maximum(q - p.stop_extension, 0.0)
-    under = np.minimum(q - p.stop_flexion, 0.0)
-    pen = over + under
-    contact = (pen != 0.0).astype(float)
-    return -p.stop_stiffness * pen - p.stop_damping * dq * contact
+    return kk.stop_moment(q, dq, kk.row(knee_params=p))
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -1,11 +1,12 @@
-"""The knee model's right-hand side, written once for every engine.
+"""The knee model's terms and right-hand side, written once for every engine.
 
-The per-equation functions of :mod:`nmes.plants.muscle` and :mod:`nmes.plants.knee`
-are the readable reference; this module evaluates the same terms in a single pass
-over a packed parameter vector, so that the identical source runs vectorised under
-numpy (``p`` of shape ``(N_PARAMS, B)``: :meth:`nmes.plants.knee.KneePlant.derivative`)
-and compiled per subject inside the engine's tick (``p`` a tuple of scalars). A unit
-test keeps the two forms equal to the per-equation reference.
+Each term of ch. 2 and 4 is one function of the state and a packed parameter vector
+``p`` (indexed by the constants below), so the identical source runs vectorised under
+numpy (``p`` of shape ``(N_PARAMS, B)``, or the tuple of :func:`row`:
+:meth:`nmes.plants.knee.KneePlant.derivative` and the per-term functions of
+:mod:`nmes.plants.muscle` and :mod:`nmes.plants.knee`) and compiled per subject inside
+the engine's tick (``p`` a tuple of scalars). The per-equation reference lives in the
+test suite (tests/oracle).
 """
 
 from __future__ import annotations
@@ -38,6 +39,13 @@ def pack(knee_params, muscle_params, batch: int) -> np.ndarray:
     return out
 
 
+def row(knee_params=None, muscle_params=None) -> tuple:
+    """The parameters as a tuple indexed like the packed rows (each a float or an array),
+    for evaluating single terms with numpy; fields of a part not given are NaN."""
+    return tuple(np.asarray(getattr(knee_params, name, getattr(muscle_params, name, np.nan)),
+                            dtype=float) for name in FIELDS)
+
+
 def load_and_inertia(t, p):
     """(J, gravity coefficient) at time t, with the smoothstep load change of Fig. 3-6."""
     s = np.minimum(np.maximum((t - p[T_LOAD]) / p[RAMP], 0.0), 1.0)
@@ -53,30 +61,69 @@ def recruitment(u, p):
     return np.minimum(np.maximum((u - p[V_MIN]) / (p[V_MAX] - p[V_MIN]), 0.0), 1.0)
 
 
+def fibre_length(q, p):
+    """l(q) = l_0 + l_k qk (m), linear in the flexion angle qk = pi/2 - q (Fig. 2-2)."""
+    return p[L_0] + p[L_K] * (0.5 * np.pi - q)
+
+
+def force_length(q, p):
+    """eta1(q) = exp(-((l/l_opt - 1)/b)^2), (4-3)."""
+    lbar = fibre_length(q, p) / p[L_OPT]
+    return np.exp(-(((lbar - 1.0) / p[BW]) ** 2))
+
+
+def force_velocity(dq, p):
+    """eta2 = c1 atan(c2 v + c3) + c4 of (4-4), bounded below by eps_eta (``eta2_min``).
+
+    v is the fibre *lengthening* velocity normalised by v_max: extension (q' > 0)
+    shortens the quadriceps, so v = -l_k q' / v_max. With the published coefficients
+    eta2(0) = 1.0, eta2 -> 0 at v = -1 (maximal shortening) and grows for lengthening,
+    the physically sound reading of (4-4) (the text calls v non-negative)."""
+    v = -p[L_K] * dq / p[V_MAX_VEL]
+    return np.maximum(p[C1] * np.arctan(p[C2] * v + p[C3]) + p[C4], p[ETA2_MIN])
+
+
+def moment_arm(q, p):
+    """Positive moment arm zeta(q) of the quadriceps at the knee (m), used in (2-5)."""
+    qk = 0.5 * np.pi - q
+    return p[ARM_0] + p[ARM_1] * qk * np.exp(-2.0 * qk * qk)
+
+
+def cos_pennation(q, p):
+    """cos a(q) of (2-6)/(4-1), constant-thickness model sin a = l_opt sin a0 / l."""
+    sp = p[L_OPT] * np.sin(p[PEN_0]) / fibre_length(q, p)
+    return np.sqrt(1.0 - np.minimum(sp * sp, 0.99))
+
+
 def muscle_torque(q, dq, act, p):
     """Active knee torque zeta F_T for activation ``act``: (2-5), (2-6), (4-2)...(4-4)."""
-    qk = 0.5 * np.pi - q
-    lf = p[L_0] + p[L_K] * qk
-    lbar = lf / p[L_OPT]
-    eta1 = np.exp(-(((lbar - 1.0) / p[BW]) ** 2))  # (4-3)
-    v = -p[L_K] * dq / p[V_MAX_VEL]
-    eta2 = np.maximum(p[C1] * np.arctan(p[C2] * v + p[C3]) + p[C4], p[ETA2_MIN])  # (4-4)
-    arm = p[ARM_0] + p[ARM_1] * qk * np.exp(-2.0 * qk * qk)
-    sp = p[L_OPT] * np.sin(p[PEN_0]) / lf
-    cos_a = np.sqrt(1.0 - np.minimum(sp * sp, 0.99))
-    return arm * p[F_MAX] * eta1 * eta2 * cos_a * act  # (2-5), (2-6), (4-2)
+    return (moment_arm(q, p) * p[F_MAX] * force_length(q, p) * force_velocity(dq, p)
+            * cos_pennation(q, p) * act)
+
+
+def elastic_moment(q, p):
+    """M_e(q) = -k1 exp(-k2 q)(q - k3), (2-3)."""
+    return -p[K1] * np.exp(-p[K2] * q) * (q - p[K3])
+
+
+def viscous_moment(dq, p):
+    """M_v(q') = B1 tanh(-B2 q') - B3 q', (2-4)."""
+    return p[B1] * np.tanh(-p[B2] * dq) - p[B3] * dq
+
+
+def stop_moment(q, dq, p):
+    """Stiff one-sided springs (with contact damping) at the two mechanical stops."""
+    pen = np.maximum(q - p[STOP_EXT], 0.0) + np.minimum(q - p[STOP_FLX], 0.0)
+    return -p[STOP_K] * pen - p[STOP_B] * dq * (pen != 0.0)
 
 
 def acceleration(t, q, dq, act, w, p):
     """q'' of the physical form of (2-1) for activation ``act`` in [0, 1] and torque w."""
     J, gc = load_and_inertia(t, p)
     tau = muscle_torque(q, dq, act, p)
-    m_e = -p[K1] * np.exp(-p[K2] * q) * (q - p[K3])  # (2-3)
     m_g = -gc * np.sin(q)  # (2-2)
-    m_v = p[B1] * np.tanh(-p[B2] * dq) - p[B3] * dq  # (2-4)
-    pen = np.maximum(q - p[STOP_EXT], 0.0) + np.minimum(q - p[STOP_FLX], 0.0)
-    m_stop = -p[STOP_K] * pen - p[STOP_B] * dq * (pen != 0.0)
-    return (tau + m_e + m_g + m_v + m_stop + w) / J
+    return (tau + elastic_moment(q, p) + m_g + viscous_moment(dq, p) + stop_moment(q, dq, p)
+            + w) / J
 
 
 def calcium_rate(x, u, p):
@@ -106,5 +153,7 @@ def rhs_fatigue(t, q, dq, xa, ph, u, u1, w, d0, d1, d2, d3, p):
             fatigue_rate(xa, ph, p))
 
 
-__inline__ = ("load_and_inertia", "recruitment", "muscle_torque", "acceleration",
+__inline__ = ("load_and_inertia", "recruitment", "fibre_length", "force_length",
+              "force_velocity", "moment_arm", "cos_pennation", "muscle_torque",
+              "elastic_moment", "viscous_moment", "stop_moment", "acceleration",
               "calcium_rate", "fatigue_rate")

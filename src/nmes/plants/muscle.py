@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-HALF_PI = 0.5 * np.pi
+from nmes.plants import knee_kernel as kk
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -51,50 +51,39 @@ class MuscleParams:
     T_r: float | np.ndarray = 50.0  # s
 
 
-def flexion_angle(q):
-    """Knee flexion angle qk = pi/2 - q (rad) from the shank angle of Fig. 2-2."""
-    return HALF_PI - q
+# The terms below are those the engine compiles (nmes.plants.knee_kernel), evaluated
+# with numpy for one parameter set (fields may be floats or (B,) arrays).
 
 
 def fibre_length(p: MuscleParams, q):
     """Fibre length l(q) = l_0 + l_k qk (m), a linear fit in the flexion angle."""
-    return p.l_0 + p.l_k * flexion_angle(q)
+    return kk.fibre_length(q, kk.row(muscle_params=p))
 
 
 def force_length(p: MuscleParams, q):
-    """Force-length relation eta1(q) = exp(-((l/l_opt - 1)/b)^2), (4-3)."""
-    lbar = fibre_length(p, q) / p.l_opt
-    return np.exp(-(((lbar - 1.0) / p.b) ** 2))
+    """Force-length relation eta1(q) of (4-3): :func:`knee_kernel.force_length`."""
+    return kk.force_length(q, kk.row(muscle_params=p))
 
 
 def force_velocity(p: MuscleParams, q, dq):
-    """Force-velocity relation eta2 = c1 atan(c2 v + c3) + c4, (4-4), bounded below.
-
-    v is the fibre *lengthening* velocity normalised by v_max: extension (q' > 0)
-    shortens the quadriceps, so v = -l_k q' / v_max. With the published coefficients
-    eta2(0) = 1.0, eta2 -> 0 at v = -1 (maximal shortening) and grows for lengthening,
-    which is the physically sound reading of (4-4) (the text calls v non-negative).
-    The assumption after (4-4) bounds eta2 below by eps_eta (``eta2_min``).
-    """
-    v = -p.l_k * dq / p.v_max
-    return np.maximum(p.c1 * np.arctan(p.c2 * v + p.c3) + p.c4, p.eta2_min)
+    """Force-velocity relation eta2 of (4-4), bounded below: see
+    :func:`knee_kernel.force_velocity` for the reading of v's sign."""
+    return kk.force_velocity(dq, kk.row(muscle_params=p)) + 0.0 * np.asarray(q)
 
 
 def moment_arm(p: MuscleParams, q):
     """Positive moment arm zeta(q) of the quadriceps at the knee (m), used in (2-5)."""
-    qk = flexion_angle(q)
-    return p.arm_0 + p.arm_1 * qk * np.exp(-2.0 * qk * qk)
+    return kk.moment_arm(q, kk.row(muscle_params=p))
 
 
 def cos_pennation(p: MuscleParams, q):
     """cos a(q) of (2-6)/(4-1), constant-thickness model sin a = l_opt sin a0 / l."""
-    s = p.l_opt * np.sin(p.pennation_0) / fibre_length(p, q)
-    return np.sqrt(1.0 - np.minimum(s * s, 0.99))
+    return kk.cos_pennation(q, kk.row(muscle_params=p))
 
 
 def recruitment(p: MuscleParams, V):
     """Piecewise-linear recruitment curve sat[V] of (4-6), in [0, 1]."""
-    return np.clip((V - p.V_min) / (p.V_max - p.V_min), 0.0, 1.0)
+    return kk.recruitment(V, kk.row(muscle_params=p))
 
 
 def weiss_gain(pulse_width_us, chronaxie_us, reference_us: float = 100.0):
@@ -120,18 +109,12 @@ def torque_per_unit_activation(p: MuscleParams, q, dq):
     With activation a in [0, 1] the knee torque is tau = this * a, i.e. (2-5), (2-6)
     and (4-2) combined; Omega of (2-8) is this times d sat/dV.
     """
-    return (
-        moment_arm(p, q)
-        * p.F_max
-        * force_length(p, q)
-        * force_velocity(p, q, dq)
-        * cos_pennation(p, q)
-    )
+    return kk.muscle_torque(q, dq, 1.0, kk.row(muscle_params=p))
 
 
 def activation_rate(p: MuscleParams, x, V):
     """Calcium dynamics (4-5): 2 x' = -w x + w sat[V], so x stays in [0, 1]."""
-    return 0.5 * p.w * (recruitment(p, V) - x)
+    return kk.calcium_rate(x, V, kk.row(muscle_params=p))
 
 
 def fatigue_rate(p: MuscleParams, phi, x):
@@ -140,4 +123,4 @@ def fatigue_rate(p: MuscleParams, phi, x):
     For x in [0, 1] the right-hand side points inward at phi = phi_min and phi = 1, so
     phi stays in [phi_min, 1].
     """
-    return (p.phi_min - phi) * x / p.T_f + (1.0 - phi) * (1.0 - x) / p.T_r
+    return kk.fatigue_rate(x, phi, kk.row(muscle_params=p))
