@@ -7,12 +7,13 @@ degrees at this boundary, radians inside) and a factory ``(cfg, ctx) -> object``
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import Field, create_model, model_validator
 
 from nmes.controllers.constant import Constant
+from nmes.controllers.playback import Playback, breakpoints_to_samples
 from nmes.controllers.rise import Rise
 from nmes.experiments.registry import Strict, dataclass_fields, register_component
 from nmes.plants.knee import KneeParams, KneePlant
@@ -150,6 +151,35 @@ register_component(
     ConstantConfig,
     lambda cfg, ctx: Constant(value=cfg.value, dt=ctx.dt, n_out=_n_out(ctx),
                               unit=command_unit(ctx)),
+)
+
+
+
+class PlaybackConfig(Strict):
+    """An open-loop stimulation sequence: piecewise linear through (times_s, values),
+    in the command unit (V for amplitude modulation); the identification protocols."""
+
+    kind: Literal["playback"] = "playback"
+    times_s: list[float] = Field(min_length=1, max_length=10_000)
+    values: list[Annotated[float, Field(ge=0, le=1000)]] = Field(min_length=1, max_length=10_000)
+
+    @model_validator(mode="after")
+    def _check(self):
+        if len(self.times_s) != len(self.values):
+            raise ValueError("times_s and values must have the same length")
+        if any(b < a for a, b in zip(self.times_s, self.times_s[1:])) or self.times_s[0] < 0:
+            raise ValueError("times_s must be >= 0 and non-decreasing")
+        return self
+
+
+register_component(
+    "controller",
+    "playback",
+    PlaybackConfig,
+    lambda cfg, ctx: Playback(
+        values=breakpoints_to_samples(cfg.times_s, cfg.values, dt=ctx.dt,
+                                      duration_s=ctx.scenario.sim.duration_s),
+        dt=ctx.dt, n_out=_n_out(ctx), unit=command_unit(ctx)),
 )
 
 # --------------------------------------------------------------------------- references
