@@ -1,0 +1,268 @@
+"""Least-squares identification of the knee model from recordings.
+
+The residuals are model angle minus measured angle (rad) at every ``stride``-th sample
+of the fitted segments. The continuous parameters are fitted with scipy's
+``least_squares`` (trust-region reflective, bounded, in log coordinates for positive
+parameters) from several starts; the Jacobian is a forward difference whose columns
+are one batched engine run (B = number of parameters). The electromechanical delay is
+fitted with the rest (the model shifts the held amplitude by it, interpolating between
+samples); each start's delay is first taken from a coarse grid (one batched run).
+Uncertainty is the Gauss-Newton covariance s^2 (J^T J)^-1; from it come the standard
+errors, 95 % intervals (transformed back from log coordinates), correlations and the
+identifiability warnings. The held-out segments are predicted, never fitted.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from nmes.errors import ConfigError
+from nmes.identification import model as mdl
+from nmes.units import DEG_PER_RAD
+
+REL_SE_WARN = 0.5  # a relative standard error above this: poorly determined
+CORR_WARN = 0.95
+Z95 = 1.959963984540054
+
+
+@dataclass
+class FitResult:
+    names: list
+    z: np.ndarray
+    values: dict  # name -> estimate (SI units of PARAMS, delay in s)
+    se: dict
+    ci95: dict
+    corr: np.ndarray
+    corr_names: list
+    warnings: list
+    rms_fit_deg: float
+    r2: float
+    prediction: list  # per recording: {"recording", "rms_deg", "samples"} of held-out parts
+    prediction_rms_deg: float | None
+    n_residuals: int
+    evaluations: int
+    seconds: float
+    starts: list = field(default_factory=list)
+    predicted: list = field(default_factory=list)  # (T_dec,) rad per recording, at the fit
+
+
+class _Counter:
+    def __init__(self):
+        self.runs = 0
+        self.candidates = 0
+
+
+def check_excitation(recordings, names) -> None:
+    """Refuse (one line, exit 2) a parameter the recordings cannot say anything about."""
+    span = max(float(np.ptp(r.q)) for r in recordings) * DEG_PER_RAD
+    if span < 1.0:
+        raise ConfigError("recording", f"the angle moves {span:.2f} deg at most: nothing to fit "
+                                       "(no excitation)")
+    stim = [n for n in names if mdl.PARAMS[n][3] != "passive"]
+    amp_span = max(float(np.ptp(r.amplitude)) for r in recordings)
+    if stim and amp_span < 1.0:
+        raise ConfigError("--params", f"{', '.join(stim)}: the stimulation amplitude never "
+                                      f"changes (span {amp_span:.2f} V): no excitation for them")
+    fat = [n for n in names if mdl.PARAMS[n][3] == "fatigue"]
+    if fat:
+        longest = max(_longest_on(r) for r in recordings)
+        if longest < 20.0:
+            raise ConfigError("--params", f"{', '.join(fat)}: no sustained stimulation (the "
+                                          f"longest is {longest:.1f} s, need >= 20 s, e.g. the "
+                                          "id-sustained protocol): no excitation for fatigue")
+
+
+def _longest_on(rec) -> float:
+    """Longest stretch (s) with the amplitude above half its maximum."""
+    on = rec.amplitude > 0.5 * max(float(np.max(rec.amplitude)), 1e-9)
+    best = run = 0
+    for v in on:
+        run = run + 1 if v else 0
+        best = max(best, run)
+    return best * rec.dt
+
+
+def _residuals(problem, preds, which="fit"):
+    meas = mdl.measured(problem)
+    masks = problem.fit_masks if which == "fit" else problem.holdout_masks
+    parts = []
+    for p, m, mk in zip(preds, meas, masks):
+        parts.append((p - m[None, :])[:, mk])
+    return np.concatenate(parts, axis=1)  # (B, N)
+
+
+def fit(problem: mdl.Problem, *, starts: int = 4, refine: int = 1, seed: int = 0,
+        max_nfev: int = 30, progress=None) -> FitResult:
+    """Fit ``problem``; see the module doc."""
+    from scipy.optimize import least_squares
+
+    t_start = time.perf_counter()
+    names = list(problem.names)
+    p = len(names)
+    cnt = _Counter()
+
+    def resid(Z):
+        cnt.runs += 1
+        cnt.candidates += Z.shape[0]
+        return _residuals(problem, mdl.predict(problem, Z))
+
+    lo, hi = mdl.z_bounds(names)
+    inner_lo, inner_hi = lo + 1e-9, hi - 1e-9
+
+    def base_value(n):
+        return problem.base_delay_s if n == mdl.DELAY else getattr(problem.base, n)
+
+    z0 = np.clip([float(mdl.to_z(n, base_value(n))) for n in names], inner_lo, inner_hi)
+    # Starts: the base values and draws around them (log-normal 30 %, or 10 % of the range).
+    rng = np.random.default_rng(seed)
+    scale = np.array([0.3 if mdl.PARAMS[n][0] == "log" else 0.1 * (mdl.PARAMS[n][2]
+                                                                   - mdl.PARAMS[n][1])
+                      for n in names])
+    Z0 = np.vstack([z0] + [np.clip(z0 + scale * rng.standard_normal(p), inner_lo, inner_hi)
+                           for _ in range(max(starts, 1) - 1)])
+    if mdl.DELAY in names:  # the delay of every start from a coarse grid (one batched run)
+        i = names.index(mdl.DELAY)
+        grid = np.arange(0.02, 0.1601, 0.01)
+        for zs in Z0:
+            Zg = np.repeat(zs[None, :], grid.size, axis=0)
+            Zg[:, i] = grid
+            zs[i] = grid[int(np.argmin(np.sum(resid(Zg) ** 2, axis=1)))]
+    costs = 0.5 * np.sum(resid(Z0) ** 2, axis=1)
+    order = np.argsort(costs)[: max(1, min(refine, len(Z0)))]
+    start_log = [{"initial_cost": float(c)} for c in costs]
+
+    def fun(z):
+        return resid(z[None, :])[0]
+
+    def jac(z):
+        Zp, step = _perturbed(z, hi)
+        R = resid(np.vstack([z[None, :], Zp]))
+        return ((R[1:] - R[0][None, :]) / step[:, None]).T
+
+    best = None
+    for k, i in enumerate(order):
+        sol = least_squares(fun, Z0[i], jac=jac, bounds=(lo, hi), method="trf",
+                            x_scale="jac", max_nfev=max_nfev, xtol=1e-10, ftol=1e-10)
+        start_log[int(i)]["final_cost"] = float(sol.cost)
+        start_log[int(i)]["nfev"] = int(sol.nfev)
+        if progress:
+            progress(k + 1, len(order))
+        if best is None or sol.cost < best.cost:
+            best = sol
+    return _statistics(problem, resid, best.x, names, cnt, t_start, start_log)
+
+
+def _perturbed(z, hi):
+    """Forward-difference points (p, p) and their steps (backward at an upper bound)."""
+    h = 1e-4 * np.maximum(1.0, np.abs(z))
+    Zp = z[None, :] + np.diag(h)
+    over = np.diag(Zp) > hi
+    Zp[over, over] = z[over] - h[over]
+    return Zp, np.diag(Zp) - z
+
+
+def _statistics(problem, resid, z, names, cnt, t_start, start_log) -> FitResult:
+    lo, hi = mdl.z_bounds(names)
+    Zp, step = _perturbed(z, hi)
+    Z = np.vstack([z[None, :], Zp])
+    preds = mdl.predict(problem, Z)
+    cnt.runs += 1
+    cnt.candidates += Z.shape[0]
+    R = _residuals(problem, preds)
+    r0 = R[0]
+    J = ((R[1:] - r0[None, :]) / step[:, None]).T
+    cnames = list(names)
+    N = r0.size
+    k = J.shape[1]
+    sse = float(r0 @ r0)
+    s2 = sse / max(N - k, 1)
+    JTJ = J.T @ J
+    cov = s2 * np.linalg.pinv(JTJ)
+    se_c = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(se_c, se_c)
+    corr = np.where(np.isfinite(corr), corr, 0.0)
+    values, se, ci, warnings = {}, {}, {}, []
+    for i, n in enumerate(cnames):
+        zi = float(z[i])
+        v = float(mdl.from_z(n, zi))
+        if mdl.PARAMS[n][0] == "log":
+            s = v * float(se_c[i])
+            c = [float(np.exp(zi - Z95 * se_c[i])), float(np.exp(zi + Z95 * se_c[i]))]
+        else:
+            s = float(se_c[i])
+            c = [v - Z95 * s, v + Z95 * s]
+        values[n], se[n], ci[n] = v, s, c
+        if abs(zi - lo[i]) < 1e-6 or abs(zi - hi[i]) < 1e-6:
+            warnings.append(f"{n}: at the bound of its range ({mdl.PARAMS[n][1]:g}.."
+                            f"{mdl.PARAMS[n][2]:g} {mdl.PARAMS[n][4]}); not determined")
+    # Parameters the data do not determine: no effect, a large relative error, or a
+    # correlation so strong that only a combination is determined.
+    norms = np.sqrt(np.diag(JTJ))
+    for i, n in enumerate(cnames):
+        v = values[n]
+        rel = se[n] / abs(v) if v else np.inf
+        if norms[i] < 1e-12 * max(1.0, norms.max()):
+            warnings.append(f"{n}: the recordings do not depend on it (no excitation)")
+        elif rel > REL_SE_WARN:
+            warnings.append(f"{n}: poorly determined (standard error {100 * rel:.0f} % of the "
+                            "estimate)")
+        for j in range(i + 1, len(cnames)):
+            if abs(corr[i, j]) > CORR_WARN:
+                warnings.append(f"{n} and {cnames[j]}: correlation {corr[i, j]:+.3f}; the data "
+                                "determine a combination of them better than each")
+    meas = mdl.measured(problem)
+    allfit = np.concatenate([m[mk] for m, mk in zip(meas, problem.fit_masks)])
+    sst = float(np.sum((allfit - allfit.mean()) ** 2))
+    r2 = 1.0 - sse / sst if sst > 0 else float("nan")
+    pred_rows = []
+    tot, cnt_h = 0.0, 0
+    for rec, pr, m, mk in zip(problem.recordings, preds, meas, problem.holdout_masks):
+        if mk.any():
+            e = (pr[0] - m)[mk]
+            pred_rows.append({"recording": rec.name, "samples": int(mk.sum()),
+                              "rms_deg": float(np.sqrt(np.mean(e**2)) * DEG_PER_RAD)})
+            tot += float(e @ e)
+            cnt_h += int(mk.sum())
+    return FitResult(
+        names=names, z=z, values=values, se=se, ci95=ci,
+        corr=corr, corr_names=cnames, warnings=warnings,
+        rms_fit_deg=float(np.sqrt(sse / N) * DEG_PER_RAD), r2=r2, prediction=pred_rows,
+        prediction_rms_deg=float(np.sqrt(tot / cnt_h) * DEG_PER_RAD) if cnt_h else None,
+        n_residuals=int(N), evaluations=cnt.candidates, seconds=time.perf_counter() - t_start,
+        starts=start_log, predicted=[pr[0] for pr in preds])
+
+
+def make_problem(recordings, base, names, *, base_delay_s: float,
+                 holdout_fraction: float = 0.2, holdout_recordings=(),
+                 stride_s: float = 0.01) -> mdl.Problem:
+    """The fit problem: the last ``holdout_fraction`` of each fitted recording and every
+    recording in ``holdout_recordings`` (indices) are held out."""
+    recs = tuple(recordings)
+    dts = {round(r.dt, 12) for r in recs}
+    if len(dts) > 1:
+        raise ConfigError("recording", f"all recordings must share one sample period (got "
+                                       f"{', '.join(f'{d:g}' for d in sorted(dts))} s)")
+    if not 0.0 <= holdout_fraction < 0.9:
+        raise ConfigError("--holdout", f"must be in [0, 0.9) (got {holdout_fraction})")
+    dt = recs[0].dt
+    stride = max(1, int(round(stride_s / dt)))
+    fit_m, hold_m = [], []
+    for i, r in enumerate(recs):
+        n = (r.T + stride - 1) // stride
+        if i in holdout_recordings:
+            fit_m.append(np.zeros(n, bool))
+            hold_m.append(np.ones(n, bool))
+            continue
+        cut = int(round(n * (1.0 - holdout_fraction)))
+        f = np.arange(n) < cut
+        fit_m.append(f)
+        hold_m.append(~f)
+    if not any(m.any() for m in fit_m):
+        raise ConfigError("--holdout", "nothing is left to fit")
+    return mdl.Problem(recordings=recs, base=base, names=tuple(names),
+                       base_delay_s=base_delay_s, stride=stride, fit_masks=tuple(fit_m),
+                       holdout_masks=tuple(hold_m))
