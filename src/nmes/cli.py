@@ -4,7 +4,7 @@
     nmes show SCENARIO [--set K=V ...]      the fully resolved scenario (TOML-like JSON)
     nmes run SCENARIO [--set K=V ...] [--seed N] [--out DIR]
 
-Further command groups (``hw``, ``reproduce``, ``cohort``, ``tune``) are added by their
+Further command groups (``hw``, ``reproduce``, ``cohort``, ``tune``, ``fit``) are added by their
 modules' ``register(subparsers)``. Exit status: 0 success, 2 bad input or an output
 that cannot be written (one line on stderr, no traceback), 3 a trial that ended early
 (aborted) but was recorded, 130 Ctrl-C, 143 SIGTERM (nothing half-written is left).
@@ -31,6 +31,7 @@ PLUGINS = {
     "nmes.hardware.cli": (("hw",), "hardware"),
     "nmes.experiments.reproduce_cli": (("reproduce",), None),
     "nmes.cohort.cli": (("cohort", "tune"), "dask"),
+    "nmes.identification.cli": (("fit",), None),
 }
 
 

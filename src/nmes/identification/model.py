@@ -39,25 +39,31 @@ PARAMS: dict[str, tuple[str, float, float, str, str, str]] = {
     "delay_s": ("lin", 0.0, 0.200, "delay", "s", "electromechanical delay (ch. 5.5)"),
 }
 DELAY = "delay_s"
-MODELS = {"knee": (False, False), "knee-calcium": (True, False), "knee-fatigue": (True, True)}
-# What each model fits when --params is not given (the full model of the protocols).
+# Muscle options of each model name; "knee" takes them from the base scenario's plant.
+MODELS = {"knee": None, "knee-static": (False, False), "knee-calcium": (True, False),
+          "knee-fatigue": (True, True)}
+_PASSIVE = ("I_com", "k1", "k2", "k3", "B1", "B2", "B3")
+# What each muscle option fits when --params is not given (the protocols' full model).
 DEFAULT_PARAMS = {
-    "knee": ("I_com", "k1", "k2", "k3", "B1", "B2", "B3", "V_min", "F_max", DELAY),
-    "knee-calcium": ("I_com", "k1", "k2", "k3", "B1", "B2", "B3", "V_min", "F_max", "w", DELAY),
-    "knee-fatigue": ("I_com", "k1", "k2", "k3", "B1", "B2", "B3", "V_min", "F_max", "w",
-                     "phi_min", "T_f", "T_r", DELAY),
+    (False, False): (*_PASSIVE, "V_min", "F_max", DELAY),
+    (True, False): (*_PASSIVE, "V_min", "F_max", "w", DELAY),
+    (True, True): (*_PASSIVE, "V_min", "F_max", "w", "phi_min", "T_f", "T_r", DELAY),
 }
 NEEDS = {"w": "calcium", "phi_min": "fatigue", "T_f": "fatigue", "T_r": "fatigue"}
 FAIL_RESIDUAL_RAD = 1.0  # the residual of a sample after a candidate's trial aborted
 
 
-def parse_params(text: str | None, model: str) -> list[str]:
-    """The parameters fitted, from ``--params a,b,...`` (default: the model's)."""
+def model_options(model: str, base) -> tuple[bool, bool]:
+    """(calcium, fatigue) of ``--model`` (``knee``: the base plant's own)."""
     if model not in MODELS:
         raise ConfigError("--model", f"unknown model {model!r}; allowed: {', '.join(MODELS)}")
-    names = DEFAULT_PARAMS[model] if not text else [s.strip() for s in text.split(",")
-                                                   if s.strip()]
-    calcium, fatigue = MODELS[model]
+    return MODELS[model] or (bool(base.calcium), bool(base.fatigue))
+
+
+def parse_params(text: str | None, calcium: bool, fatigue: bool) -> list[str]:
+    """The parameters fitted, from ``--params a,b,...`` (default: the model's)."""
+    names = DEFAULT_PARAMS[(calcium, fatigue)] if not text else [
+        s.strip() for s in text.split(",") if s.strip()]
     out, seen = [], set()
     for n in names:
         if n in seen:
