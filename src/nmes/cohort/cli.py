@@ -74,13 +74,15 @@ def _cmd_tune(args) -> int:
             seed=args.seed, holdout_subjects=args.holdout, backend=args.backend,
             scheduler=args.scheduler, chunk=args.chunk, maxiter=args.maxiter,
             popsize=args.popsize, progress=not args.quiet, engine=args.engine,
-            checked=claim_out, variation=not args.no_variation,
+            checked=claim_out, variation=not args.no_variation, subject=args.subject,
         )
     except BaseException:
         if claim is not None:
             claim.abandon()
         raise
     h = r["holdout"]
+    if r.get("subject"):
+        print(f"for the fitted subject {r['subject']} (cohort drawn around it)")
     print(f"{r['scenario']}: objective mean {r['objective']} over {args.subjects} subjects "
           f"({r['search']['evaluations']} cohort evaluations)")
     print("  gains        " + "  ".join(f"{k}: {r['default_gains'][k]:g} -> {v:.4g}"
@@ -124,4 +126,7 @@ def register(subparsers) -> None:
     s.add_argument("--popsize", type=int_range(1, 100), default=6,
                    help="population per gain (6; at most 100)")
     s.add_argument("--out", metavar="DIR", help="write DIR/tune.json")
+    s.add_argument("--subject", metavar="DIR/subject.toml",
+                   help="tune for a fitted person (nmes fit): the cohort is drawn around "
+                        "their knee model")
     s.set_defaults(func=_cmd_tune)

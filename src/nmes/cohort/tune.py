@@ -90,6 +90,31 @@ def parse_constraint(text: str) -> Constraint:
                       value)
 
 
+def subject_overrides(path: str) -> list[str]:
+    """``--set`` items that put the fitted knee of ``subject.toml`` (``nmes fit``) into the
+    scenario: its [plant] values and its [sim] input_delay_s. The cohort is then drawn
+    around that person (docs/identification.md)."""
+    import tomllib
+    from pathlib import Path
+
+    p = Path(path)
+    try:
+        raw = tomllib.loads(p.read_text())
+    except OSError as exc:
+        raise ConfigError("--subject", f"cannot read {p} ({exc.strerror or exc})") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError("--subject", f"{p} is not valid TOML ({exc})") from None
+    plant = raw.get("plant")
+    if not isinstance(plant, dict) or plant.get("kind") != "knee":
+        raise ConfigError("--subject", f"{p} has no knee [plant] (write it with nmes fit)")
+    out = [f"plant.{k}={v!r}".replace("True", "true").replace("False", "false")
+           for k, v in plant.items() if k != "kind"]
+    delay = (raw.get("sim") or {}).get("input_delay_s")
+    if delay is not None:
+        out.append(f"sim.input_delay_s={delay!r}")
+    return out
+
+
 def check_params(scenario: str, overrides, ps: list[Param], controller) -> None:
     """Each --param names a scalar gain once, and both ends of its range pass the same
     schema as ``--set controller.NAME=VALUE`` (a range cannot reach what --set refuses)."""
@@ -158,7 +183,7 @@ def run_tune(scenario: str, *, params: list[str], subjects: int, objective: str,
              holdout_subjects: int | None = None, holdout_seed: int | None = None,
              backend: str = "local", scheduler: str | None = None, chunk: int = 500,
              maxiter: int = 8, popsize: int = 6, progress: bool = True, engine="auto",
-             checked=None, variation: bool = True) -> dict:
+             checked=None, variation: bool = True, subject: str | None = None) -> dict:
     """Search the gains; return the best, its cohort metrics and the held-out comparison.
 
     Every input is checked before the search: the ranges against the schema, the metrics,
@@ -171,7 +196,7 @@ def run_tune(scenario: str, *, params: list[str], subjects: int, objective: str,
     from nmes.experiments.registry import get_scenario
     from nmes.io import budget
 
-    overrides = list(overrides)
+    overrides = (subject_overrides(subject) if subject else []) + list(overrides)
     sc = get_scenario(scenario, overrides)
     check_scheduler(scheduler, backend)
     ps = [parse_param(p) for p in params]
@@ -266,7 +291,7 @@ def run_tune(scenario: str, *, params: list[str], subjects: int, objective: str,
     summary = {k: {"best": aggregate(tb[k], "mean"), "defaults": aggregate(td[k], "mean"),
                    "best_sd": _sd(tb[k]), "defaults_sd": _sd(td[k])} for k in METRIC_NAMES}
     return {
-        "scenario": sc.name, "objective": obj,
+        "scenario": sc.name, "objective": obj, "subject": subject,
         "constraints": [f"{c.agg}({c.metric}){c.op}{c.value:g}" for c in cons],
         "search": {"subjects": subjects, "seed": seed, "evaluations": len(history),
                    "best_score": float(res.fun), "params": list(params),

@@ -1,0 +1,84 @@
+"""Recovery study: fit recordings simulated from known virtual subjects.
+
+Subject i of the cohort with seed s (:func:`nmes.population.generate`, its left leg,
+around the protocols' nominal knee) is run through the protocols with the encoder's
+quantisation, 0.05 deg of sensor noise and the subject's own electromechanical delay
+(population mean 70 ms); the recordings are fitted and the estimates compared with the
+truth. The body segment's mass and length are taken as measured (known to the fit);
+everything else the fit does not estimate stays at the nominal value, as for a person.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nmes.identification import fit as F
+from nmes.identification import model as mdl
+from nmes.identification.protocols import PROTOCOLS, simulate_recording
+
+TOP_AMPLITUDE_V = 35.0  # V, the protocols' highest amplitude
+
+
+def peak_force(F_max, V_min, V_max, volts: float = TOP_AMPLITUDE_V):
+    """Force recruited at ``volts``: F_max sat[V] of (4-2), (4-6) (N). Below saturation
+    only this (F_max / (V_max - V_min) with V_min) is identifiable, not F_max alone."""
+    return F_max * np.clip((volts - V_min) / (V_max - V_min), 0.0, 1.0)
+
+
+def truth(i: int, seed: int, base) -> tuple[dict, float]:
+    """(plant values, delay) of subject i's left leg around ``base`` (a KneeConfig)."""
+    from nmes.experiments.components import knee_from_config
+    from nmes.population import generate
+
+    nominal = knee_from_config(base)
+    c = generate(1, seed=seed, first=i, nominal_knee=nominal.params,
+                 nominal_muscle=nominal.muscle, nominal_delay_s=0.070)
+    vals = {k: float(v[0]) for k, v in c.overrides().items()}
+    return vals, float(c.delay_s[0])
+
+
+def recover(i: int, *, seed: int = 2024, protocols=tuple(PROTOCOLS), names=None,
+            overrides=(), starts: int = 4) -> dict:
+    """Fit subject i; per parameter the truth, estimate, 95 % interval, relative error."""
+    from nmes.experiments.registry import get_scenario
+
+    base = get_scenario(protocols[0], list(overrides)).plant
+    vals, delay = truth(i, seed, base)
+    recs = [simulate_recording(p, plant=vals, delay_s=delay, seed=1000 * i + k,
+                               overrides=overrides) for k, p in enumerate(protocols)]
+    known = base.model_copy(update={"m": vals["m"], "l": vals["l"]})
+    names = list(names or mdl.DEFAULT_PARAMS[(bool(base.calcium), bool(base.fatigue))])
+    prob = F.make_problem(recs, known, names, base_delay_s=0.070, holdout_fraction=0.0)
+    res = F.fit(prob, starts=starts, seed=i)
+    # the engine's delay line holds whole samples: that is the delay the recordings have
+    true = {**vals, mdl.DELAY: round(delay / recs[0].dt) * recs[0].dt}
+    out = {"subject": i, "seconds": res.seconds, "rms_deg": res.rms_fit_deg, "r2": res.r2,
+           "warnings": res.warnings, "params": {}}
+    for n in names:
+        t, v = true[n], res.values[n]
+        lo, hi = res.ci95[n]
+        out["params"][n] = {"truth": t, "estimate": v, "ci95": [lo, hi],
+                            "covered": bool(lo <= t <= hi), "rel_error": (v - t) / t}
+    if "F_max" in names and "V_min" in names:
+        vm = float(base.V_max)
+        t = peak_force(vals["F_max"], vals["V_min"], vals["V_max"])
+        est = peak_force(res.values["F_max"], res.values["V_min"], vm)
+        lo, hi = (peak_force(c, res.values["V_min"], vm) for c in res.ci95["F_max"])
+        out["params"]["peak_force"] = {"truth": t, "estimate": est, "ci95": [lo, hi],
+                                       "covered": bool(lo <= t <= hi),
+                                       "rel_error": (est - t) / t if t else np.nan}
+    return out
+
+
+def summary(rows: list[dict]) -> dict:
+    """Per parameter: fraction covered by its 95 % interval, fraction within 10 %, and the
+    median / 90th percentile of the absolute relative error."""
+    names = list(rows[0]["params"])
+    out = {}
+    for n in names:
+        cov = np.array([r["params"][n]["covered"] for r in rows])
+        err = np.abs(np.array([r["params"][n]["rel_error"] for r in rows], float))
+        out[n] = {"covered": float(cov.mean()), "within_10pct": float(np.mean(err <= 0.10)),
+                  "median_abs_rel_error": float(np.median(err)),
+                  "p90_abs_rel_error": float(np.percentile(err, 90))}
+    return out
