@@ -123,13 +123,12 @@ def fit(problem: mdl.Problem, *, starts: int = 4, refine: int = 1, seed: int = 0
                       for n in names])
     Z0 = np.vstack([z0] + [np.clip(z0 + scale * rng.standard_normal(p), inner_lo, inner_hi)
                            for _ in range(max(starts, 1) - 1)])
-    if mdl.DELAY in names:  # the delay of every start from a coarse grid (one batched run)
+    if mdl.DELAY in names:  # the starts' delay from a coarse grid (one batched run)
         i = names.index(mdl.DELAY)
         grid = np.arange(0.02, 0.1601, 0.01)
-        for zs in Z0:
-            Zg = np.repeat(zs[None, :], grid.size, axis=0)
-            Zg[:, i] = grid
-            zs[i] = grid[int(np.argmin(np.sum(resid(Zg) ** 2, axis=1)))]
+        Zg = np.repeat(z0[None, :], grid.size, axis=0)
+        Zg[:, i] = grid
+        Z0[:, i] = grid[int(np.argmin(np.sum(resid(Zg) ** 2, axis=1)))]
     costs = 0.5 * np.sum(resid(Z0) ** 2, axis=1)
     order = np.argsort(costs)[: max(1, min(refine, len(Z0)))]
     start_log = [{"initial_cost": float(c)} for c in costs]

@@ -82,3 +82,23 @@ def summary(rows: list[dict]) -> dict:
                   "median_abs_rel_error": float(np.median(err)),
                   "p90_abs_rel_error": float(np.percentile(err, 90))}
     return out
+
+
+def tracking_errors(scenario: str, plant: dict, delay_s: float, gain: str, values,
+                    overrides=()) -> np.ndarray:
+    """RMS tracking error (deg) of ``scenario`` on one subject (``plant`` values, delay)
+    for each value of controller ``gain``: one batched engine run, one column per value."""
+    import dataclasses
+
+    from nmes.experiments.components import knee_from_config
+    from nmes.experiments.registry import build, get_scenario
+
+    sc = get_scenario(scenario, list(overrides))
+    v = np.asarray(values, float)
+    B = v.size
+    b = build(sc, batch=B, plant=knee_from_config(sc.plant, plant))
+    ctrl = dataclasses.replace(b.controller, **{gain: v.reshape(B, 1)})
+    b = dataclasses.replace(b, controller=ctrl, input_delay_s=round(delay_s / b.dt) * b.dt)
+    res = b.simulate()
+    return np.array([m["rms_error_deg"] if s == "completed" else np.inf
+                     for m, s in zip(res.extras["metrics"], res.status)])
