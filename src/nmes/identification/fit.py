@@ -95,7 +95,7 @@ def _residuals(problem, preds, which="fit"):
 
 
 def fit(problem: mdl.Problem, *, starts: int = 4, refine: int = 1, seed: int = 0,
-        max_nfev: int = 30, polish: int = 2, progress=None) -> FitResult:
+        max_nfev: int = 50, polish: int = 2, progress=None) -> FitResult:
     """Fit ``problem``; see the module doc."""
     from scipy.optimize import least_squares
 

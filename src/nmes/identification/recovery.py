@@ -53,7 +53,7 @@ def recover(i: int, *, seed: int = 2024, protocols=tuple(PROTOCOLS), names=None,
     # the engine's delay line holds whole samples: that is the delay the recordings have
     true = {**vals, mdl.DELAY: round(delay / recs[0].dt) * recs[0].dt}
     out = {"subject": i, "seconds": res.seconds, "rms_deg": res.rms_fit_deg, "r2": res.r2,
-           "warnings": res.warnings, "params": {}}
+           "warnings": res.warnings, "starts": res.starts, "params": {}}
     for n in names:
         t, v = true[n], res.values[n]
         lo, hi = res.ci95[n]

@@ -1,0 +1,47 @@
+"""Recovery: recordings simulated from known virtual subjects are fitted.
+
+The normal suite fits one subject (the pendulum-drop and ramp/step protocols, calcium
+model without fatigue: about a minute). ``NMES_FIT_SUBJECTS=50`` runs the acceptance
+study of issue 15 on the full model and all three protocols (about 75 s per subject
+alone on this machine): every parameter the protocols identify in its reported 95 %
+interval for >= 90 % of the subjects, and stiffness, recruitment threshold, peak force
+and delay within 10 % of the truth for >= 90 %. F_max alone is not identifiable below
+recruitment saturation (V_max is far above the stimulator's range): the peak force the
+protocols recruit (35 V) is judged instead, and F_max's interval is reported only.
+"""
+
+import os
+
+import numpy as np
+import pytest
+
+from nmes.identification import recovery as R
+
+N = int(os.environ.get("NMES_FIT_SUBJECTS", "0"))
+WITHIN_10 = ("k1", "V_min", "peak_force", "delay_s")
+NOT_JUDGED = ("F_max",)  # its interval assumes the nominal V_max (see the module doc)
+
+
+def _check(rows, frac):
+    s = R.summary(rows)
+    for name, v in s.items():
+        print(f"{name:<10} covered {v['covered']:.2f} within 10 % {v['within_10pct']:.2f} "
+              f"median |err| {100 * v['median_abs_rel_error']:.2f} %")
+    bad = {n: v["covered"] for n, v in s.items() if n not in NOT_JUDGED and v["covered"] < frac}
+    far = {n: s[n]["within_10pct"] for n in WITHIN_10 if s[n]["within_10pct"] < frac}
+    assert not bad, f"not covered by the 95 % interval often enough: {bad}"
+    assert not far, f"not within 10 % often enough: {far}"
+
+
+def test_recovery_one_subject():
+    r = R.recover(1, protocols=("id-pendulum-drop", "id-ramp-steps"),
+                  overrides=("plant.fatigue=false",))
+    assert r["r2"] > 0.999 and r["rms_deg"] < 0.06  # the noise floor is about 0.052 deg
+    _check([r], 1.0)
+    assert np.isfinite(r["params"]["F_max"]["estimate"])
+
+
+@pytest.mark.skipif(N < 2, reason="set NMES_FIT_SUBJECTS=50 for the acceptance study")
+def test_recovery_study():
+    rows = [R.recover(i) for i in range(N)]
+    _check(rows, 0.90)
