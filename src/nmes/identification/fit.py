@@ -146,16 +146,19 @@ def fit(problem: mdl.Problem, *, starts: int = 4, refine: int = 1, seed: int = 0
         sol = least_squares(fun, Z0[i], jac=jac, bounds=(lo, hi), method="trf",
                             x_scale="jac", max_nfev=max_nfev, xtol=1e-10, ftol=1e-10)
         nfev = [int(sol.nfev)]
+        status = [int(sol.status)]
         for _ in range(polish):  # a fresh trust region: the first can end shrunk in a valley
             again = least_squares(fun, sol.x, jac=jac, bounds=(lo, hi), method="trf",
                                   x_scale="jac", max_nfev=max_nfev, xtol=1e-10, ftol=1e-10)
             nfev.append(int(again.nfev))
+            status.append(int(again.status))
             improved = again.cost < sol.cost * (1.0 - 1e-4)
             sol = again if again.cost < sol.cost else sol
             if not improved:
                 break
         start_log[int(i)]["final_cost"] = float(sol.cost)
         start_log[int(i)]["nfev"] = nfev
+        start_log[int(i)]["status"] = status  # scipy's: 1 gtol, 2 ftol, 3 xtol, 0 max_nfev
         if progress:
             progress(k + 1, len(order))
         if best is None or sol.cost < best.cost:
