@@ -95,7 +95,7 @@ def _residuals(problem, preds, which="fit"):
 
 
 def fit(problem: mdl.Problem, *, starts: int = 4, refine: int = 1, seed: int = 0,
-        max_nfev: int = 50, polish: int = 2, progress=None) -> FitResult:
+        max_nfev: int = 25, polish: int = 12, progress=None) -> FitResult:
     """Fit ``problem``; see the module doc."""
     from scipy.optimize import least_squares
 
@@ -145,25 +145,122 @@ def fit(problem: mdl.Problem, *, starts: int = 4, refine: int = 1, seed: int = 0
     for k, i in enumerate(order):
         sol = least_squares(fun, Z0[i], jac=jac, bounds=(lo, hi), method="trf",
                             x_scale="jac", max_nfev=max_nfev, xtol=1e-10, ftol=1e-10)
-        nfev = [int(sol.nfev)]
-        status = [int(sol.status)]
-        for _ in range(polish):  # a fresh trust region: the first can end shrunk in a valley
-            again = least_squares(fun, sol.x, jac=jac, bounds=(lo, hi), method="trf",
-                                  x_scale="jac", max_nfev=max_nfev, xtol=1e-10, ftol=1e-10)
-            nfev.append(int(again.nfev))
-            status.append(int(again.status))
-            improved = again.cost < sol.cost * (1.0 - 1e-4)
-            sol = again if again.cost < sol.cost else sol
-            if not improved:
-                break
+        z_end, cost_end, lm = _levenberg_marquardt(resid, sol.x, lo, hi, polish)
+        start_log[int(i)]["nfev"] = int(sol.nfev)
+        start_log[int(i)]["status"] = int(sol.status)  # scipy's: 0 max_nfev, 1-4 converged
+        start_log[int(i)]["lm_steps"] = lm
+        if lm:
+            sol.x, sol.cost = z_end, cost_end
         start_log[int(i)]["final_cost"] = float(sol.cost)
-        start_log[int(i)]["nfev"] = nfev
-        start_log[int(i)]["status"] = status  # scipy's: 1 gtol, 2 ftol, 3 xtol, 0 max_nfev
         if progress:
             progress(k + 1, len(order))
         if best is None or sol.cost < best.cost:
             best = sol
-    return _statistics(problem, resid, best.x, names, cnt, t_start, start_log)
+    z = best.x
+    profile = None
+    if mdl.DELAY in names:
+        z, profile = _profile_delay(resid, z, lo, hi, names.index(mdl.DELAY),
+                                    problem.recordings[0].dt)
+    return _statistics(problem, resid, z, names, cnt, t_start, start_log, profile)
+
+
+def _levenberg_marquardt(resid, z, lo, hi, steps: int):
+    """Levenberg-Marquardt steps from ``z``, several damping factors tried at once (one
+    batched engine run per step). The trust-region passes crawl along the valley of the
+    delay and the calcium rate (both delay the onset) and along the k1-k3 direction of
+    (2-3); damped steps of every size from one Jacobian cross them."""
+    lams = np.array([1e-8, 1e-6, 1e-4, 1e-2, 1.0])
+    done = 0
+    cost = None
+    for _ in range(steps):
+        Zp, step = _perturbed(z, hi)
+        R = resid(np.vstack([z[None, :], Zp]))
+        r = R[0]
+        cost = 0.5 * float(r @ r) if cost is None else cost
+        J = ((R[1:] - r[None, :]) / step[:, None]).T
+        A, g = J.T @ J, J.T @ r
+        D = np.diag(np.maximum(np.diag(A), 1e-300))
+        dz = np.stack([-np.linalg.solve(A + lam * D, g) for lam in lams])
+        Zc = np.clip(z[None, :] + dz, lo, hi)
+        c = 0.5 * np.sum(resid(Zc) ** 2, axis=1)
+        j = int(np.argmin(c))
+        if not c[j] < cost:
+            break
+        improved = (cost - c[j]) / cost
+        z, cost = Zc[j], float(c[j])
+        done += 1
+        if improved < 1e-7:
+            break
+    return z, cost, done
+
+
+def _lm_candidates(J, r, z, free, lo, hi, lams):
+    """Damped Gauss-Newton candidates (one per damping factor) moving only ``free``."""
+    Jf = J[:, free]
+    A, g = Jf.T @ Jf, Jf.T @ r
+    D = np.diag(np.maximum(np.diag(A), 1e-300))
+    out = np.repeat(z[None, :], len(lams), axis=0)
+    for k, lam in enumerate(lams):
+        out[k, free] += -np.linalg.solve(A + lam * D, g)
+    return np.clip(out, lo, hi)
+
+
+def _profile_delay(resid, z, lo, hi, idx: int, dt: float, half: int = 2, steps: int = 4):
+    """The delay as the engine has it, whole samples: the profile cost of the delays
+    within ``half`` samples of the estimate, the other parameters refitted at each
+    (batched damped Gauss-Newton), and the best. Interpolating the held amplitude between
+    samples (as the continuous fit does) is not physical: its cost ripples within a
+    sample and leaves the delay biased by a fraction of one, with the calcium rate
+    compensating; the profile removes that. Returns (z, profile dict)."""
+    lams = np.array([1e-6, 1e-4, 1e-2, 1.0])
+    n0 = int(round(z[idx] / dt))
+    ns = np.arange(n0 - half, n0 + half + 1)
+    ns = ns[(ns * dt >= lo[idx] - 1e-12) & (ns * dt <= hi[idx] + 1e-12)]
+    free = np.ones(z.size, bool)
+    free[idx] = False
+    Zs = np.repeat(z[None, :], ns.size, axis=0)
+    Zs[:, idx] = ns * dt
+    p = z.size
+    costs = None
+    for _ in range(steps):
+        pts, steps_ = [], []
+        for zk in Zs:
+            Zp, st = _perturbed(zk, hi)
+            pts.append(np.vstack([zk[None, :], Zp[free]]))
+            steps_.append(st[free])
+        R = resid(np.vstack(pts)).reshape(ns.size, 1 + int(free.sum()), -1)
+        c_now = 0.5 * np.sum(R[:, 0] ** 2, axis=1)
+        cands = []
+        for k in range(ns.size):
+            J = np.zeros((R.shape[2], p))
+            J[:, free] = ((R[k, 1:] - R[k, 0][None, :]) / steps_[k][:, None]).T
+            cands.append(_lm_candidates(J, R[k, 0], Zs[k], free, lo, hi, lams))
+        C = 0.5 * np.sum(resid(np.vstack(cands)) ** 2, axis=1).reshape(ns.size, lams.size)
+        new = np.array(cands)[np.arange(ns.size), np.argmin(C, axis=1)]
+        better = C.min(axis=1) < c_now
+        Zs[better] = new[better]
+        costs = np.where(better, C.min(axis=1), c_now)
+        if not better.any():
+            break
+    k = int(np.argmin(costs))
+    return Zs[k], {"delays_s": (ns * dt).tolist(), "costs": costs.tolist(), "best": k}
+
+
+def _profile_se(profile, s2):
+    """(delay, standard error, warnings) from the profile: SSE(d) = SSE_min + (d - d^)^2
+    s^2 / se^2 near the minimum, the curvature from the best delay and its neighbours."""
+    d = np.asarray(profile["delays_s"])
+    c = 2.0 * np.asarray(profile["costs"])  # SSE
+    k = profile["best"]
+    warn = []
+    if k == 0 or k == d.size - 1:
+        warn.append("delay_s: the best whole-sample delay is at the edge of its profile")
+        return float(d[k]), float("inf"), warn
+    h = d[k + 1] - d[k]
+    curv = (c[k + 1] - 2.0 * c[k] + c[k - 1]) / (h * h)  # d^2 SSE / dd^2 = 2 s^2 / se^2
+    se = float(np.sqrt(2.0 * s2 / curv)) if curv > 0 else float("inf")
+    # a whole-sample delay is known to +- half a sample at best
+    return float(d[k]), max(se, h / np.sqrt(12.0)), warn
 
 
 def _perturbed(z, hi):
@@ -175,9 +272,12 @@ def _perturbed(z, hi):
     return Zp, np.diag(Zp) - z
 
 
-def _statistics(problem, resid, z, names, cnt, t_start, start_log) -> FitResult:
+def _statistics(problem, resid, z, names, cnt, t_start, start_log, profile=None) -> FitResult:
     lo, hi = mdl.z_bounds(names)
     Zp, step = _perturbed(z, hi)
+    if profile is not None:  # the delay is whole samples: its column is not a derivative
+        keep = [n != mdl.DELAY for n in names]
+        Zp, step = Zp[keep], step[keep]
     Z = np.vstack([z[None, :], Zp])
     preds = mdl.predict(problem, Z)
     cnt.runs += 1
@@ -185,7 +285,7 @@ def _statistics(problem, resid, z, names, cnt, t_start, start_log) -> FitResult:
     R = _residuals(problem, preds)
     r0 = R[0]
     J = ((R[1:] - r0[None, :]) / step[:, None]).T
-    cnames = list(names)
+    cnames = [n for n in names if profile is None or n != mdl.DELAY]
     N = r0.size
     k = J.shape[1]
     sse = float(r0 @ r0)
@@ -197,8 +297,9 @@ def _statistics(problem, resid, z, names, cnt, t_start, start_log) -> FitResult:
         corr = cov / np.outer(se_c, se_c)
     corr = np.where(np.isfinite(corr), corr, 0.0)
     values, se, ci, warnings = {}, {}, {}, []
+    zc = z if profile is None else z[[n != mdl.DELAY for n in names]]
     for i, n in enumerate(cnames):
-        zi = float(z[i])
+        zi = float(zc[i])
         v = float(mdl.from_z(n, zi))
         if mdl.PARAMS[n][0] == "log":
             s = v * float(se_c[i])
@@ -207,7 +308,8 @@ def _statistics(problem, resid, z, names, cnt, t_start, start_log) -> FitResult:
             s = float(se_c[i])
             c = [v - Z95 * s, v + Z95 * s]
         values[n], se[n], ci[n] = v, s, c
-        if abs(zi - lo[i]) < 1e-6 or abs(zi - hi[i]) < 1e-6:
+        lo_i, hi_i = mdl.z_bounds([n])
+        if abs(zi - lo_i[0]) < 1e-6 or abs(zi - hi_i[0]) < 1e-6:
             warnings.append(f"{n}: at the bound of its range ({mdl.PARAMS[n][1]:g}.."
                             f"{mdl.PARAMS[n][2]:g} {mdl.PARAMS[n][4]}); not determined")
     # Parameters the data do not determine: no effect, a large relative error, or a
@@ -225,6 +327,17 @@ def _statistics(problem, resid, z, names, cnt, t_start, start_log) -> FitResult:
             if abs(corr[i, j]) > CORR_WARN:
                 warnings.append(f"{n} and {cnames[j]}: correlation {corr[i, j]:+.3f}; the data "
                                 "determine a combination of them better than each")
+    if profile is not None:
+        d, sd, warn = _profile_se(profile, s2)
+        values[mdl.DELAY], se[mdl.DELAY] = d, sd
+        ci[mdl.DELAY] = [d - Z95 * sd, d + Z95 * sd]
+        warnings += warn
+        k = len(cnames)
+        full = np.zeros((k + 1, k + 1))  # the delay's row: profiled, so no correlations
+        full[:k, :k] = corr
+        full[k, k] = 1.0
+        corr = full
+        cnames = [*cnames, mdl.DELAY]
     meas = mdl.measured(problem)
     allfit = np.concatenate([m[mk] for m, mk in zip(meas, problem.fit_masks)])
     sst = float(np.sum((allfit - allfit.mean()) ** 2))

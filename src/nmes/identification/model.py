@@ -148,13 +148,32 @@ def delivered(rec) -> np.ndarray:
     return rec.amplitude[idx]
 
 
+def shifted(u: np.ndarray, n: float) -> np.ndarray:
+    """``u`` delayed by ``n`` samples (not necessarily whole): u(k - n) by Keys' cubic
+    convolution (a = -1/2), exact at whole samples, zero before the start. Its
+    continuous first derivative in ``n`` (linear interpolation has a kink at every
+    sample) lets the optimiser move the delay along its valley with the calcium rate."""
+    k0 = int(np.floor(n))
+    f = n - k0
+    w = (((-0.5 * f + 1.0) * f - 0.5) * f,  # weights of u[k - k0 + 1], u[k - k0], ...
+         (1.5 * f - 2.5) * f * f + 1.0,
+         ((-1.5 * f + 2.0) * f + 0.5) * f,
+         (0.5 * f - 0.5) * f * f)
+    pad = np.concatenate([np.zeros(k0 + 2), u, np.zeros(1)])
+    T = u.size
+    out = np.zeros(T)
+    for j, wj in enumerate(w):  # u[k - k0 + 1 - j] sits at pad[k + 3 - j]
+        out += wj * pad[3 - j: 3 - j + T]
+    return out
+
+
 def predict(problem: Problem, Z: np.ndarray) -> list[np.ndarray]:
     """Model angles (rad) per recording, ``(B, T_dec)`` each, for B candidates ``Z``
     ``(B, p)`` (optimiser coordinates), every ``stride``-th sample.
 
     The delay is applied to the held amplitude before the engine (which then has no
-    delay line and no hold of its own), interpolated linearly between samples, so the
-    prediction is continuous in the delay and ``least_squares`` fits it like the rest.
+    delay line and no hold of its own), interpolated between samples (:func:`shifted`),
+    so the prediction is smooth in the delay and ``least_squares`` fits it like the rest.
     """
     from nmes.engine.build import run
     from nmes.sim.loop import make_trial
@@ -171,8 +190,7 @@ def predict(problem: Problem, Z: np.ndarray) -> list[np.ndarray]:
     for rec in problem.recordings:
         dt = rec.dt
         held = delivered(rec)
-        t = rec.t
-        seq = np.stack([np.interp(t - d, t, held, left=0.0) for d in delays])
+        seq = np.stack([shifted(held, d / dt) for d in delays])
         ctrl = Playback(values=seq, dt=dt, unit="V")
         x0 = plant.initial_state(Bp)
         x0[:, 0] = float(np.mean(rec.q[: max(1, int(round(0.02 / dt)))]))
