@@ -52,6 +52,8 @@ def test_engine_sends_the_sequence():
     want = breakpoints_to_samples(sc.controller.times_s, sc.controller.values, dt=0.001,
                                   duration_s=6.0)
     np.testing.assert_array_equal(res.u_cmd[0, :, 0], want)
-    # lifted by the 35 V hold (about 40 deg for the nominal subject), back near rest after
-    assert np.rad2deg(res.q[0, 4900, 0]) > 30.0
-    assert np.rad2deg(res.q[0, 1900, 0]) < 6.0
+    # At the end of the 30 V hold the leg is near its static equilibrium for 30 V, where
+    # tau = M_e + M_g: 28.7 deg for the nominal subject (solved with nmes.plants.muscle;
+    # fatigue has taken little in 2.5 s); before the lift it rests at 3.98 deg.
+    assert abs(np.rad2deg(res.q[0, 4990, 0]) - 28.73) < 0.5
+    assert abs(np.rad2deg(res.q[0, 1900, 0]) - 3.98) < 0.05

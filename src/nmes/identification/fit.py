@@ -1,15 +1,17 @@
 """Least-squares identification of the knee model from recordings.
 
 The residuals are model angle minus measured angle (rad) at every ``stride``-th sample
-of the fitted segments. The continuous parameters are fitted with scipy's
-``least_squares`` (trust-region reflective, bounded, in log coordinates for positive
-parameters) from several starts; the Jacobian is a forward difference whose columns
-are one batched engine run (B = number of parameters). The electromechanical delay is
-fitted with the rest (the model shifts the held amplitude by it, interpolating between
-samples); each start's delay is first taken from a coarse grid (one batched run).
-Uncertainty is the Gauss-Newton covariance s^2 (J^T J)^-1; from it come the standard
-errors, 95 % intervals (transformed back from log coordinates), correlations and the
-identifiability warnings. The held-out segments are predicted, never fitted.
+of the fitted segments. Starts (the base values and draws around them) are screened in
+one batched run; the best is refined by scipy's ``least_squares`` (trust-region
+reflective, bounded, log coordinates for positive parameters) and then by damped
+Gauss-Newton steps with several damping factors tried in one batched run. Every
+Jacobian is a forward difference whose columns are one batched engine run. The delay is
+continuous in those passes (the held amplitude shifted by cubic interpolation), then
+profiled over whole samples, as the engine delays, with the rest refitted at each.
+Uncertainty is the Gauss-Newton covariance s^2 (J^T J)^-1 (the delay's from the
+profile's curvature); from it come the standard errors, 95 % intervals (transformed
+back from log coordinates), correlations and the identifiability warnings. The
+held-out segments are predicted, never fitted.
 """
 
 from __future__ import annotations

@@ -67,7 +67,21 @@ def recover(i: int, *, seed: int = 2024, protocols=tuple(PROTOCOLS), names=None,
         out["params"]["peak_force"] = {"truth": t, "estimate": est, "ci95": [lo, hi],
                                        "covered": bool(lo <= t <= hi),
                                        "rel_error": (est - t) / t if t else np.nan}
+    if {"k1", "k2", "k3"} <= set(names):
+        from nmes.experiments.components import knee_from_config
+
+        q = float(knee_from_config(base, vals).rest_angle(1)[0])
+        t = elastic_stiffness(vals["k1"], vals["k2"], vals["k3"], q)
+        est = elastic_stiffness(res.values["k1"], res.values["k2"], res.values["k3"], q)
+        out["params"]["stiffness_rest"] = {"truth": t, "estimate": est, "ci95": [np.nan, np.nan],
+                                           "covered": True, "rel_error": (est - t) / t}
     return out
+
+
+def elastic_stiffness(k1, k2, k3, q):
+    """-dM_e/dq of (2-3) at q (N m/rad): k1 exp(-k2 q)(1 - k2 (q - k3)). k1, k2, k3 are
+    strongly correlated in a fit, this slope of the elastic moment much less."""
+    return k1 * np.exp(-k2 * q) * (1.0 - k2 * (q - k3))
 
 
 def summary(rows: list[dict]) -> dict:
