@@ -18,6 +18,7 @@ from oracle import (
     nn_backstepping,
     nn_rise,
     phase_switched,
+    playback,
     predictor,
     rise,
     rise_dcal,
@@ -31,6 +32,7 @@ _CONTROLLERS = {
     "PDCompensated": predictor.PDCompensated, "PIDCompensated": predictor.PIDCompensated,
     "NNBackstepping": nn_backstepping.NNBackstepping, "RiseDcal": rise_dcal.RiseDcal,
     "Constant": constant.Constant, "PhaseSwitched": phase_switched.PhaseSwitched,
+    "Playback": playback.Playback,
 }
 
 
