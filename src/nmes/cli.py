@@ -4,7 +4,7 @@
     nmes show SCENARIO [--set K=V ...]      the fully resolved scenario (TOML-like JSON)
     nmes run SCENARIO [--set K=V ...] [--seed N] [--out DIR]
 
-Further command groups (``hw``, ``reproduce``, ``cohort``, ``tune``, ``export``,
+Further command groups (``hw``, ``reproduce``, ``cohort``, ``tune``, ``fit``, ``export``,
 ``import``) are added by their modules' ``register(subparsers)``. Exit status: 0
 success, 2 bad input or an output that cannot be written (one line on stderr, no
 traceback), 3 a trial that ended early (aborted) but was recorded, 130 Ctrl-C, 143
@@ -33,6 +33,7 @@ PLUGINS = {
     "nmes.experiments.reproduce_cli": (("reproduce",), None),
     "nmes.cohort.cli": (("cohort", "tune"), "dask"),
     "nmes.interop.cli": (("export", "import"), None),
+    "nmes.identification.cli": (("fit",), None),
 }
 
 
