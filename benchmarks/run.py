@@ -83,7 +83,7 @@ def bench_scenarios(repeats=3):
 
 _ALL = ("from nmes.experiments.registry import build, get_scenario, list_scenarios\n"
         "for s in list_scenarios():\n"
-        "    build(get_scenario(s['name'], ['sim.duration_s=0.01'])).simulate()\n")
+        "    build(get_scenario(s['name'], ['sim.duration_s=0.5'])).simulate()\n")
 
 
 def bench_compile_all():
@@ -119,7 +119,7 @@ def bench_cohort(n):
     # compile (or load) the multi-threaded kernel first: 80 legs > one block of 64
     t0 = time.perf_counter()
     run_study(SCENARIO, subjects=40, seed=0, chunk=40, progress=False, variation=False,
-              overrides=["sim.duration_s=0.05"])
+              overrides=["sim.duration_s=0.2"])
     warm_s = time.perf_counter() - t0
     proc = psutil.Process()
     peak = [proc.memory_info().rss]
@@ -372,7 +372,7 @@ def main(argv=None) -> int:
         tgt = TARGETS.get(name)
         ok = ""
         if tgt is not None:
-            better = v <= tgt if name.endswith(("_us", "_mb")) else v >= tgt
+            better = v <= tgt if name.endswith(("_us", "_mb", "_s")) else v >= tgt
             ok = "met" if better else "MISSED"
         ts = f"{tgt:,}" if tgt is not None else ""
         print(f"{name:<30} {v:>12,.2f} {unit:<12} {ts:>8}  {ok:<6} {note}")
