@@ -35,5 +35,7 @@ def test_steps_equal_a_numpy_rk4_of_the_oracle(name):
         got = step(k * h, h, 1, got, u, w)
         want = rk4_step(lambda t, xx: ref.derivative(t, xx, u, w, xx), k * h, want, h)
     np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
-    # n steps in one call are the same steps
+    # n steps in one call are the same steps; the interpreted form is the same source
     np.testing.assert_allclose(step(0.0, h, 50, x, u, w), got, rtol=1e-12, atol=1e-14)
+    slow = plant_step(plant, compiled=False)
+    np.testing.assert_allclose(slow(0.0, h, 50, x, u, w), got, rtol=1e-10, atol=1e-12)

@@ -15,6 +15,7 @@ real-time loop calls the same laws through each component's ``step``/``read``.
 
 from __future__ import annotations
 
+import types
 from dataclasses import dataclass, field
 
 import numba as nb
@@ -129,17 +130,24 @@ def kernel(plant_rhs, n_params: int, sense_law, ctrl_law, variant: str, delayed:
 _STEPPERS: dict = {}
 
 
-def plant_step(plant):
+def plant_step(plant, *, compiled: bool = True):
     """``step(t, h, n, x, u, w) -> x``: n RK4 steps of one subject of ``plant``, input
     ``u`` (m,) and disturbance ``w`` held, with the engine's integrator and the plant's
-    compiled law (for a caller that owns time: the hardware emulator)."""
+    law, for a caller that owns time. ``compiled=False`` runs the same two sources
+    interpreted (no compile when a process starts: the hardware emulator, which must
+    answer its host at once; about 0.1 ms per step)."""
     if plant.state_delay_s > 0:
         raise ConfigError("plant.tau_s", "a state-delayed plant is integrated by the engine's "
                           "trial only (its history lives there)")
     P = np.ascontiguousarray(plant.packed(1), dtype=float)
-    key = (plant.engine_rhs, P.shape[0])
+    key = (plant.engine_rhs, P.shape[0], compiled)
     fn = _STEPPERS.get(key)
-    if fn is None:
+    if fn is None and not compiled:
+        g = dict(vars(tick))
+        g["plant_rhs"] = plant.engine_rhs
+        g["rk4_subject"] = types.FunctionType(tick.rk4_subject.__code__, g, "rk4_subject")
+        fn = _STEPPERS[key] = types.FunctionType(tick.rk4_one.__code__, g, "rk4_one")
+    elif fn is None:
         g = dict(jit.law_globals(tick))
         g["plant_rhs"] = jit.inline_law(plant.engine_rhs)
         g["rk4_subject"] = jit.rebind(tick.rk4_subject, g)

@@ -237,8 +237,9 @@ class _Device:
         # the subject
         plant = subject.plant if subject.plant is not None else StandInKnee()
         self.plant = plant
-        # the engine's RK4 over the plant's compiled law (the simulator's integrator)
-        self._step = plant_step(plant)
+        # the engine's RK4 over the plant's law (the simulator's sources), interpreted:
+        # a compile here would delay the device's first answer by tens of seconds
+        self._step = plant_step(plant, compiled=False)
         x0 = subject.x0 if subject.x0 is not None else plant.initial_state(1)
         self.x = np.array(x0, dtype=float).reshape(1, -1)
         self.h = max(float(subject.integration_step_s), 0.0005)
