@@ -242,6 +242,7 @@ def main(argv: list[str] | None = None) -> int:
     from nmes.io.provenance import invocation
 
     code = EXIT_INTERNAL
+    args = None
     prog = ("nmes", *(sys.argv[1:] if argv is None else argv))
     with _Signals(), invocation(prog):
         try:
@@ -285,24 +286,17 @@ def main(argv: list[str] | None = None) -> int:
             except (OSError, ValueError):
                 pass
             code = EXIT_OK if code == EXIT_INTERNAL else code
-    if argv is None and code in (EXIT_SIGINT, EXIT_SIGTERM):
-        _exit_now(code)
+    if argv is None and (code in (EXIT_SIGINT, EXIT_SIGTERM) or _wants_exit_now(args)):
+        from nmes.io.processes import exit_now
+
+        exit_now(code)
     return code
 
 
-def _exit_now(code: int) -> None:
-    """After a signal, leave at once: every cleanup ran in ``finally`` blocks above, and
-    the interpreter's exit handlers (dask's among them) took several seconds more than
-    the 2 s a stop may take."""
-    from nmes.io.processes import kill_children
-
-    kill_children()
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):
-            pass
-    os._exit(code)
+def _wants_exit_now(args) -> bool:
+    """A command that sets ``args.exit_now`` (a hardware trial: R11's 1 s exit) ends
+    the program without the interpreter's teardown (see ``nmes.io.processes.exit_now``)."""
+    return bool(getattr(args, "exit_now", False))
 
 
 if __name__ == "__main__":

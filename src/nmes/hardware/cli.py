@@ -193,6 +193,10 @@ def cmd_run(args) -> int:
     from .config import load_config
     from .faults import parse_inject
 
+    # The program leaves without the interpreter's teardown once the trial is written:
+    # it took 0.7-0.9 s after a trial and broke R11's 1 s exit after a signal.
+    args.exit_now = True
+
     cfg = load_config(Path(args.config)) if args.config else load_config(None)
     device, port = _parse_device(args.device)
     injects = [parse_inject(s) for s in args.inject]
@@ -483,10 +487,15 @@ def main(argv: list[str] | None = None) -> int:
     register(sub)
     args = p.parse_args(argv)
     try:
-        return int(args.func(args))
+        code = int(args.func(args))
     except NmesError as e:
         sys.stderr.write(f"nmes: error: {e}\n")
-        return EXIT_BAD_INPUT
+        code = EXIT_BAD_INPUT
+    if argv is None and getattr(args, "exit_now", False):
+        from nmes.io.processes import exit_now
+
+        exit_now(code)
+    return code
 
 
 if __name__ == "__main__":

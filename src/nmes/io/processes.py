@@ -4,6 +4,7 @@ a stop stays quiet, stopped fast."""
 from __future__ import annotations
 
 import multiprocessing
+import os
 import sys
 
 
@@ -31,3 +32,21 @@ def kill_children() -> None:
         p.kill()
     for p in procs:
         p.join(timeout=1)
+
+
+def exit_now(code: int) -> None:
+    """Leave the process at once with ``code``: children killed, stdout/stderr flushed,
+    the interpreter's teardown skipped.
+
+    Only for when everything is already written and closed (every cleanup ran in
+    ``finally`` blocks). The teardown is not bounded work: its module-finalising garbage
+    collections walk numba's and scipy's object graphs, 0.7-0.9 s on this machine after
+    a hardware trial (measured with gdb in ``finalize_modules``), and dask's exit
+    handlers took several seconds; a stop promises an exit within 1-2 s."""
+    kill_children()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
