@@ -11,8 +11,11 @@ all of them alike:
     stalled   --view, a client that asks for /events and then never reads (a slow or
               hung browser), plus one that connects and goes away (a closed tab)
 
-and prints each trial's p99 and max lateness (metrics.json, loop) and per condition the
-median over rounds. Needs Debian's chromium, playwright and the ``view`` extra. The
+and prints each trial's p99 and max lateness (metrics.json, loop), per condition the
+median over rounds, and for each view condition the paired comparison with "none" (the
+round-by-round difference of p99: its median, how many rounds were worse, and the
+one-sided Wilcoxon signed-rank p-value for "worse with the view"; "no worse" when that
+p-value is at least 0.05). Needs Debian's chromium, playwright and the ``view`` extra. The
 limits are the hardware tests' relaxed timing limits (tests/hardware/hw_helpers.py),
 so that a whole-machine stall does not end a trial early.
 """
@@ -124,6 +127,19 @@ def main() -> int:
         print(f"  {view:<8} p99 lateness {statistics.median(x['p99_lateness_ms'] for x in rs):7.3f}"
               f" ms   max {statistics.median(x['max_lateness_ms'] for x in rs):7.2f} ms   "
               f"overruns {statistics.median(x['overruns'] for x in rs):g}")
+    if "none" in rows and len(rows["none"]) >= 5:
+        from scipy.stats import wilcoxon
+
+        base = [x["p99_lateness_ms"] for x in rows["none"]]
+        print("\npaired with 'none' (p99 lateness, view minus none, per round):")
+        for view, rs in rows.items():
+            if view == "none":
+                continue
+            d = [x["p99_lateness_ms"] - b for x, b in zip(rs, base, strict=True)]
+            p_worse = wilcoxon(d, alternative="greater").pvalue
+            print(f"  {view:<8} median {statistics.median(d):+7.3f} ms, worse in "
+                  f"{sum(x > 0 for x in d)} of {len(d)} rounds, one-sided p = {p_worse:.3f}: "
+                  f"{'no worse' if p_worse >= 0.05 else 'WORSE'}")
     shutil.rmtree(work, ignore_errors=True)
     return 0
 

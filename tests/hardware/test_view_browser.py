@@ -37,6 +37,8 @@ sync_api = pytest.importorskip("playwright.sync_api", reason="needs playwright (
 
 STOP_BOUND_S = 0.150  # safety.md: stimulation off within 150 ms of any fault
 MAX_ATTEMPTS = 4  # a trial a timing fault (a machine stall) ended before the click: re-run
+# NMES_VIEW_REPEAT=20 repeats the live test (the Stop bound's measurement, issue 16)
+REPEAT = int(os.environ.get("NMES_VIEW_REPEAT", "1"))
 
 
 def _env() -> dict:
@@ -175,8 +177,9 @@ def _live_trial_stopped_from_the_page(browser, tmp_path: Path, attempt: int):
             proc.wait(timeout=30)
 
 
+@pytest.mark.parametrize("repeat", range(REPEAT))
 def test_live_view_shows_the_trial_and_its_stop_ends_it_through_the_supervisor(
-        browser, tmp_path):
+        browser, tmp_path, repeat):
     for attempt in range(1, MAX_ATTEMPTS + 1):
         got, out, proc = _live_trial_stopped_from_the_page(browser, tmp_path, attempt)
         if got is not None:

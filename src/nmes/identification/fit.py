@@ -207,21 +207,45 @@ def _lm_candidates(J, r, z, free, lo, hi, lams):
     return np.clip(out, lo, hi)
 
 
-def _profile_delay(resid, z, lo, hi, idx: int, dt: float, half: int = 2, steps: int = 4):
+def _profile_delay(resid, z, lo, hi, idx: int, dt: float, half: int = 1, steps: int = 2,
+                   moves: int = 3):
     """The delay as the engine has it, whole samples: the profile cost of the delays
     within ``half`` samples of the estimate, the other parameters refitted at each
-    (batched damped Gauss-Newton), and the best. Interpolating the held amplitude between
-    samples (as the continuous fit does) is not physical: its cost ripples within a
-    sample and leaves the delay biased by a fraction of one, with the calcium rate
-    compensating; the profile removes that. Returns (z, profile dict)."""
+    (batched damped Gauss-Newton, ``steps`` passes), and the best; while the best lies at
+    the window's edge, the window moves to centre on it (at most ``moves`` times).
+    Interpolating the held amplitude between samples (as the continuous fit does) is not
+    physical: its cost ripples within a sample and leaves the delay biased by a fraction
+    of one, with the calcium rate compensating; the profile removes that. Returns
+    (z, profile dict)."""
+    n_lo = int(np.ceil(lo[idx] / dt - 1e-9))
+    n_hi = int(np.floor(hi[idx] / dt + 1e-9))
+    done: dict[int, tuple[float, np.ndarray]] = {}  # whole-sample delay -> (cost, z)
+    centre, zc = int(round(z[idx] / dt)), z
+    for _ in range(moves + 1):
+        ns = [n for n in range(centre - half, centre + half + 1)
+              if n_lo <= n <= n_hi and n not in done]
+        if ns:
+            Zs, costs = _profile_points(resid, zc, lo, hi, idx, np.array(ns) * dt, steps)
+            done.update({n: (float(c), zk) for n, c, zk in zip(ns, costs, Zs)})
+        best = min(done, key=lambda n: done[n][0])
+        at_edge = (best == min(done) and best > n_lo) or (best == max(done) and best < n_hi)
+        if not at_edge:
+            break
+        centre, zc = best, done[best][1]
+    ns = sorted(done)
+    k = ns.index(min(done, key=lambda n: done[n][0]))
+    return done[ns[k]][1], {"delays_s": [n * dt for n in ns],
+                            "costs": [done[n][0] for n in ns], "best": k}
+
+
+def _profile_points(resid, z, lo, hi, idx: int, delays, steps: int):
+    """The other parameters refitted at each fixed ``delays`` (s), from ``z``: ``steps``
+    passes of batched damped Gauss-Newton. Returns (Zs, costs)."""
     lams = np.array([1e-6, 1e-4, 1e-2, 1.0])
-    n0 = int(round(z[idx] / dt))
-    ns = np.arange(n0 - half, n0 + half + 1)
-    ns = ns[(ns * dt >= lo[idx] - 1e-12) & (ns * dt <= hi[idx] + 1e-12)]
     free = np.ones(z.size, bool)
     free[idx] = False
-    Zs = np.repeat(z[None, :], ns.size, axis=0)
-    Zs[:, idx] = ns * dt
+    Zs = np.repeat(z[None, :], len(delays), axis=0)
+    Zs[:, idx] = delays
     p = z.size
     costs = None
     for _ in range(steps):
@@ -230,22 +254,21 @@ def _profile_delay(resid, z, lo, hi, idx: int, dt: float, half: int = 2, steps: 
             Zp, st = _perturbed(zk, hi)
             pts.append(np.vstack([zk[None, :], Zp[free]]))
             steps_.append(st[free])
-        R = resid(np.vstack(pts)).reshape(ns.size, 1 + int(free.sum()), -1)
+        R = resid(np.vstack(pts)).reshape(len(delays), 1 + int(free.sum()), -1)
         c_now = 0.5 * np.sum(R[:, 0] ** 2, axis=1)
         cands = []
-        for k in range(ns.size):
+        for k in range(len(delays)):
             J = np.zeros((R.shape[2], p))
             J[:, free] = ((R[k, 1:] - R[k, 0][None, :]) / steps_[k][:, None]).T
             cands.append(_lm_candidates(J, R[k, 0], Zs[k], free, lo, hi, lams))
-        C = 0.5 * np.sum(resid(np.vstack(cands)) ** 2, axis=1).reshape(ns.size, lams.size)
-        new = np.array(cands)[np.arange(ns.size), np.argmin(C, axis=1)]
+        C = 0.5 * np.sum(resid(np.vstack(cands)) ** 2, axis=1).reshape(len(delays), lams.size)
+        new = np.array(cands)[np.arange(len(delays)), np.argmin(C, axis=1)]
         better = C.min(axis=1) < c_now
         Zs[better] = new[better]
         costs = np.where(better, C.min(axis=1), c_now)
         if not better.any():
             break
-    k = int(np.argmin(costs))
-    return Zs[k], {"delays_s": (ns * dt).tolist(), "costs": costs.tolist(), "best": k}
+    return Zs, costs
 
 
 def _profile_se(profile, s2):

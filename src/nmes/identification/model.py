@@ -167,55 +167,78 @@ def shifted(u: np.ndarray, n: float) -> np.ndarray:
     return out
 
 
-def predict(problem: Problem, Z: np.ndarray) -> list[np.ndarray]:
+def predict(problem: Problem, Z: np.ndarray, *, workers: int | None = None) -> list[np.ndarray]:
     """Model angles (rad) per recording, ``(B, T_dec)`` each, for B candidates ``Z``
     ``(B, p)`` (optimiser coordinates), every ``stride``-th sample.
 
     The delay is applied to the held amplitude before the engine (which then has no
     delay line and no hold of its own), interpolated between samples (:func:`shifted`),
-    so the prediction is smooth in the delay and ``least_squares`` fits it like the rest.
+    so the prediction is smooth in the delay and the optimiser fits it like the rest.
+
+    The candidates of each recording are split between ``workers`` threads (default: the
+    machine's cores): the engine releases the GIL, and a fit's batch (15-20 candidates)
+    is too small for the engine's own parallel build, which splits 64-subject blocks.
     """
-    from nmes.engine.build import run
-    from nmes.sim.loop import make_trial
+    import os
+    from concurrent.futures import ThreadPoolExecutor
 
     Z = np.atleast_2d(np.asarray(Z, float))
     B = Z.shape[0]
-    pad = B < 2  # B >= 2 always takes the batch build: one compilation serves the fit
-    if pad:
-        Z = np.vstack([Z, Z])
+    if B < 2:  # B >= 2 always takes the batch build: one compilation serves the fit
+        return [q[:B] for q in predict(problem, np.vstack([Z, Z]), workers=1)]
+    n_work = max(1, min(workers or os.cpu_count() or 1, B // 2))  # chunks of >= 2
+    bounds = np.linspace(0, B, n_work + 1).round().astype(int)
+    chunks = [(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:])]
+    out = [np.empty((B, (rec.T + problem.stride - 1) // problem.stride))
+           for rec in problem.recordings]
+    tasks = [(i, lo, hi) for i in range(len(problem.recordings)) for lo, hi in chunks]
+    if n_work == 1:
+        for i, lo, hi in tasks:
+            out[i][lo:hi] = _predict_one(problem, problem.recordings[i], Z[lo:hi])
+        return out
+    with ThreadPoolExecutor(max_workers=n_work) as pool:
+        futs = {pool.submit(_predict_one, problem, problem.recordings[i], Z[lo:hi]):
+                (i, lo, hi) for i, lo, hi in tasks}
+        for f, (i, lo, hi) in futs.items():
+            out[i][lo:hi] = f.result()
+    return out
+
+
+def _predict_one(problem: Problem, rec, Z: np.ndarray) -> np.ndarray:
+    """One recording's model angles ``(B, T_dec)`` for candidates ``Z`` (B >= 2)."""
+    from nmes.engine.build import run
+    from nmes.sim.loop import make_trial
+
     Bp = Z.shape[0]
     plant = problem.plant(Z)
     delays = problem.delays(Z)
-    out = []
-    for rec in problem.recordings:
-        dt = rec.dt
-        held = delivered(rec)
-        seq = np.stack([shifted(held, d / dt) for d in delays])
-        ctrl = Playback(values=seq, dt=dt, unit="V")
-        x0 = plant.initial_state(Bp)
-        x0[:, 0] = float(np.mean(rec.q[: max(1, int(round(0.02 / dt)))]))
-        x0[:, 1] = 0.0
-        h = dt / max(1, int(np.ceil(dt / 0.001 - 1e-9)))
-        trial = make_trial(plant, ctrl, _Still(float(x0[0, 0])), dt=dt, duration_s=rec.T * dt,
-                           integration_step_s=h, input_delay_s=0.0, stimulation=None,
-                           sensor=IdealSensor(), x0=x0, batch=Bp, settle_s=0.0)
-        n_dec = (rec.T + problem.stride - 1) // problem.stride
-        q = np.empty((Bp, n_dec))
-        pos = [0]
+    dt = rec.dt
+    held = delivered(rec)
+    seq = np.stack([shifted(held, d / dt) for d in delays])
+    ctrl = Playback(values=seq, dt=dt, unit="V")
+    x0 = plant.initial_state(Bp)
+    x0[:, 0] = float(np.mean(rec.q[: max(1, int(round(0.02 / dt)))]))
+    x0[:, 1] = 0.0
+    h = dt / max(1, int(np.ceil(dt / 0.001 - 1e-9)))
+    trial = make_trial(plant, ctrl, _Still(float(x0[0, 0])), dt=dt, duration_s=rec.T * dt,
+                       integration_step_s=h, input_delay_s=0.0, stimulation=None,
+                       sensor=IdealSensor(), x0=x0, batch=Bp, settle_s=0.0)
+    n_dec = (rec.T + problem.stride - 1) // problem.stride
+    q = np.empty((Bp, n_dec))
+    pos = [0]
 
-        def sink(k, t, r, tr, q=q, pos=pos):
-            n = tr.shape[0]
-            q[:, pos[0]: pos[0] + n] = tr[:, 0, :].T
-            pos[0] += n
+    def sink(k, t, r, tr):
+        n = tr.shape[0]
+        q[:, pos[0]: pos[0] + n] = tr[:, 0, :].T
+        pos[0] += n
 
-        res = run(trial, trace_every=problem.stride, trace_sink=sink, threads=False)
-        for b in range(Bp):  # an aborted candidate: its later samples count as misses
-            if res.status[b] != "completed":
-                kk = int(res.end_index[b]) // problem.stride
-                q[b, kk:] = q[b, max(kk - 1, 0)] + FAIL_RESIDUAL_RAD
-        q[~np.isfinite(q)] = FAIL_RESIDUAL_RAD
-        out.append(q[:B] if pad else q)
-    return out
+    res = run(trial, trace_every=problem.stride, trace_sink=sink, threads=False)
+    for b in range(Bp):  # an aborted candidate: its later samples count as misses
+        if res.status[b] != "completed":
+            kk = int(res.end_index[b]) // problem.stride
+            q[b, kk:] = q[b, max(kk - 1, 0)] + FAIL_RESIDUAL_RAD
+    q[~np.isfinite(q)] = FAIL_RESIDUAL_RAD
+    return q
 
 
 def measured(problem: Problem) -> list[np.ndarray]:
