@@ -175,9 +175,10 @@ def predict(problem: Problem, Z: np.ndarray, *, workers: int | None = None) -> l
     delay line and no hold of its own), interpolated between samples (:func:`shifted`),
     so the prediction is smooth in the delay and the optimiser fits it like the rest.
 
-    The candidates of each recording are split between ``workers`` threads (default: the
-    machine's cores): the engine releases the GIL, and a fit's batch (15-20 candidates)
-    is too small for the engine's own parallel build, which splits 64-subject blocks.
+    The recordings, and the candidates of each, are split between ``workers`` threads
+    (default: the machine's cores): the engine releases the GIL, and a fit's batch (1-20
+    candidates) is too small for the engine's own parallel build, which splits 64-subject
+    blocks.
     """
     import os
     from concurrent.futures import ThreadPoolExecutor
@@ -185,13 +186,18 @@ def predict(problem: Problem, Z: np.ndarray, *, workers: int | None = None) -> l
     Z = np.atleast_2d(np.asarray(Z, float))
     B = Z.shape[0]
     if B < 2:  # B >= 2 always takes the batch build: one compilation serves the fit
-        return [q[:B] for q in predict(problem, np.vstack([Z, Z]), workers=1)]
-    n_work = max(1, min(workers or os.cpu_count() or 1, B // 2))  # chunks of >= 2
-    bounds = np.linspace(0, B, n_work + 1).round().astype(int)
+        return [q[:B] for q in predict(problem, np.vstack([Z, Z]), workers=workers)]
+    cores = max(1, workers or os.cpu_count() or 1)
+    n_chunk = max(1, min(cores, B // 2))  # chunks of >= 2 candidates
+    bounds = np.linspace(0, B, n_chunk + 1).round().astype(int)
     chunks = [(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:])]
     out = [np.empty((B, (rec.T + problem.stride - 1) // problem.stride))
            for rec in problem.recordings]
-    tasks = [(i, lo, hi) for i in range(len(problem.recordings)) for lo, hi in chunks]
+    # every (recording, chunk) is a task, the longest first: a small batch (the
+    # optimiser's single trial point) still runs its recordings side by side
+    tasks = sorted(((i, lo, hi) for i in range(len(problem.recordings)) for lo, hi in chunks),
+                   key=lambda t: -problem.recordings[t[0]].T * (t[2] - t[1]))
+    n_work = min(cores, len(tasks))
     if n_work == 1:
         for i, lo, hi in tasks:
             out[i][lo:hi] = _predict_one(problem, problem.recordings[i], Z[lo:hi])
