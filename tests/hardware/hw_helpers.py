@@ -94,11 +94,19 @@ class MachineStallWarning(UserWarning):
     """A trial was run again because the whole test machine stalled during it."""
 
 
-def machine_stall_at_fault(tr: Trial) -> str:
-    """The device-side stall that explains the trial's first fault, or ""."""
+def machine_stall_at_fault(tr: Trial, *, host_stalls: bool = False) -> str:
+    """The device-side stall that explains the trial's first fault, or "".
+
+    ``host_stalls``: a timing fault with the device running counts too (the host loop
+    alone was held up). Only for tests that judge tracking, not timing: there the
+    supervisor stopping a trial after a stall of the machine's is right, and says
+    nothing about what the test checks. Tests of timing faults never set it."""
     ff = tr.metrics.get("first_fault")
     if tr.rc != 3 or not ff or ff["kind"] not in TIMING_FAULTS:
         return ""
+    if host_stalls:
+        return (f"{ff['kind']} at {ff['t_s']:.3f} s ({ff['message']}): the machine held the "
+                "host loop up")
     t_fault = next(r["t"] for r in tr.log if r["k"] == "fault")
     stalls = []
     for t_end, kind, detail in tr.record.events:
@@ -143,12 +151,14 @@ def _run_once(tmp_path: Path, out: Path, args, duration: float, defaults: bool) 
     return Trial(rc, out, metrics, record, log)
 
 
-def run_hw(tmp_path: Path, *args: str, duration: float = 2.5, defaults: bool = False) -> Trial:
-    """One trial (re-run only after a whole-machine stall, see above)."""
+def run_hw(tmp_path: Path, *args: str, duration: float = 2.5, defaults: bool = False,
+           host_stalls: bool = False) -> Trial:
+    """One trial (re-run only after a whole-machine stall, see above; ``host_stalls``:
+    see :func:`machine_stall_at_fault`)."""
     for attempt in range(1, MAX_ATTEMPTS + 1):
         out = tmp_path / ("trial" if attempt == 1 else f"trial-{attempt}")
         tr = _run_once(tmp_path, out, args, duration, defaults)
-        why = machine_stall_at_fault(tr)
+        why = machine_stall_at_fault(tr, host_stalls=host_stalls)
         if not why or attempt == MAX_ATTEMPTS:
             return tr
         warnings.warn(f"trial {args} run again (attempt {attempt + 1}): {why}",

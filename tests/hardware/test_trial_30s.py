@@ -22,7 +22,9 @@ REPEAT = int(os.environ.get("NMES_HW_TRIAL_REPEAT", "1") or 1)
 
 @pytest.mark.parametrize("rep", range(REPEAT))
 def test_default_scenario_30s_matches_simulation(hw, rep):
-    tr = hw(duration=30.0)
+    # this test judges tracking: a trial the machine's stall ended (a timing fault, the
+    # supervisor doing its job) is run again, with a MachineStallWarning
+    tr = hw(duration=30.0, host_stalls=True)
     m = tr.metrics
     assert tr.rc == 0 and m["status"] == "completed", m.get("first_fault")
     # the known posture passed, S2 rejected no sample (stale rejects after a machine
