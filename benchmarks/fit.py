@@ -2,8 +2,8 @@
 
     fit_full_model_s   ``nmes.identification.fit.fit`` on recordings of id-pendulum-drop,
                        id-ramp-steps and id-sustained (189 s at 1 kHz) simulated from
-                       virtual subject 0 of the recovery cohort (seed 2024): 14 parameters
-                       (passive moments, inertia, recruitment, calcium rate, fatigue,
+                       virtual subject 0 of the recovery cohort (seed 2024): 15 parameters
+                       (passive moments, inertia, recruitment with V_max, calcium rate, fatigue,
                        delay), 4 starts; compile cache warm (one prediction first)
     candidate_runs     candidate trials the engine ran for the fit
     subject_s_per_s    simulated subject-seconds per wall second during the fit

@@ -7,7 +7,11 @@ alone on this machine): every parameter the protocols identify in its reported 9
 interval for >= 90 % of the subjects, and stiffness, recruitment threshold, peak force
 and delay within 10 % of the truth for >= 90 %. F_max alone is not identifiable below
 recruitment saturation (V_max is far above the stimulator's range): the peak force the
-protocols recruit (35 V) is judged instead, and F_max's interval is reported only.
+protocols recruit (35 V) is judged for the 10 % bound. The full model fits V_max as a
+nuisance parameter (the fatigue rate (4-7) depends on it); there F_max's and V_max's
+intervals are judged too. Where V_max is held at its base value (the calcium model of
+the one-subject test), F_max absorbs the subject's other V_max and its interval is
+reported only.
 """
 
 import os
@@ -19,7 +23,7 @@ from nmes.identification import recovery as R
 
 N = int(os.environ.get("NMES_FIT_SUBJECTS", "0"))
 WITHIN_10 = ("k1", "V_min", "peak_force", "delay_s")  # the issue's list ("stiffness": k1)
-NOT_JUDGED = ("F_max", "stiffness_rest")  # F_max's interval assumes the nominal V_max
+NOT_JUDGED = ("stiffness_rest",)  # a derived value, no interval
 
 
 def _check(rows, frac, within=WITHIN_10):
@@ -27,7 +31,8 @@ def _check(rows, frac, within=WITHIN_10):
     for name, v in s.items():
         print(f"{name:<10} covered {v['covered']:.2f} within 10 % {v['within_10pct']:.2f} "
               f"median |err| {100 * v['median_abs_rel_error']:.2f} %")
-    bad = {n: v["covered"] for n, v in s.items() if n not in NOT_JUDGED and v["covered"] < frac}
+    skip = NOT_JUDGED + (() if "V_max" in rows[0]["params"] else ("F_max",))
+    bad = {n: v["covered"] for n, v in s.items() if n not in skip and v["covered"] < frac}
     far = {n: s[n]["within_10pct"] for n in within if s[n]["within_10pct"] < frac}
     assert not bad, f"not covered by the 95 % interval often enough: {bad}"
     assert not far, f"not within 10 % often enough: {far}"

@@ -47,7 +47,12 @@ _PASSIVE = ("I_com", "k1", "k2", "k3", "B1", "B2", "B3")
 DEFAULT_PARAMS = {
     (False, False): (*_PASSIVE, "V_min", "F_max", DELAY),
     (True, False): (*_PASSIVE, "V_min", "F_max", "w", DELAY),
-    (True, True): (*_PASSIVE, "V_min", "F_max", "w", "phi_min", "T_f", "T_r", DELAY),
+    # V_max too, as a nuisance parameter: below saturation F_max absorbs it in the force,
+    # but the fatigue rate (4-7) is driven by the activation x, which scales with
+    # 1 / (V_max - V_min). Held at its base value, a person's other V_max biases T_f by
+    # their ratio (-2.5 % for -2.5 %, measured in the recovery study) and the intervals
+    # miss; fitted, the F_max-V_max correlation (+1.00) carries into T_f's interval.
+    (True, True): (*_PASSIVE, "V_min", "F_max", "V_max", "w", "phi_min", "T_f", "T_r", DELAY),
 }
 NEEDS = {"w": "calcium", "phi_min": "fatigue", "T_f": "fatigue", "T_r": "fatigue"}
 FAIL_RESIDUAL_RAD = 1.0  # the residual of a sample after a candidate's trial aborted

@@ -60,10 +60,8 @@ def recover(i: int, *, seed: int = 2024, protocols=tuple(PROTOCOLS), names=None,
         out["params"][n] = {"truth": t, "estimate": v, "ci95": [lo, hi],
                             "covered": bool(lo <= t <= hi), "rel_error": (v - t) / t}
     if "F_max" in names and "V_min" in names:
-        vm = float(base.V_max)
         t = peak_force(vals["F_max"], vals["V_min"], vals["V_max"])
-        est = peak_force(res.values["F_max"], res.values["V_min"], vm)
-        lo, hi = (peak_force(c, res.values["V_min"], vm) for c in res.ci95["F_max"])
+        est, (lo, hi) = _peak_force_estimate(res, base)
         out["params"]["peak_force"] = {"truth": t, "estimate": est, "ci95": [lo, hi],
                                        "covered": bool(lo <= t <= hi),
                                        "rel_error": (est - t) / t if t else np.nan}
@@ -76,6 +74,31 @@ def recover(i: int, *, seed: int = 2024, protocols=tuple(PROTOCOLS), names=None,
         out["params"]["stiffness_rest"] = {"truth": t, "estimate": est, "ci95": [np.nan, np.nan],
                                            "covered": True, "rel_error": (est - t) / t}
     return out
+
+
+def _peak_force_estimate(res, base) -> tuple[float, tuple[float, float]]:
+    """The fit's peak force at TOP_AMPLITUDE_V and its 95 % interval by the delta method
+    on log(peak) = log F_max + log(A - V_min) - log(V_max - V_min), with the fit's
+    covariance (F_max and V_max, when both are fitted, correlate at +1: the interval of
+    the combination is far narrower than either's)."""
+    names = list(res.corr_names)
+    fitted_vmax = "V_max" in names
+    vmax = res.values["V_max"] if fitted_vmax else float(base.V_max)
+    f_max, vmin = res.values["F_max"], res.values["V_min"]
+    est = float(peak_force(f_max, vmin, vmax))
+    a = TOP_AMPLITUDE_V
+    grad = {"F_max": 1.0,  # d log(peak) / d log F_max
+            "V_min": -1.0 / (a - vmin) + 1.0 / (vmax - vmin),
+            "V_max": -1.0 / (vmax - vmin)}
+    # standard errors in the optimiser's coordinates (log F_max; V_min, V_max linear)
+    se = {"F_max": res.se["F_max"] / f_max, "V_min": res.se["V_min"],
+          "V_max": res.se["V_max"] if fitted_vmax else 0.0}
+    use = [n for n in grad if n in names]
+    g = np.array([grad[n] * se[n] for n in use])
+    idx = [names.index(n) for n in use]
+    var = float(g @ res.corr[np.ix_(idx, idx)] @ g)
+    sd = np.sqrt(max(var, 0.0))
+    return est, (est * float(np.exp(-F.Z95 * sd)), est * float(np.exp(F.Z95 * sd)))
 
 
 def elastic_stiffness(k1, k2, k3, q):
