@@ -19,6 +19,7 @@ nav:
       - Experiments and studies: experiments.md
       - Parameters: parameters.md
       - Virtual subjects: population.md
+      - Personalised subjects (identification): identification.md
       - Large cohorts: scale.md
       - Hardware: hardware.md
       - Exports and imports: interop.md
