@@ -86,6 +86,7 @@ def test_bad_options(tmp_path, capsys):
         (["--model", "hip"], "unknown model 'hip'"),
         (["--set", "controller.ks=3"], "fit takes known plant values"),
         (["--holdout", "0.95"], "must be in [0, 0.9)"),
+        (["--refine", "5"], "--refine: at most --starts (4); got 5"),
     ):
         code = main(["fit", p, "--out", str(tmp_path / "x"), *argv])
         err = capsys.readouterr().err

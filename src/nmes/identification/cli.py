@@ -2,7 +2,7 @@
 
     nmes fit RECORDING... --out DIR [--model knee] [--params LIST] [--base SCENARIO]
              [--set plant.KEY=VALUE ...] [--holdout FRACTION] [--validate RECORDING ...]
-             [--extends SCENARIO] [--starts N] [--seed N] [--hw-config FILE] [--quiet]
+             [--extends SCENARIO] [--starts N] [--refine N] [--seed N] [--hw-config FILE] [--quiet]
 
 Writes DIR/subject.toml (a scenario extending ``--extends`` with the fitted knee),
 DIR/fit.json (estimates, standard errors, 95 % intervals, correlations, residual RMS,
@@ -53,6 +53,10 @@ def register(subparsers) -> None:
     s.add_argument("--validate", action="append", default=[], metavar="RECORDING",
                    help="a further recording, predicted and never fitted (repeatable)")
     s.add_argument("--starts", type=pos_int, default=4, help="optimiser starts (4)")
+    s.add_argument("--refine", type=pos_int, default=1,
+                   help="how many of the best-screened starts are refined (1; up to --starts): "
+                        "more find the lowest minimum along the k1-k3 valley of (2-3) more "
+                        "often, at that many times the time")
     s.add_argument("--seed", type=nonneg_int, default=0, help="seed of the starts (0)")
     s.add_argument("--hw-config", help="hardware configuration of nmes hw run logs")
     s.add_argument("--quiet", action="store_true")
@@ -68,6 +72,9 @@ def cmd_fit(args) -> int:
     from nmes.identification import report
     from nmes.identification.recordings import read_recording
     from nmes.io.outputs import OutputClaim, write_json
+
+    if args.refine > args.starts:
+        raise ConfigError("--refine", f"at most --starts ({args.starts}); got {args.refine}")
 
     for item in args.set:
         if not item.startswith("plant."):
@@ -95,7 +102,7 @@ def cmd_fit(args) -> int:
         if not args.quiet:
             print(f"fitting {len(names)} parameters ({', '.join(names)}) to {len(recs)} "
                   f"recording(s), {len(val)} held out ...", flush=True)
-        res = F.fit(problem, starts=args.starts, seed=args.seed)
+        res = F.fit(problem, starts=args.starts, refine=args.refine, seed=args.seed)
         hold = {"fraction_of_each_recording": holdout,
                 "recordings": [r.name for r in val]}
         data = report.fit_json(res, model=args.model, calcium=calcium, fatigue=fatigue,
