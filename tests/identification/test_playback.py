@@ -23,6 +23,18 @@ def test_hand_worked_steps():
         assert np.all(u == want)
 
 
+def test_the_sample_follows_the_clock_not_the_step_interval():
+    """The real-time loop passes the measured interval since its previous sample as dt;
+    at t = 6 ms after a 4 ms interval the command is still sample 6 of a 1 ms sequence
+    (it was sample rint(6 / 4) = 2 before, and a 0 of the sequence's start at larger
+    intervals: the emulator's id-threshold ramp dropped to 0 V for single commands)."""
+    c = Playback(values=np.arange(10.0), dt=0.001)
+    ref = np.zeros((5, 1))
+    for t, interval in ((0.006, 0.004), (0.006, 0.0011), (0.009, 0.033)):
+        u, _ = c.step(c.init(1, 0.0, _y(1), ref), t, interval, _y(1), ref)
+        assert u[0, 0] == round(t / 0.001), (t, interval)
+
+
 def test_one_sequence_per_subject():
     c = Playback(values=np.array([[1.0, 2.0], [10.0, 20.0]]), dt=0.01)
     u, _ = c.step(c.init(2, 0.0, _y(2), np.zeros((5, 1))), 0.01, 0.01, _y(2), np.zeros((5, 1)))

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Annotated, Literal
 
+import numpy as np
 from pydantic import Field, create_model, model_validator
 
 from nmes.controllers.constant import Constant
@@ -161,6 +162,13 @@ class PlaybackConfig(Strict):
     kind: Literal["playback"] = "playback"
     times_s: list[float] = Field(min_length=1, max_length=10_000)
     values: list[Annotated[float, Field(ge=0, le=1000)]] = Field(min_length=1, max_length=10_000)
+    #: end the sequence (command 0 from then on) once a measured joint angle has risen this
+    #: much above its start (deg); none: play it all
+    stop_rise_deg: Annotated[float, Field(gt=0, le=90)] | None = None
+    #: added to every sample at or above the stimulator's floor (``stimulation.lower``;
+    #: V): places a protocol written for the population's median threshold above a
+    #: person's own (``nmes threshold``). Samples below the floor (off) stay as they are.
+    shift_v: float = Field(0.0, ge=0, le=100)
 
     @model_validator(mode="after")
     def _check(self):
@@ -171,15 +179,19 @@ class PlaybackConfig(Strict):
         return self
 
 
-register_component(
-    "controller",
-    "playback",
-    PlaybackConfig,
-    lambda cfg, ctx: Playback(
-        values=breakpoints_to_samples(cfg.times_s, cfg.values, dt=ctx.dt,
-                                      duration_s=ctx.scenario.sim.duration_s),
-        dt=ctx.dt, n_out=_n_out(ctx), unit=command_unit(ctx)),
-)
+def _playback(cfg: PlaybackConfig, ctx) -> Playback:
+    v = breakpoints_to_samples(cfg.times_s, cfg.values, dt=ctx.dt,
+                               duration_s=ctx.scenario.sim.duration_s)
+    if cfg.shift_v:
+        stim = getattr(ctx.scenario, "stimulation", None)
+        floor = stim.lower if stim is not None and stim.lower > 0 else 1e-12
+        v = np.where(v >= floor, v + cfg.shift_v, v)
+    stop = float("inf") if cfg.stop_rise_deg is None else cfg.stop_rise_deg * RAD_PER_DEG
+    return Playback(values=v, dt=ctx.dt, n_out=_n_out(ctx), unit=command_unit(ctx),
+                    stop_rise=stop)
+
+
+register_component("controller", "playback", PlaybackConfig, _playback)
 
 # --------------------------------------------------------------------------- references
 
