@@ -33,7 +33,7 @@ PLUGINS = {
     "nmes.experiments.reproduce_cli": (("reproduce",), None),
     "nmes.cohort.cli": (("cohort", "tune"), "dask"),
     "nmes.interop.cli": (("export", "import"), None),
-    "nmes.identification.cli": (("fit",), None),
+    "nmes.identification.cli": (("fit", "threshold"), None),
 }
 
 

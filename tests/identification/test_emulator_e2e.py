@@ -61,3 +61,16 @@ def test_protocols_on_emulator_fit_and_predict(tmp_path, capsys):
     # subject.toml is a scenario nmes run accepts
     assert main(["run", str(out / "subject.toml"), "--set", "sim.duration_s=5",
                  "--set", "sim.settle_s=1", "--out", str(tmp_path / "run"), "--quiet"]) == 0
+
+
+def test_threshold_on_emulator(tmp_path, capsys):
+    """id-threshold through the supervised path: the ramp stops at the first movement and
+    ``nmes threshold`` reads the emulated person's threshold (15 V) from the trial log,
+    within the 2 mA current step (about 1.1 V on the calibration's 10-40 V segment)."""
+    thr = _hw(tmp_path, "thr", "id-threshold", 12.0)
+    capsys.readouterr()
+    assert main(["threshold", str(thr)]) == 0
+    line = capsys.readouterr().out.splitlines()[0]
+    print(line)
+    est = float(line.split()[1])
+    assert abs(est - 15.0) < 1.5, line

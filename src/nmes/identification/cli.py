@@ -1,4 +1,7 @@
-"""``nmes fit``: identify a person's knee model from recorded trials.
+"""``nmes fit``: identify a person's knee model from recorded trials; ``nmes threshold``:
+where to place the identification protocols for that person.
+
+    nmes threshold RECORDING [--hw-config FILE]
 
     nmes fit RECORDING... --out DIR [--model knee] [--params LIST] [--base SCENARIO]
              [--set plant.KEY=VALUE ...] [--holdout FRACTION] [--validate RECORDING ...]
@@ -54,13 +57,48 @@ def register(subparsers) -> None:
                    help="a further recording, predicted and never fitted (repeatable)")
     s.add_argument("--starts", type=pos_int, default=4, help="optimiser starts (4)")
     s.add_argument("--refine", type=pos_int, default=1,
-                   help="how many of the best-screened starts are refined (1; up to --starts): "
-                        "more find the lowest minimum along the k1-k3 valley of (2-3) more "
-                        "often, at that many times the time")
+                   help="how many of the best-screened starts are refined at least (1; up to "
+                        "--starts): more find the lowest minimum along the k1-k3 valley of "
+                        "(2-3) more often, at that many times the time. Further starts are "
+                        "refined while the residual stays above the recordings' noise")
     s.add_argument("--seed", type=nonneg_int, default=0, help="seed of the starts (0)")
     s.add_argument("--hw-config", help="hardware configuration of nmes hw run logs")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_fit)
+
+    t = subparsers.add_parser(
+        "threshold", help="the motor threshold from an id-threshold recording, and the "
+                          "--set values that place the other protocols above it")
+    t.add_argument("recording", metavar="RECORDING",
+                   help="an id-threshold trial: nmes hw run / nmes run folder, or a CSV")
+    t.add_argument("--hw-config", help="hardware configuration of an nmes hw run log")
+    t.set_defaults(func=cmd_threshold)
+
+
+def cmd_threshold(args) -> int:
+    from nmes.experiments.registry import get_scenario
+    from nmes.identification.protocols import (
+        STOP_ABOVE_THRESHOLD_V,
+        THRESHOLD_PROTOCOL,
+        placement,
+        threshold_from,
+    )
+    from nmes.identification.recordings import read_recording
+
+    rec = read_recording(args.recording, hw_config=args.hw_config)
+    v = threshold_from(rec)
+    print(f"threshold {v:.1f} V (where the ramp stopped, less {STOP_ABOVE_THRESHOLD_V:g} V)")
+    shift = placement(v)
+    if shift:
+        sets = " ".join(f"--set {s}" for s in shift)
+        print(f"place id-pendulum-drop, id-ramp-steps and id-sustained above it: {sets}")
+        print("  (the hardware configuration's subject maximum must allow the new upper limit)")
+    else:
+        print("the protocols as written are above it: run them unchanged")
+    base = get_scenario(THRESHOLD_PROTOCOL).plant
+    print(f"first guess for nmes fit: --set plant.V_min={v:.1f} "
+          f"--set plant.V_max={v + base.V_max - base.V_min:.1f}")
+    return 0
 
 
 def cmd_fit(args) -> int:

@@ -3,9 +3,11 @@
 Subject i of the cohort with seed s (:func:`nmes.population.generate`, its left leg,
 around the protocols' nominal knee) is run through the protocols with the encoder's
 quantisation, 0.05 deg of sensor noise and the subject's own electromechanical delay
-(population mean 70 ms); the recordings are fitted and the estimates compared with the
-truth. The body segment's mass and length are taken as measured (known to the fit);
-everything else the fit does not estimate stays at the nominal value, as for a person.
+(population mean 70 ms), each placed above the threshold that ``id-threshold`` found
+for the subject (as a clinician would run them); the recordings are fitted and the
+estimates compared with the truth. The body segment's mass and length are taken as
+measured (known to the fit); everything else the fit does not estimate stays at the
+nominal value, as for a person.
 """
 
 from __future__ import annotations
@@ -14,14 +16,21 @@ import numpy as np
 
 from nmes.identification import fit as F
 from nmes.identification import model as mdl
-from nmes.identification.protocols import PROTOCOLS, simulate_recording
+from nmes.identification.protocols import (
+    PROTOCOLS,
+    THRESHOLD_PROTOCOL,
+    TOP_V,
+    placement,
+    shift_for,
+    simulate_recording,
+    threshold_from,
+)
 
-TOP_AMPLITUDE_V = 35.0  # V, the protocols' highest amplitude
 
-
-def peak_force(F_max, V_min, V_max, volts: float = TOP_AMPLITUDE_V):
-    """Force recruited at ``volts``: F_max sat[V] of (4-2), (4-6) (N). Below saturation
-    only this (F_max / (V_max - V_min) with V_min) is identifiable, not F_max alone."""
+def peak_force(F_max, V_min, V_max, volts: float):
+    """Force recruited at ``volts`` (the protocols' top amplitude): F_max sat[V] of (4-2),
+    (4-6) (N). Below saturation only this (F_max / (V_max - V_min) with V_min) is
+    identifiable, not F_max alone."""
     return F_max * np.clip((volts - V_min) / (V_max - V_min), 0.0, 1.0)
 
 
@@ -38,30 +47,43 @@ def truth(i: int, seed: int, base) -> tuple[dict, float]:
 
 
 def recover(i: int, *, seed: int = 2024, protocols=tuple(PROTOCOLS), names=None,
-            overrides=(), starts: int = 4) -> dict:
-    """Fit subject i; per parameter the truth, estimate, 95 % interval, relative error."""
+            overrides=(), starts: int = 4, place: bool = True) -> dict:
+    """Fit subject i; per parameter the truth, estimate, 95 % interval, relative error.
+    ``place``: run ``id-threshold`` first, place the protocols above the threshold found
+    and start the fit's V_min there (else the protocols as written, from the base)."""
     from nmes.experiments.registry import get_scenario
 
     base = get_scenario(protocols[0], list(overrides)).plant
     vals, delay = truth(i, seed, base)
+    known = {"m": vals["m"], "l": vals["l"]}
+    top, threshold = TOP_V, None
+    if place:
+        threshold = threshold_from(simulate_recording(
+            THRESHOLD_PROTOCOL, plant=vals, delay_s=delay, seed=1000 * i + 999,
+            overrides=overrides))
+        shift = placement(threshold)
+        overrides = (*overrides, *shift)
+        top += shift_for(threshold)
+        known |= {"V_min": threshold, "V_max": threshold + float(base.V_max - base.V_min)}
     recs = [simulate_recording(p, plant=vals, delay_s=delay, seed=1000 * i + k,
                                overrides=overrides) for k, p in enumerate(protocols)]
-    known = base.model_copy(update={"m": vals["m"], "l": vals["l"]})
+    known = base.model_copy(update=known)
     names = list(names or mdl.DEFAULT_PARAMS[(bool(base.calcium), bool(base.fatigue))])
     prob = F.make_problem(recs, known, names, base_delay_s=0.070, holdout_fraction=0.0)
     res = F.fit(prob, starts=starts, seed=i)
     # the engine's delay line holds whole samples: that is the delay the recordings have
     true = {**vals, mdl.DELAY: round(delay / recs[0].dt) * recs[0].dt}
     out = {"subject": i, "seconds": res.seconds, "rms_deg": res.rms_fit_deg, "r2": res.r2,
-           "warnings": res.warnings, "starts": res.starts, "params": {}}
+           "warnings": res.warnings, "starts": res.starts, "threshold_v": threshold,
+           "top_v": top, "params": {}}
     for n in names:
         t, v = true[n], res.values[n]
         lo, hi = res.ci95[n]
         out["params"][n] = {"truth": t, "estimate": v, "ci95": [lo, hi],
                             "covered": bool(lo <= t <= hi), "rel_error": (v - t) / t}
     if "F_max" in names and "V_min" in names:
-        t = peak_force(vals["F_max"], vals["V_min"], vals["V_max"])
-        est, (lo, hi) = _peak_force_estimate(res, base)
+        t = peak_force(vals["F_max"], vals["V_min"], vals["V_max"], top)
+        est, (lo, hi) = _peak_force_estimate(res, known, top)
         out["params"]["peak_force"] = {"truth": t, "estimate": est, "ci95": [lo, hi],
                                        "covered": bool(lo <= t <= hi),
                                        "rel_error": (est - t) / t if t else np.nan}
@@ -76,8 +98,8 @@ def recover(i: int, *, seed: int = 2024, protocols=tuple(PROTOCOLS), names=None,
     return out
 
 
-def _peak_force_estimate(res, base) -> tuple[float, tuple[float, float]]:
-    """The fit's peak force at TOP_AMPLITUDE_V and its 95 % interval by the delta method
+def _peak_force_estimate(res, base, top: float) -> tuple[float, tuple[float, float]]:
+    """The fit's peak force at ``top`` (V) and its 95 % interval by the delta method
     on log(peak) = log F_max + log(A - V_min) - log(V_max - V_min), with the fit's
     covariance (F_max and V_max, when both are fitted, correlate at +1: the interval of
     the combination is far narrower than either's)."""
@@ -85,8 +107,8 @@ def _peak_force_estimate(res, base) -> tuple[float, tuple[float, float]]:
     fitted_vmax = "V_max" in names
     vmax = res.values["V_max"] if fitted_vmax else float(base.V_max)
     f_max, vmin = res.values["F_max"], res.values["V_min"]
-    est = float(peak_force(f_max, vmin, vmax))
-    a = TOP_AMPLITUDE_V
+    est = float(peak_force(f_max, vmin, vmax, top))
+    a = top
     grad = {"F_max": 1.0,  # d log(peak) / d log F_max
             "V_min": -1.0 / (a - vmin) + 1.0 / (vmax - vmin),
             "V_max": -1.0 / (vmax - vmin)}
