@@ -4,7 +4,11 @@ The residuals are model angle minus measured angle (rad) at every ``stride``-th 
 of the fitted segments. Starts (the base values and draws around them) are screened in
 one batched run; the best is refined by scipy's ``least_squares`` (trust-region
 reflective, bounded, log coordinates for positive parameters) and then by damped
-Gauss-Newton steps with several damping factors tried in one batched run. Every
+Gauss-Newton steps with several damping factors tried in one batched run. A refined fit
+whose residual stays above the recordings' own noise (:func:`noise_floor`; a local
+minimum, typically along the k1-k3 valley of (2-3)) sends the next-best start to be
+refined too, until one reaches it, two end at the same cost (the floor is then the
+model's) or the starts run out. Every
 Jacobian is a forward difference whose columns are one batched engine run. The delay is
 continuous in those passes (the held amplitude shifted by cubic interpolation), then
 profiled over whole samples, as the engine delays, with the rest refitted at each.
@@ -26,6 +30,11 @@ from nmes.identification import model as mdl
 from nmes.units import DEG_PER_RAD
 
 REL_SE_WARN = 0.5  # a relative standard error above this: poorly determined
+# A fit whose residual RMS exceeds the noise floor by more than this factor has not found
+# the minimum that explains the data down to the sensor's noise: at the global minimum
+# the recovery study's fits sit at 1.00-1.01 times the floor, the local minima it found
+# at 1.19-1.25 (subjects 14 and 42 of seed 2024, thresholds 43-45 V).
+FLOOR_FACTOR = 1.05
 CORR_WARN = 0.95
 Z95 = 1.959963984540054
 
@@ -87,6 +96,16 @@ def _longest_on(rec) -> float:
     return best * rec.dt
 
 
+def noise_floor(recordings) -> float:
+    """The recordings' white measurement noise (rad): the standard deviation of the
+    angle's second differences over sqrt(6) (for white noise var(d2 q) = 6 sigma^2),
+    pooled over recordings. At 1 kHz the motion's own second difference (q'' dt^2) is
+    far below an encoder's noise, so this is the residual RMS a right model reaches;
+    at low sample rates the motion inflates it, and fewer starts are refined, not more."""
+    d2 = np.concatenate([np.diff(np.asarray(r.q, float), 2) for r in recordings])
+    return float(np.std(d2) / np.sqrt(6.0))
+
+
 def _residuals(problem, preds, which="fit"):
     meas = mdl.measured(problem)
     masks = problem.fit_masks if which == "fit" else problem.holdout_masks
@@ -132,8 +151,12 @@ def fit(problem: mdl.Problem, *, starts: int = 4, refine: int = 1, seed: int = 0
         Zg[:, i] = grid
         Z0[:, i] = grid[int(np.argmin(np.sum(resid(Zg) ** 2, axis=1)))]
     costs = 0.5 * np.sum(resid(Z0) ** 2, axis=1)
-    order = np.argsort(costs)[: max(1, min(refine, len(Z0)))]
+    ranked = [int(i) for i in np.argsort(costs)]
+    n_min = max(1, min(refine, len(Z0)))
     start_log = [{"initial_cost": float(c)} for c in costs]
+    # the cost a fit down to the noise would have: 0.5 N (factor sigma)^2
+    n_res = sum(int(np.count_nonzero(m)) for m in problem.fit_masks)
+    floor_cost = 0.5 * n_res * (FLOOR_FACTOR * noise_floor(problem.recordings)) ** 2
 
     def fun(z):
         return resid(z[None, :])[0]
@@ -143,8 +166,12 @@ def fit(problem: mdl.Problem, *, starts: int = 4, refine: int = 1, seed: int = 0
         R = resid(np.vstack([z[None, :], Zp]))
         return ((R[1:] - R[0][None, :]) / step[:, None]).T
 
-    best = None
-    for k, i in enumerate(order):
+    best, ends = None, []
+    for k, i in enumerate(ranked):
+        # enough: the minimum count refined, and either down to the noise or two starts
+        # ending at the same cost (then the floor is the model's, not a local minimum)
+        if k >= n_min and (best.cost <= floor_cost or _repeated(ends)):
+            break
         sol = least_squares(fun, Z0[i], jac=jac, bounds=(lo, hi), method="trf",
                             x_scale="jac", max_nfev=max_nfev, xtol=1e-10, ftol=1e-10)
         z_end, cost_end, lm = _levenberg_marquardt(resid, sol.x, lo, hi, polish)
@@ -154,8 +181,9 @@ def fit(problem: mdl.Problem, *, starts: int = 4, refine: int = 1, seed: int = 0
         if lm:
             sol.x, sol.cost = z_end, cost_end
         start_log[int(i)]["final_cost"] = float(sol.cost)
+        ends.append(float(sol.cost))
         if progress:
-            progress(k + 1, len(order))
+            progress(k + 1, len(ranked))
         if best is None or sol.cost < best.cost:
             best = sol
     z = best.x
@@ -164,6 +192,12 @@ def fit(problem: mdl.Problem, *, starts: int = 4, refine: int = 1, seed: int = 0
         z, profile = _profile_delay(resid, z, lo, hi, names.index(mdl.DELAY),
                                     problem.recordings[0].dt)
     return _statistics(problem, resid, z, names, cnt, t_start, start_log, profile)
+
+
+def _repeated(costs, rel: float = 0.01) -> bool:
+    """Two refined starts ended within ``rel`` of the lowest cost."""
+    c = sorted(costs)
+    return len(c) >= 2 and c[1] <= c[0] * (1.0 + rel)
 
 
 def _levenberg_marquardt(resid, z, lo, hi, steps: int):
@@ -363,6 +397,12 @@ def _statistics(problem, resid, z, names, cnt, t_start, start_log, profile=None)
         full[k, k] = 1.0
         corr = full
         cnames = [*cnames, mdl.DELAY]
+    floor = noise_floor(problem.recordings)
+    rms = float(np.sqrt(sse / max(N, 1)))
+    if rms > FLOOR_FACTOR * floor:
+        warnings.append(f"residual RMS {rms * DEG_PER_RAD:.4f} deg is {rms / floor:.2f} times "
+                        f"the recordings' noise ({floor * DEG_PER_RAD:.4f} deg): a local "
+                        "minimum or a model that does not explain the data (more --starts)")
     meas = mdl.measured(problem)
     allfit = np.concatenate([m[mk] for m, mk in zip(meas, problem.fit_masks)])
     sst = float(np.sum((allfit - allfit.mean()) ** 2))
