@@ -203,8 +203,11 @@ def _after(delay, ready):
 
 
 @pytest.mark.parametrize("name, argv, sig, ready, code", [
+    # the folder is claimed before the simulation; loading the compiled kernel and the
+    # figure take >= 1.5 s after it, but a warm machine has finished within 1.2 s of the
+    # claim being seen (once, while the 1 s wait here lost the race): 0.3 s is mid-run
     ("run", ["run", "rise-dual-period", "--quiet", "--out", "o"], signal.SIGTERM,
-     _after(1.0, _partial_exists), 143),
+     _after(0.3, _partial_exists), 143),
     ("cohort local", ["cohort", "rise-dual-period", "--subjects", "20000", "--chunk", "50",
                       "--quiet", "--out", "o"], signal.SIGTERM, _after(3.0, _partial_exists),
      143),
