@@ -27,3 +27,11 @@ def test_protocol_recordings_give_the_encoders_noise():
     recs = [simulate_recording(p, seed=k) for k, p in enumerate(("id-pendulum-drop",
                                                                   "id-ramp-steps"))]
     assert 0.0505 < np.rad2deg(noise_floor(recs)) < 0.0525
+
+
+def test_two_starts_at_the_same_cost_end_the_search():
+    from nmes.identification.fit import _repeated
+
+    assert not _repeated([0.0186])
+    assert _repeated([0.0186, 0.0245, 0.0187])  # within 1 % of the lowest
+    assert not _repeated([0.0096, 0.0186, 0.0204])

@@ -144,12 +144,17 @@ def fit(problem: mdl.Problem, *, starts: int = 4, refine: int = 1, seed: int = 0
                       for n in names])
     Z0 = np.vstack([z0] + [np.clip(z0 + scale * rng.standard_normal(p), inner_lo, inner_hi)
                            for _ in range(max(starts, 1) - 1)])
-    if mdl.DELAY in names:  # the starts' delay from a coarse grid (one batched run)
+    if mdl.DELAY in names:  # the starts' delays from a coarse grid (one batched run)
+        # Start k takes the k-th best grid delay: with the rest at the base values the grid
+        # minimum can lie a sample-step away from the truth, and a fit started there may
+        # settle where the calcium rate w makes up for the wrong delay (the recovery
+        # study's subject 14: 84 ms with w +11 % for 76 ms, 1.3 times the noise floor).
         i = names.index(mdl.DELAY)
         grid = np.arange(0.02, 0.1601, 0.01)
         Zg = np.repeat(z0[None, :], grid.size, axis=0)
         Zg[:, i] = grid
-        Z0[:, i] = grid[int(np.argmin(np.sum(resid(Zg) ** 2, axis=1)))]
+        by_cost = grid[np.argsort(np.sum(resid(Zg) ** 2, axis=1))]
+        Z0[:, i] = by_cost[np.arange(len(Z0)) % grid.size]
     costs = 0.5 * np.sum(resid(Z0) ** 2, axis=1)
     ranked = [int(i) for i in np.argsort(costs)]
     n_min = max(1, min(refine, len(Z0)))
@@ -189,8 +194,10 @@ def fit(problem: mdl.Problem, *, starts: int = 4, refine: int = 1, seed: int = 0
     z = best.x
     profile = None
     if mdl.DELAY in names:
-        z, profile = _profile_delay(resid, z, lo, hi, names.index(mdl.DELAY),
-                                    problem.recordings[0].dt)
+        i, dt = names.index(mdl.DELAY), problem.recordings[0].dt
+        if best.cost > floor_cost:  # maybe the delay-calcium valley: look further along it
+            z = _wide_delay(resid, z, float(best.cost), lo, hi, i, dt, polish)
+        z, profile = _profile_delay(resid, z, lo, hi, i, dt)
     return _statistics(problem, resid, z, names, cnt, t_start, start_log, profile)
 
 
@@ -270,6 +277,26 @@ def _profile_delay(resid, z, lo, hi, idx: int, dt: float, half: int = 1, steps: 
     k = ns.index(min(done, key=lambda n: done[n][0]))
     return done[ns[k]][1], {"delays_s": [n * dt for n in ns],
                             "costs": [done[n][0] for n in ns], "best": k}
+
+
+def _wide_delay(resid, z, cost: float, lo, hi, idx: int, dt: float, polish: int,
+                offsets=(-10, -8, -6, -4, -2, 2, 4, 6, 8, 10), steps: int = 3):
+    """For a fit that ended above the noise floor: the profile cost at delays 2-10
+    samples either side (the rest refitted, ``steps`` batched damped Gauss-Newton passes);
+    from a lower point, Levenberg-Marquardt again. The continuous passes and the
+    +-1-sample profile stay in the valley where a wrong delay is made up by the calcium
+    rate w (the recovery study's subjects 14 and 42: 83-84 ms with w +10 % for 75-76 ms);
+    this crosses to the next. Returns the better z."""
+    n0 = int(round(z[idx] / dt))
+    ns = [n0 + k for k in offsets if lo[idx] <= (n0 + k) * dt <= hi[idx]]
+    if not ns:
+        return z
+    Zs, costs = _profile_points(resid, z, lo, hi, idx, np.array(ns) * dt, steps)
+    k = int(np.argmin(costs))
+    if not costs[k] < cost:
+        return z
+    z2, c2, _ = _levenberg_marquardt(resid, Zs[k], lo, hi, polish)
+    return z2 if c2 < cost else z
 
 
 def _profile_points(resid, z, lo, hi, idx: int, delays, steps: int):
