@@ -7,7 +7,8 @@ alone on this machine): every parameter the protocols identify in its reported 9
 interval for >= 90 % of the subjects, and stiffness, recruitment threshold, peak force
 and delay within 10 % of the truth for >= 90 %. F_max alone is not identifiable below
 recruitment saturation (V_max is far above the stimulator's range): the peak force the
-protocols recruit (35 V) is judged for the 10 % bound. The full model fits V_max as a
+protocols recruit at their top amplitude (35 V, raised with the protocols for a subject
+whose threshold is above 16 V) is judged for the 10 % bound. The full model fits V_max as a
 nuisance parameter (the fatigue rate (4-7) depends on it); there F_max's and V_max's
 intervals are judged too. Where V_max is held at its base value (the calcium model of
 the one-subject test), F_max absorbs the subject's other V_max and its interval is
