@@ -203,11 +203,13 @@ def _after(delay, ready):
 
 
 @pytest.mark.parametrize("name, argv, sig, ready, code", [
-    # the folder is claimed before the simulation; loading the compiled kernel and the
-    # figure take >= 1.5 s after it, but a warm machine has finished within 1.2 s of the
-    # claim being seen (once, while the 1 s wait here lost the race): 0.3 s is mid-run
-    ("run", ["run", "rise-dual-period", "--quiet", "--out", "o"], signal.SIGTERM,
-     _after(0.3, _partial_exists), 143),
+    # Each signal must land mid-run on any machine: the work is chosen to last far longer
+    # than the wait after the observable event (a fixed wait on short work lost the race
+    # twice on a warm machine: the 30 s trial finished within 1.2 s of its folder's claim,
+    # table-3-2 + table-3-3 within 4 s of the start). A 120 s trial: the kernel load, the
+    # 120,000-sample figure and Parquet take well over 1.5 s after the claim.
+    ("run", ["run", "rise-dual-period", "--set", "sim.duration_s=120", "--quiet", "--out", "o"],
+     signal.SIGTERM, _after(0.3, _partial_exists), 143),
     ("cohort local", ["cohort", "rise-dual-period", "--subjects", "20000", "--chunk", "50",
                       "--quiet", "--out", "o"], signal.SIGTERM, _after(3.0, _partial_exists),
      143),
@@ -217,7 +219,8 @@ def _after(delay, ready):
     ("cohort dask ctrl-c", ["cohort", "rise-dual-period", "--subjects", "20000", "--chunk",
                             "50", "--backend", "dask", "--quiet", "--out", "o"],
      signal.SIGINT, _after(6.0, _workers_running(3)), 130),
-    ("reproduce --jobs 2", ["reproduce", "table-3-2", "table-3-3", "--jobs", "2", "--quiet",
+    # the robot studies run minutes of trials (and their kernels' first compile)
+    ("reproduce --jobs 2", ["reproduce", "table-5-1", "table-5-3", "--jobs", "2", "--quiet",
                             "--out", "o"], signal.SIGTERM, _after(3.0, _workers_running(2)),
      143),
 ])
