@@ -34,9 +34,10 @@ THRESHOLD_PROTOCOL = "id-threshold"
 MEDIAN_THRESHOLD_V = 15.0  # V, the population's median V_min (docs/population.md)
 TOP_V = 35.0  # V, the fitted protocols' highest amplitude before placement
 # V: how far above threshold the 1 V/s ramp stops (the delay, the calcium rise and the
-# 2 deg rise against gravity and stiffness): 1.4-2.3 V over nine virtual subjects with
-# thresholds 11-45 V (tests/identification/test_threshold.py). It places protocols; the
-# fit then identifies V_min from the protocols themselves.
+# 2 deg rise against gravity and stiffness): 1.4-2.3 V measured over nine virtual
+# subjects with thresholds 11-45 V; with it the estimate was -0.37...+0.80 V from the
+# truth over the 50 subjects of the recovery study (tests/identification/test_threshold.py
+# checks four within 1 V). It places protocols; the fit then identifies V_min itself.
 STOP_ABOVE_THRESHOLD_V = 1.8
 STOP_RISE_DEG = 2.0  # deg, id-threshold's stop_rise_deg
 
