@@ -45,7 +45,7 @@ def from_built(built, *, input_delay_s=None, noise_seeds="scenario") -> Trial:
 
 
 def run(trial: Trial, *, backend: str = "auto", trace_every: int = 0, trace_sink=None,
-        threads: bool = True, time_block: int = 2000) -> TrialResult:
+        threads: bool = True, time_block: int | None = None) -> TrialResult:
     """Run ``trial``; ``trace_sink(k, t, q_des, traces)`` gets, per time block, the traced
     ticks, their times (s), the reference angle (rad) and ``traces`` ``(5, n, B)`` in the
     order of :data:`TRACE_NAMES` (joint 0, input 0)."""

@@ -32,6 +32,9 @@ METRIC_NAMES = (
     "rms_error_flexion_deg",
 )  # fmt: skip
 LIMIT_POLICIES = ("abort", "saturate")
+# Subject-ticks per time block by default: the block's inputs and traces are computed and
+# handed over in Python once per block, so small batches take long blocks.
+TICKS_PER_BLOCK = 8192  # measured best for one subject (21.2 ms a 30 s trial, 23.9 at 2000, 24.9 in one block)
 VARIANTS = ("one", "serial", "parallel")
 
 
@@ -253,7 +256,7 @@ class Session:
     """
 
     def __init__(self, trial: Trial, *, trace_every: int = 0, trace_sink=None,
-                 time_block: int = 2000, threads: bool = True):
+                 time_block: int | None = None, threads: bool = True):
         check_trial(trial)
         self.trial = trial
         plant, ctrl, sensor, stim = trial.plant, trial.controller, trial.sensor, trial.stimulation
@@ -262,6 +265,8 @@ class Session:
         self.nx = nx = len(plant.state_names)
         if trace_every < 0:
             raise ConfigError("trace_every", "must be >= 0")
+        if time_block is None:  # ~64k subject-ticks a block: Python's share stays small
+            time_block = max(2000, TICKS_PER_BLOCK // B)
         if trace_every and time_block % trace_every:
             time_block = max(trace_every, (time_block // trace_every) * trace_every)
         self.trace_every, self.trace_sink, self.time_block = trace_every, trace_sink, time_block
@@ -345,8 +350,13 @@ class Session:
                int(self._limit_mode), int(self._T_hist), bool(ctrl.needs_acceleration),
                self._noise is not None, sense_only)
         _, _, rv, pulses, ssm, ext, flx, nz = blk
-        self._fn(k0, k1, kb, cfg, (*self._state, tr), rv, pulses, ssm, ext, flx, nz,
-                 self._widx, trace_every, self._scr_rows)
+        args = (k0, k1, kb, cfg, (*self._state, tr), rv, pulses, ssm, ext, flx, nz,
+                self._widx, trace_every, self._scr_rows)
+        if self._fn.signatures or self.trial.batch == 1:
+            self._fn(*args)
+        else:  # the first call compiles (or loads) the batch build
+            with jit.batch_vectoriser():
+                self._fn(*args)
 
     def advance(self, k_stop: int | None = None, progress=None) -> Session:
         """Run ticks ``k .. k_stop - 1`` (default: to the end of the trial)."""
@@ -387,7 +397,7 @@ class Session:
                            x_final=np.ascontiguousarray(self.X[:self.nx].T))
 
 
-def run(trial: Trial, *, trace_every: int = 0, trace_sink=None, time_block: int = 2000,
+def run(trial: Trial, *, trace_every: int = 0, trace_sink=None, time_block: int | None = None,
         threads: bool = True, progress=None) -> TrialResult:
     """Simulate every subject of ``trial``; metrics stream, traces go to ``trace_sink``.
 

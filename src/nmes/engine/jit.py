@@ -14,6 +14,7 @@ combination of components is compiled with its own functions bound there.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import inspect
 import types
@@ -47,13 +48,43 @@ def _llvm_sqrt(typingctx, x):
     return sig, codegen
 
 
-# The laws are compiled as separate functions that LLVM inlines when it optimises the
-# tick (numba's own IR-level inlining compiles many times slower, for no speed-up).
-inline = nb.njit(error_model="numpy", nogil=True, fastmath={"contract"})
+# The laws are compiled as separate functions marked always-inline at the LLVM level, so
+# the tick of a combination is one function (numba's own IR-level inlining compiles many
+# times slower, for no speed-up; left to LLVM's size heuristics, the RK4 stage and the
+# plant law stay calls, the subject loop is not vectorised and a single trial runs
+# about 1.6x slower).
+inline = nb.njit(error_model="numpy", nogil=True, fastmath={"contract"}, forceinline=True)
 # FMA contraction is the one liberty taken: results differ from an uncontracted
 # evaluation in the last bits (well inside the tested 1e-9); a batch and its subjects
 # alone stay identical because every subject runs through the same vector code.
-plain = nb.njit(error_model="numpy", nogil=True, _nrt=False, fastmath={"contract"})
+plain = nb.njit(error_model="numpy", nogil=True, _nrt=False, fastmath={"contract"},
+                forceinline=True)
+
+
+# LLVM's budget of run-time alias checks per vectorised loop (its default: 128). The RK4
+# subject loop of a batch tick reads ~40 parameter rows and the input rows and writes
+# the state rows, all numba arrays LLVM cannot prove apart; with the default it is not
+# vectorised (measured: 2.3x slower per subject). The checks run once per loop entry.
+ALIAS_CHECKS_BATCH, ALIAS_CHECKS_DEFAULT = 1024, 128
+
+
+@contextlib.contextmanager
+def batch_vectoriser():
+    """Compile inside this block with LLVM's alias-check budget for batch loops.
+
+    The setting is process-wide in LLVM, so it is held under numba's compiler lock and
+    put back to LLVM's default on leaving: other code compiled in the process, and the
+    single-subject builds (whose loops run once), see LLVM's default.
+    """
+    import llvmlite.binding as llvm
+    from numba.core.compiler_lock import global_compiler_lock
+
+    with global_compiler_lock:
+        llvm.set_option("nmes", f"-vectorize-memory-check-threshold={ALIAS_CHECKS_BATCH}")
+        try:
+            yield
+        finally:
+            llvm.set_option("nmes", f"-vectorize-memory-check-threshold={ALIAS_CHECKS_DEFAULT}")
 
 
 def rebind(fn, g: dict, jit=inline, name: str | None = None):
@@ -163,7 +194,8 @@ def compiled(fn):
 
 
 def source_tag(*objs) -> str:
-    """A short hash of the sources of ``objs`` (functions or modules) and of vmath.
+    """A short hash of the sources of ``objs`` (functions or modules), of vmath and of
+    this module.
 
     numba's disk cache keys on a function's name and file only; compiled functions that
     inline other modules' sources are named after this tag so that a changed source
@@ -171,7 +203,8 @@ def source_tag(*objs) -> str:
     """
     h = hashlib.sha1()
     mods: dict = {}
-    for o in (vmath, *objs):
+    # this module too: how the laws are compiled (inlining, LLVM settings) is in it
+    for o in (vmath, inspect.getmodule(source_tag), *objs):
         _collect_modules(o, mods)
         h.update(getattr(o, "__qualname__", "").encode())
     for name in sorted(mods):

@@ -200,9 +200,10 @@ class KneePlant:
         p = self.params
         lo = np.full(batch, -0.5) + 0.0 * np.asarray(p.m)
         hi = np.full(batch, 1.4) + 0.0 * np.asarray(p.m)
+        row, gc = kk.row(knee_params=p), p.gravity_coefficient(0.0)  # packed once
         for _ in range(60):
             mid = 0.5 * (lo + hi)
-            f = elastic_moment(p, mid) - p.gravity_coefficient(0.0) * np.sin(mid)
+            f = kk.elastic_moment(mid, row) - gc * np.sin(mid)
             lo = np.where(f > 0, mid, lo)
             hi = np.where(f > 0, hi, mid)
         return 0.5 * (lo + hi)
