@@ -33,8 +33,9 @@ METRIC_NAMES = (
 )  # fmt: skip
 LIMIT_POLICIES = ("abort", "saturate")
 # Subject-ticks per time block by default: the block's inputs and traces are computed and
-# handed over in Python once per block, so small batches take long blocks.
-TICKS_PER_BLOCK = 8192  # measured best for one subject (21.2 ms a 30 s trial, 23.9 at 2000, 24.9 in one block)
+# handed over in Python once per block, so small batches take longer blocks (measured,
+# one subject, 30 s: 21.2 ms with 8192-tick blocks, 23.9 ms with 2000, 24.9 ms in one).
+TICKS_PER_BLOCK = 8192
 VARIANTS = ("one", "serial", "parallel")
 
 
@@ -265,7 +266,7 @@ class Session:
         self.nx = nx = len(plant.state_names)
         if trace_every < 0:
             raise ConfigError("trace_every", "must be >= 0")
-        if time_block is None:  # ~64k subject-ticks a block: Python's share stays small
+        if time_block is None:
             time_block = max(2000, TICKS_PER_BLOCK // B)
         if trace_every and time_block % trace_every:
             time_block = max(trace_every, (time_block // trace_every) * trace_every)
