@@ -99,6 +99,7 @@ def test_knee_run_figure(drawn, tmp_path):
     assert appl.get_color() != comp.get_color() and appl.get_alpha() in (None, 1.0)
     np.testing.assert_array_equal(appl.get_ydata(), res.u_applied[0, :, 0])
     assert legend_overlaps(fig) == []
+    _inside_the_figure(fig)
 
 
 def test_two_link_run_figure_has_every_joint_and_its_metrics(drawn, tmp_path):
@@ -116,6 +117,22 @@ def test_two_link_run_figure_has_every_joint_and_its_metrics(drawn, tmp_path):
         assert fig.axes[2 * j].get_ylabel() == f"joint {j + 1} (deg)"
         assert fig.axes[4 + j].get_ylabel() == f"input {j + 1} (N m)"
     assert legend_overlaps(fig) == []
+    _inside_the_figure(fig)
+
+
+def _inside_the_figure(fig):
+    """Every legend and axes title lies inside the figure (fixed margins, no layout engine)."""
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    fb = fig.bbox
+    for a in fig.axes:
+        items = [a.get_legend(), a.title, a._left_title, a.yaxis.label]
+        for it in items:
+            if it is None or (hasattr(it, "get_text") and not it.get_text()):
+                continue
+            b = it.get_window_extent(r)
+            assert b.x0 >= fb.x0 - 0.5 and b.x1 <= fb.x1 + 0.5, it
+            assert b.y0 >= fb.y0 - 0.5 and b.y1 <= fb.y1 + 0.5, it
 
 
 def test_study_figures_keep_legends_off_the_data(drawn, tmp_path):

@@ -18,6 +18,8 @@ from nmes.units import DEG_PER_RAD
 
 ERROR_LABEL = "e = q_d - q"
 STEADY_COLOR = "0.9"
+FIG_W_IN = 8.6  # the run figure's width (in)
+LEGEND_W_IN = 2.05  # right margin for its legends, the longest at fontsize 7 (in)
 
 
 def _plt():
@@ -91,8 +93,14 @@ def trial_figure(res, path, *, subject: int = 0, title: str = "", joint: int | N
     n_u = res.u_cmd.shape[2]
     inputs = list(range(n_u)) if joint is None else [min(joint, n_u - 1)]
     rows = 2 * len(joints) + len(inputs)
-    fig, ax = plt.subplots(rows, 1, figsize=(8.6, 1.75 * rows + 1.1), sharex=True,
-                           layout="constrained", squeeze=False)
+    height = 1.75 * rows + 1.1
+    fig, ax = plt.subplots(rows, 1, figsize=(FIG_W_IN, height), sharex=True, squeeze=False)
+    # Fixed margins (inches) in place of a layout engine, which draws the figure several
+    # times to measure it (measured: 0.45 s against 0.25 s for the 30 s knee trial): room
+    # for the two-line title, the metrics above each error panel and the legends at right.
+    fig.subplots_adjust(left=0.75 / FIG_W_IN, right=1.0 - LEGEND_W_IN / FIG_W_IN,
+                        top=1.0 - 0.55 / height, bottom=0.5 / height,
+                        hspace=0.32 / ((height - 1.05) / rows - 0.32))
     ax = ax[:, 0]
     steady = settle_s is not None and end > 0 and settle_s < t_end[-1]
     for i, a in enumerate(ax):
