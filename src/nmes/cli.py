@@ -172,7 +172,9 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=nonneg_int, default=0, help="random seed (default 0)")
     s.add_argument("--out", help="output directory (default runs/<scenario>-seed<N>-<time>)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
-    s.set_defaults(func=_cmd_run)
+    # everything is written and closed when it returns: the interpreter's teardown (0.4 s
+    # of module-finalising collections over numba's objects, measured) is skipped
+    s.set_defaults(func=_cmd_run, exit_now=True)
 
     for mod, (commands, extra) in PLUGINS.items():
         try:
@@ -294,8 +296,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _wants_exit_now(args) -> bool:
-    """A command that sets ``args.exit_now`` (a hardware trial: R11's 1 s exit) ends
-    the program without the interpreter's teardown (see ``nmes.io.processes.exit_now``)."""
+    """A command that sets ``args.exit_now`` (a hardware trial: R11's 1 s exit; ``run``)
+    ends the program without the interpreter's teardown (see
+    ``nmes.io.processes.exit_now``)."""
     return bool(getattr(args, "exit_now", False))
 
 

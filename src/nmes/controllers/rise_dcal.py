@@ -83,6 +83,23 @@ def regressor_along(reg, ref: np.ndarray, n: int, h: float = 1e-3):
     return Y0, (Yp - Ym) / (2 * h), (Yp - 2 * Y0 + Ym) / (h * h)
 
 
+def _along_many(reg, refs: np.ndarray, n: int) -> list[np.ndarray]:
+    """:func:`regressor_along` for every sample of ``refs`` (T, 5, m): Y, Y', Y'' as
+    three (T, m p) arrays.
+
+    A regressor's ``along`` is elementwise numpy, so it is evaluated once with the
+    samples on a last axis (a 40 s trial's 40,000 samples took 0.5 s one by one); when
+    it does not broadcast that way (or there is no ``along``), sample by sample."""
+    T = refs.shape[0]
+    if hasattr(reg, "along") and T > 1:
+        out = [np.asarray(a, dtype=float) for a in reg.along(np.moveaxis(refs, 0, -1), n)]
+        if all(a.ndim == 3 and a.shape[-1] == T for a in out):
+            return [a.reshape(-1, T).T for a in out]
+    per = [regressor_along(reg, r, n) for r in refs]
+    return [np.asarray([np.reshape(x[i], -1) for x in per], dtype=float).reshape(T, -1)
+            for i in range(3)]
+
+
 def filtered_error_coefficients(alphas) -> np.ndarray:
     """Coefficients a_j with e_n = sum_j a_j e1^(j), j = 0..n-1, from (6-3), (6-4), (6-6)."""
     n = len(alphas)
@@ -231,11 +248,9 @@ class RiseDcal:
 
     def features(self, refs: np.ndarray) -> np.ndarray:
         """Y_i, Y_i', Y_i'' along x_d (i = 1, 2), each flattened, per reference sample."""
-        out = []
-        for r in refs:
-            (Y1, dY1, ddY1), (Y2, dY2, ddY2) = self._along(r)
-            out.append(np.concatenate([a.reshape(-1) for a in (Y1, dY1, ddY1, Y2, dY2, ddY2)]))
-        return np.asarray(out, dtype=float).reshape(refs.shape[0], -1)
+        n = self.order
+        parts = [*_along_many(self.regressor1, refs, n), *_along_many(self.regressor2, refs, n)]
+        return np.ascontiguousarray(np.concatenate(parts, axis=1), dtype=float)
 
     def __post_init__(self):
         n = len(self.alphas)
