@@ -46,6 +46,10 @@ TARGETS = {"single_trial_rtf": 3000, "cohort_subject_seconds_per_s": 15000,
            "vs_solve_ivp": 300, "vs_python_control": 100, "rise_step_median_us": 10,
            "nn_rise_step_median_us": 50, "cohort_peak_rss_mb": 1000, "nmes_run_wall_s": 1.5,
            "compile_all_s": 60, "scenario_rtf_min": 1000}
+# targets that are upper bounds (times, memory); every other target is a lower bound (a
+# suffix test took cohort_subject_seconds_per_s for a time and printed "met" below it)
+LOWER_IS_BETTER = {"rise_step_median_us", "nn_rise_step_median_us", "cohort_peak_rss_mb",
+                   "nmes_run_wall_s", "compile_all_s"}
 
 
 def built_trial(duration_s=30.0, batch_size=1):
@@ -372,7 +376,7 @@ def main(argv=None) -> int:
         tgt = TARGETS.get(name)
         ok = ""
         if tgt is not None:
-            better = v <= tgt if name.endswith(("_us", "_mb", "_s")) else v >= tgt
+            better = v <= tgt if name in LOWER_IS_BETTER else v >= tgt
             ok = "met" if better else "MISSED"
         ts = f"{tgt:,}" if tgt is not None else ""
         print(f"{name:<30} {v:>12,.2f} {unit:<12} {ts:>8}  {ok:<6} {note}")
