@@ -4,44 +4,30 @@ PD vs PD + compensator (Table 5-5, Figs. 5-9, 5-10)."""
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 
-from nmes.controllers.base import Measurement
+from nmes.controllers.playback import Playback
 
 COUNT_RAD = 2 * np.pi / 8192  # one count of the default encoder [code default]
 ONSET_S = 0.5  # impulse onset, on the pulse grid of every tested frequency
 IMPULSE_S = 0.2  # impulse length [seed, ch. 5.5.1]
 
 
-class _ProgState(NamedTuple):
-    k: np.ndarray
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class ImpulseProgram:
-    """Open-loop stimulus of the ch. 5.5.1 protocol (not a controller): amplitude
-    ``levels[b, i]`` during [starts[i], starts[i] + width_s), zero otherwise."""
-
-    levels: np.ndarray  # (B, n_impulses) V
-    starts: tuple[float, ...]  # s
-    width_s: float
-    dt: float
-    n_out: int = 1
-    unit: str = "V"
-    needs_acceleration: bool = False
-
-    def init(self, batch, t0, y0, ref0):
-        return _ProgState(k=np.zeros(1))
-
-    def step(self, state, t, dt, y: Measurement, ref):
-        v = np.zeros((self.levels.shape[0], 1))
-        for i, s in enumerate(self.starts):
-            if s - 1e-9 <= t < s + self.width_s - 1e-9:
-                v[:, 0] = self.levels[:, i]
-        return v, _ProgState(k=state.k + 1)
+def impulse_sequences(levels: np.ndarray, starts, width_s: float, dt: float,
+                      duration_s: float) -> np.ndarray:
+    """The open-loop stimulus of the ch. 5.5.1 protocol, one sequence per subject
+    ``(B, T)``: amplitude ``levels[b, i]`` at the samples t_k in [starts[i], starts[i] +
+    width_s), zero otherwise (V). Played by :class:`~nmes.controllers.playback.Playback`,
+    so it runs through the engine like every other controller."""
+    levels = np.atleast_2d(np.asarray(levels, dtype=float))
+    T = int(round(duration_s / dt))
+    t = np.arange(T) * dt
+    out = np.zeros((levels.shape[0], T))
+    for i, s0 in enumerate(starts):
+        on = (t >= s0 - 1e-9) & (t < s0 + width_s - 1e-9)
+        out[:, on] = levels[:, i:i + 1]
+    return out
 
 
 def _impulse_built(overrides: dict, levels: np.ndarray, starts, duration_s: float):
@@ -56,7 +42,8 @@ def _impulse_built(overrides: dict, levels: np.ndarray, starts, duration_s: floa
                       "times_s": [1.0]}})
     plant = knee_from_config(sc.plant, overrides)
     built = build(sc, batch=levels.shape[0], seed=0, plant=plant)
-    prog = ImpulseProgram(levels=levels, starts=tuple(starts), width_s=IMPULSE_S, dt=built.dt)
+    prog = Playback(values=impulse_sequences(levels, starts, IMPULSE_S, built.dt, duration_s),
+                    dt=built.dt)
     return dataclasses.replace(built, controller=prog)
 
 
