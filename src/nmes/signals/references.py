@@ -186,19 +186,25 @@ class CycleSequence(_SmoothStart):
         ph = np.zeros((N_DERIV, t.size))
         ph[0] = om[0] * t
         ph[1] = om[0]
-        n_super = int(np.ceil(max(float(t.max(initial=0.0)), 0.0) / sum(self.periods))) + 1
-        w, tb, k = self.blend_s, 0.0, 0
+        t_max = max(float(t.max(initial=0.0)), 0.0)
+        n_super = int(np.ceil(t_max / sum(self.periods))) + 1
+        w, tb = self.blend_s, 0.0
         for _ in range(n_super):
             for i in range(len(om)):
                 tb += self.periods[i]
                 jump = om[(i + 1) % len(om)] - om[i]
-                k += 1
                 if jump == 0.0:
                     continue
+                if tb - w / 2 > t_max:  # this blend and every later one start after t
+                    return ph
                 x = (t - (tb - w / 2)) / w
+                # int of the rate step: w I(x) inside, w/2 + (t - tb - w/2) after.
+                if x.min(initial=1.0) >= 1.0:  # past the blend at every t: the same sums
+                    ph[0] += jump * ((x - 1.0) * w + 0.5 * w)
+                    ph[1] += jump * _S9(1.0)
+                    continue
                 xc = np.clip(x, 0.0, 1.0)
                 inside = (x > 0.0) & (x < 1.0)
-                # int of the rate step: w I(x) inside, w/2 + (t - tb - w/2) after.
                 ph[0] += jump * np.where(x >= 1.0, (x - 1.0) * w + 0.5 * w, w * _S9_INT(xc))
                 ph[1] += jump * _S9(xc)
                 for d in range(2, N_DERIV):
