@@ -125,6 +125,14 @@ def format_metrics(m: dict, unit: str) -> str:
 
 
 def _cmd_run(args) -> int:
+    from nmes.report.figure_worker import FigureProcess
+
+    # started first: it imports matplotlib while this process imports numba, simulates
+    with FigureProcess() as figure:
+        return _run_with(args, figure)
+
+
+def _run_with(args, figure) -> int:
     from nmes.experiments.registry import build, get_scenario, settle_note
     from nmes.experiments.run import run_scenario, seed_note
     from nmes.io import budget
@@ -142,7 +150,8 @@ def _cmd_run(args) -> int:
         f"{scenario.name}-seed{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
     )
     claim = OutputClaim(out, unique=not args.out)
-    metrics = run_scenario(built, claim, progress=not args.quiet, overrides=args.set or ())
+    metrics = run_scenario(built, claim, progress=not args.quiet, overrides=args.set or (),
+                           figure_process=figure)
     print(f"{scenario.name} ({scenario.mirrors or 'custom scenario'}), seed {args.seed} "
           f"({seed_note(scenario)}), {scenario.sim.duration_s:g} s")
     print(format_metrics(metrics, metrics["input_unit"]))

@@ -11,6 +11,7 @@ import stat
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from cli_harness import check_contract, leftovers, run_inprocess, run_process
@@ -242,7 +243,8 @@ def test_a_signal_stops_everything_and_leaves_nothing(name, argv, sig, ready, co
 
 
 @pytest.mark.parametrize("command, target", [
-    (["run", "rise-dual-period", *SHORT], "nmes.report.figures.trial_figure"),
+    # (the figure is drawing in its own process then: it is killed, nothing is left)
+    (["run", "rise-dual-period", *SHORT], "nmes.experiments.run.write_parquet"),
     (["cohort", "rise-dual-period", "--subjects", "2", *SHORT], "nmes.io.outputs.write_parquet"),
 ])
 def test_sigterm_in_the_write_phase_leaves_no_partial_folder(command, target, tmp_path,
@@ -262,6 +264,24 @@ def test_sigterm_in_the_write_phase_leaves_no_partial_folder(command, target, tm
     o = run_inprocess([*command, "--out", "o"], tmp_path)
     assert o.code == 143 and "SIGTERM" in o.err
     assert not (tmp_path / "o").exists() and not leftovers(tmp_path)
+    assert _children() == []
+
+
+def _children() -> list[str]:
+    """Command lines of this process's living child processes (from /proc)."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+            ppid = int(stat.rsplit(")", 1)[1].split()[1])
+            state = stat.rsplit(")", 1)[1].split()[0]
+            if ppid == os.getpid() and state != "Z":
+                out.append((d / "cmdline").read_bytes().replace(b"\0", b" ").decode())
+        except (OSError, ValueError, IndexError):
+            continue
+    return out
 
 
 # --------------------------------------------- 4-8. one-line refusals, item by item

@@ -84,12 +84,12 @@ def test_unwritable_or_nonempty_output_directory(tmp_path):
 
 
 def test_interrupted_run_leaves_nothing_that_looks_complete(tmp_path, monkeypatch):
-    import nmes.report.figures as figures
+    from nmes.report.figure_worker import FigureProcess
 
     def boom(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(figures, "trial_figure", boom)
+    monkeypatch.setattr(FigureProcess, "wait", boom)  # Ctrl-C while the figure is drawn
     out = tmp_path / "r"
     code = main(["run", "rise-dual-period", "--set", "sim.duration_s=1", "--out", str(out),
                  "--quiet"])

@@ -33,20 +33,23 @@ def seed_note(sc) -> str:
 
 
 def run_scenario(built, out: Path | OutputClaim, *, progress: bool = True,
-                 overrides: Sequence[str] = ()) -> dict:
+                 overrides: Sequence[str] = (), figure_process=None) -> dict:
     """Simulate, then write metrics.json, timeseries.parquet, figure.png, manifest.json.
 
     ``out`` is claimed before the simulation starts (a folder another process is
     writing, or a non-empty one, is refused at once); pass an :class:`OutputClaim` to
     claim it earlier. The folder appears, complete, only at the end. ``overrides`` (the
-    ``--set`` items) go into the figure's title."""
+    ``--set`` items) go into the figure's title. ``figure_process``: a started
+    :class:`~nmes.report.figure_worker.FigureProcess` that draws the figure while the
+    rest is written (otherwise it is drawn here)."""
     claim = out if isinstance(out, OutputClaim) else OutputClaim(Path(out))
     with claim:
-        metrics = _run(built, claim.tmp, progress, tuple(overrides))
+        metrics = _run(built, claim.tmp, progress, tuple(overrides), figure_process)
     return metrics
 
 
-def _run(built, tmp: Path, progress: bool, overrides: tuple[str, ...] = ()) -> dict:
+def _run(built, tmp: Path, progress: bool, overrides: tuple[str, ...] = (),
+         figure_process=None) -> dict:
     from nmes.report.figures import run_title, trial_figure
 
     sc = built.scenario
@@ -95,12 +98,18 @@ def _run(built, tmp: Path, progress: bool, overrides: tuple[str, ...] = ()) -> d
         "integration_substeps": res.extras.get("substeps"),
         "provenance": prov,
     }
+    fig_kw = {"settle_s": built.settle_s,
+              "title": run_title(sc.name, sc.mirrors, seed=built.seed, overrides=overrides)}
+    if figure_process is not None:  # drawn there while the table is written here
+        figure_process.submit(res, tmp / "figure.png", **fig_kw)
     frame = timeseries_frame(res)
     write_parquet(tmp / "timeseries.parquet", frame,
                   {"nmes.scenario": sc.name, "nmes.seed": built.seed,
                    "nmes.units": "angles in deg, time in s, input in " + res.input_unit})
-    trial_figure(res, tmp / "figure.png", settle_s=built.settle_s,
-                 title=run_title(sc.name, sc.mirrors, seed=built.seed, overrides=overrides))
+    if figure_process is not None:
+        figure_process.wait()
+    else:
+        trial_figure(res, tmp / "figure.png", **fig_kw)
     write_json(tmp / "manifest.json", manifest)
     write_json(tmp / "metrics.json", metrics)  # last: its presence marks completion
     return metrics

@@ -1,0 +1,93 @@
+"""The run figure, drawn by a second process that starts with the command.
+
+``nmes run`` spends most of its time in two imports that do not depend on each other:
+numba's (with its first-use set-up before a cached kernel loads, about 0.75 s) and
+matplotlib's (about 0.42 s), plus 0.22 s drawing. On two cores the drawing process
+imports matplotlib while the command imports numba and simulates; it then receives the
+trace and draws :func:`nmes.report.figures.trial_figure` (the one figure source) while
+the command writes the Parquet file. Measured, ``nmes run rise-dual-period`` from
+process start to exit: 1.87 s drawing in-process, see docs/scale.md for with.
+
+The drawing process reads one pickled job from its standard input and exits; it dies
+with Ctrl-C (SIGINT back at its default, so no traceback), ends on end-of-file when the
+command goes away before sending, and is killed by :meth:`FigureProcess.close`, which
+the command runs in a ``finally``.
+"""
+
+from __future__ import annotations
+
+import pickle
+import signal
+import subprocess
+import sys
+from types import SimpleNamespace
+
+RESULT_FIELDS = ("t", "q", "q_des", "u_cmd", "u_applied", "end_index", "input_unit")
+
+
+class FigureProcess:
+    """A started drawing process: :meth:`submit` one figure, :meth:`wait` for it."""
+
+    def __init__(self):
+        self.proc = subprocess.Popen([sys.executable, "-m", "nmes.report.figure_worker"],
+                                     stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.PIPE)
+
+    def __enter__(self) -> FigureProcess:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def submit(self, res, path, **kw) -> None:
+        """Send the trace of ``res`` (a :class:`~nmes.sim.results.Result`) and the
+        arguments of :func:`~nmes.report.figures.trial_figure`."""
+        job = {"res": {k: getattr(res, k) for k in RESULT_FIELDS}, "path": str(path), "kw": kw}
+        try:
+            pickle.dump(job, self.proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+            self.proc.stdin.flush()  # (wait() closes it: the job is one pickle, no EOF needed)
+        except BrokenPipeError:  # it died early: wait() says why
+            pass
+
+    def wait(self, timeout: float = 300.0) -> None:
+        """Until the figure is written; a failure is one line (RuntimeError)."""
+        try:
+            _, err = self.proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise RuntimeError(f"the figure was not drawn within {timeout:g} s") from None
+        if self.proc.returncode != 0:
+            lines = [ln for ln in err.decode(errors="replace").splitlines() if ln.strip()]
+            why = lines[-1] if lines else f"exit status {self.proc.returncode}"
+            raise RuntimeError(f"the figure process failed: {why}")
+
+    def close(self) -> None:
+        """Kill the process if it still runs (a stop or an error before :meth:`wait`)."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+        for stream in (self.proc.stdin, self.proc.stderr):
+            try:
+                stream.close()
+            except (OSError, ValueError):
+                pass
+        self.proc.wait()
+
+
+def main() -> int:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C reaches the whole group
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from nmes.report import figures
+
+    figures._plt()  # pyplot imported before the job arrives
+
+    try:
+        job = pickle.load(sys.stdin.buffer)
+    except EOFError:  # the command ended before sending a figure
+        return 0
+    figures.trial_figure(SimpleNamespace(**job["res"]), job["path"], **job["kw"])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

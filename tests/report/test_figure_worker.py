@@ -1,0 +1,42 @@
+"""The run figure drawn by its own process: the same figure, failures in one line, and
+no process left behind."""
+
+import time
+
+import pytest
+from test_figures_readable import fake_result
+
+from nmes.report.figure_worker import FigureProcess
+from nmes.report.figures import trial_figure
+
+
+def test_the_drawing_process_draws_the_figure_of_the_one_source(tmp_path):
+    res = fake_result(1, 1)
+    with FigureProcess() as fp:
+        fp.submit(res, tmp_path / "a.png", settle_s=4.0, title="t")
+        fp.wait()
+    assert fp.proc.returncode == 0
+    trial_figure(res, tmp_path / "b.png", settle_s=4.0, title="t")
+    a, b = (tmp_path / "a.png").read_bytes(), (tmp_path / "b.png").read_bytes()
+    assert len(a) > 10_000 and a == b  # the same pixels as drawing it in this process
+
+
+def test_a_failed_drawing_is_one_line_naming_the_cause(tmp_path):
+    with FigureProcess() as fp:
+        fp.submit(fake_result(1, 1), tmp_path / "missing" / "f.png", settle_s=4.0)
+        with pytest.raises(RuntimeError, match=r"the figure process failed: .*Error") as exc:
+            fp.wait()
+    assert "\n" not in str(exc.value)
+
+
+def test_closed_before_a_job_it_is_gone_at_once():
+    fp = FigureProcess()
+    t0 = time.monotonic()
+    fp.close()
+    assert fp.proc.poll() is not None and time.monotonic() - t0 < 5.0
+
+
+def test_without_a_job_it_leaves_quietly_at_end_of_input():
+    fp = FigureProcess()
+    _, err = fp.proc.communicate(timeout=60)  # closes its input
+    assert fp.proc.returncode == 0 and err == b""
