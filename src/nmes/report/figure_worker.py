@@ -5,8 +5,8 @@ numba's (with its first-use set-up before a cached kernel loads, about 0.75 s) a
 matplotlib's (about 0.42 s), plus 0.22 s drawing. On two cores the drawing process
 imports matplotlib while the command imports numba and simulates; it then receives the
 trace and draws :func:`nmes.report.figures.trial_figure` (the one figure source) while
-the command writes the Parquet file. Measured, ``nmes run rise-dual-period`` from
-process start to exit: 1.87 s drawing in-process, see docs/scale.md for with.
+the command writes the Parquet file (docs/scale.md: median 1.77 s against 1.94 s from
+start to exit, 8 alternating runs each).
 
 The drawing process reads one pickled job from its standard input and exits; it dies
 with Ctrl-C (SIGINT back at its default, so no traceback), ends on end-of-file when the
