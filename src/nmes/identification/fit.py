@@ -35,6 +35,12 @@ REL_SE_WARN = 0.5  # a relative standard error above this: poorly determined
 # the recovery study's fits sit at 1.00-1.01 times the floor, the local minima it found
 # at 1.19-1.25 (subjects 14 and 42 of seed 2024, thresholds 43-45 V).
 FLOOR_FACTOR = 1.05
+# Damped Gauss-Newton steps after the trust-region pass, at most (each stops once a step
+# gains less than 1e-7 of the cost). In the 50-subject recovery study 14 fits used more
+# than 12; with up to 40 two of them ended at lower cost (subject 14: residual RMS
+# 0.0520 -> 0.0515 deg, the noise floor; 16: 0.05153 -> 0.05151), and the fit of the
+# benchmark's subject, which stops sooner, is unchanged (562 candidate runs).
+POLISH_STEPS = 40
 CORR_WARN = 0.95
 Z95 = 1.959963984540054
 
@@ -116,7 +122,7 @@ def _residuals(problem, preds, which="fit"):
 
 
 def fit(problem: mdl.Problem, *, starts: int = 4, refine: int = 1, seed: int = 0,
-        max_nfev: int = 25, polish: int = 12, progress=None) -> FitResult:
+        max_nfev: int = 25, polish: int = POLISH_STEPS, progress=None) -> FitResult:
     """Fit ``problem``; see the module doc."""
     from scipy.optimize import least_squares
 
