@@ -341,3 +341,33 @@ def test_implicit_per_member_delays_equal_members_alone(kind):
         base = pd_like_compensated(np.array([30.0, 20.0]), 4.0, n_out=2, dt=1e-3)
         np.testing.assert_allclose(together[:, 0], _run(base, 1, q[:, :1], dq[:, :1], qd,
                                                         dqd)[:, 0], atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["pd", "pid"])
+def test_history_ring_equals_the_shift_register_over_many_windows(kind):
+    # The laws keep their past commands in a ring (and the PD its window sum running,
+    # summed afresh every d ticks); the test suite's reference shifts the whole history
+    # and sums it every tick. Members with different assumed delays (0, 3, 7, 11
+    # samples), a bias outside the delivered-input limits and commands that hit both
+    # limits, over 40 windows of the longest delay.
+    from oracle import predictor as ref_pred
+
+    from nmes.plants.two_link import TwoLinkParams
+
+    rng = np.random.default_rng(11)
+    T, n = 440, 2
+    delays = np.array([0.0, 0.003, 0.007, 0.011])
+    q, dq = rng.normal(size=(T, 4, n)), rng.normal(size=(T, 4, n))
+    qd, dqd = rng.normal(size=(T, n)), rng.normal(size=(T, n))
+    if kind == "pd":
+        kw = dict(k_b=np.array([3.0, 2.0]), alpha=4.0, B=np.eye(2) * 40.0, delay_s=delays,
+                  bias=np.array([2.5, -0.2]), u_min=-2.0, u_max=2.0, dt=1e-3)
+        ours, theirs = PDCompensated(**kw), ref_pred.PDCompensated(**kw)
+    else:
+        kw = dict(k_a=np.array([3.0, 2.0]), alpha1=4.0, alpha2=1.5, delay_s=delays, dt=1e-3)
+        ours = PIDCompensated(inertia=TwoLinkParams(), **kw)
+        theirs = ref_pred.PIDCompensated(inverse_inertia=ours.inverse_inertia, **kw)
+    got, want = _run(ours, 4, q, dq, qd, dqd), _run(theirs, 4, q, dq, qd, dqd)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    if kind == "pd":  # the limits and the compensation were both exercised
+        assert np.abs(got).max() > 2.0 and np.abs(got[:, 3] - got[:, 0]).max() > 1e-2

@@ -127,9 +127,11 @@ def solve_small(a00, a01, a10, a11, r0, r1, m):
 
 
 # PID + compensator: gain rows k_a, alpha1, alpha2 (m each), the known inertia (3 rows),
-# the member's assumed delay d, the history length D + 1 and the form (1: implicit);
-# state rows e2(0) (m), the integral (m), the history u_{k-1}, ..., u_{k-1-D}
-# ((D + 1) m, row j m + c) and the integrand at t_{k-1} (m, implicit form).
+# the member's assumed delay d, the history length L = D + 1 and the form (1: implicit);
+# state rows e2(0) (m), the integral (m), the history ring of the last L commands (slot s
+# in rows s m + c), the ring slot of u_{k-1} (1 row) and the integrand at t_{k-1} (m,
+# implicit form). A ring, not a shift register: a command is written once, not moved
+# d times (measured: the 200 ms robot trial ran at half the speed with the shift).
 def pid_comp_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     """(5-5), (5-8): u_k = k_a (e2 + I_k) - k_a e2(0). Explicit (the printed sum):
     I_k = I_{k-1} + dt (alpha2 e2 + M^-1(q) (u_{k-1-d} - u_{k-1})). Implicit: the
@@ -143,17 +145,21 @@ def pid_comp_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     implicit = G[gd + 2, b0] != 0.0
     SI = m
     SH = 2 * m
-    SP = SH + L * m
+    SHEAD = SH + L * m
+    SP = SHEAD + 1
     for i in range(n):
         b = b0 + i
         d = int(G[gd, b])
+        hd = int(S[SHEAD, b])  # slot of u_{k-1}; u_{k-1-j} is in slot (hd - j) mod L
+        sd = hd - d
+        sd = sd + L if sd < 0 else sd  # slot of u_{k-1-d}
         a00, a01, a10, a11 = known_inverse_inertia(Y[0, b], Y[m - 1, b], G, b, gi, m)
         for c in range(m):
             e1 = ref[c] - Y[c, b]
             scr[c, i] = (ref[m + c] - Y[m + c, b]) + G[m + c, b] * e1  # e2 (5-5)
         if not implicit:
-            du0 = S[SH + d * m, b] - S[SH, b]  # u_{k-1-d} - u_{k-1}
-            du1 = S[SH + d * m + m - 1, b] - S[SH + m - 1, b]
+            du0 = S[SH + sd * m, b] - S[SH + hd * m, b]  # u_{k-1-d} - u_{k-1}
+            du1 = S[SH + sd * m + m - 1, b] - S[SH + hd * m + m - 1, b]
             for c in range(m):
                 comp = (a00 * du0 + a01 * du1 if c == 0 else a10 * du0 + a11 * du1) if m == 2 \
                     else a00 * du0
@@ -163,8 +169,9 @@ def pid_comp_law(b0, n, t, dt, Y, ref, G, S, U, scr):
                 scr[m + c, i] = k_a * (scr[c, i] + integral) - k_a * S[c, b]  # (5-8)
         else:
             w = 1.0 if d > 0 else 0.0
-            jd = d - 1 if d > 0 else 0
-            v0 = S[SH + jd * m, b]  # u_{k-d}
+            jd = hd - (d - 1 if d > 0 else 0)
+            jd = jd + L if jd < 0 else jd  # slot of u_{k-d}
+            v0 = S[SH + jd * m, b]
             v1 = S[SH + jd * m + m - 1, b]
             for c in range(m):
                 mv = (a00 * v0 + a01 * v1 if c == 0 else a10 * v0 + a11 * v1) if m == 2 \
@@ -187,18 +194,19 @@ def pid_comp_law(b0, n, t, dt, Y, ref, G, S, U, scr):
                 S[SI + c, b] = S[SI + c, b] + 0.5 * dt * (f_k + S[SP + c, b])
                 S[SP + c, b] = f_k
                 scr[m + c, i] = u
-        for j in range(L - 1, 0, -1):
-            for c in range(m):
-                S[SH + j * m + c, b] = S[SH + (j - 1) * m + c, b]
+        ns = hd + 1
+        ns = 0 if ns == L else ns  # u_k overwrites the oldest command, u_{k-1-D}
+        S[SHEAD, b] = float(ns)
         for c in range(m):
-            S[SH + c, b] = scr[m + c, i]
+            S[SH + ns * m + c, b] = scr[m + c, i]
             U[c, b] = scr[m + c, i]
 
 
 class PIDCompState(NamedTuple):
     e2_0: np.ndarray  # (B, n) e2 at the first sample, rad/s
     integral: np.ndarray  # (B, n) int_0^t [alpha2 e2 + M^-1 (u_tau - u)] dtheta
-    history: np.ndarray  # (B, d+1, n) commands u_{k-1}, ..., u_{k-1-d}
+    history: np.ndarray  # (B, D+1, n) the last D + 1 commands, a ring (see ``head``)
+    head: np.ndarray  # (B,) the ring slot of u_{k-1}; u_{k-1-j} is at (head - j) mod (D+1)
     prev: np.ndarray  # (B, n) integrand at t_{k-1} (used by the implicit form)
 
 
@@ -293,6 +301,7 @@ class PIDCompensated:
             e2_0=e2_0,
             integral=np.zeros((batch, n)),
             history=np.zeros((batch, self.assumed_delay_samples + 1, n)),
+            head=np.zeros(batch),
             prev=np.zeros((batch, n)),
         )
 
@@ -302,35 +311,46 @@ class PIDCompensated:
 
 # PD + compensator: gain rows k_b (m), alpha (m), B (m m, row-major), bias u_0 (m), the
 # member's assumed delay d, u_min, u_max, the history length D and the form (1:
-# implicit); state rows the history u_{k-1}, ..., u_{k-D} (D m, row j m + c).
+# implicit); state rows the history ring of the last D commands (slot s in rows s m + c),
+# the ring slot of u_{k-1} (1 row) and the running sums of the member's window (m rows).
 def pd_comp_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     """(5-37), (5-42) with the bias and the delivered-input clamp of :class:`PDCompensated`:
     e2 = e1' + alpha e1 - B dt sum_{j<d} w_j (clip(u_{k-1-j}) - u_0), u = u_0 + k_b e2;
     w_j = 1 (explicit), or the trapezoid weights with u_k moved to the left side and
-    solved for (implicit): (I + k_b B dt / 2)(u - u_0) = k_b e2."""
+    solved for (implicit): (I + k_b B dt / 2)(u - u_0) = k_b e2.
+
+    The sum over the window is kept as a running sum (the command entering added, the
+    one leaving subtracted), summed afresh from the ring every d ticks, newest first as
+    written above, so its rounding never builds up over more than d updates: O(1) per
+    tick instead of O(d) (the 200 ms robot trial: d = 200 per channel)."""
     m = U.shape[0]
     gB = 2 * m
     g0 = gB + m * m
     gd = g0 + m
     D = int(G[gd + 3, b0])
     implicit = G[gd + 4, b0] != 0.0
+    SHEAD = D * m
+    SSUM = SHEAD + 1
+    k = int(t / dt + 0.5)
     for i in range(n):
         b = b0 + i
         d = int(G[gd, b])
         lo = G[gd + 1, b]
         hi = G[gd + 2, b]
+        hd = int(S[SHEAD, b])  # slot of u_{k-1}; u_{k-1-j} is in slot (hd - j) mod D
+        so = hd - (d - 1)
+        so = so + D if so < 0 else so  # slot of u_{k-d}, the oldest of the window
         for c in range(m):
-            ez = 0.0
-            for j in range(d):
-                u = S[j * m + c, b]
+            ez = S[SSUM + c, b]
+            if implicit and d > 0:  # its trapezoid weight is 1/2
+                u = S[so * m + c, b]
                 u = lo if u < lo else (hi if u > hi else u)
-                wj = 0.5 if (implicit and j == d - 1) else 1.0
-                ez += wj * (u - G[g0 + c, b])
+                ez -= 0.5 * (u - G[g0 + c, b])
             scr[m + c, i] = dt * ez
         for c in range(m):
             pred = 0.0
-            for k in range(m):
-                pred += G[gB + c * m + k, b] * scr[m + k, i]
+            for kk in range(m):
+                pred += G[gB + c * m + kk, b] * scr[m + kk, i]
             e1 = ref[c] - Y[c, b]
             e2 = ((ref[m + c] - Y[m + c, b]) + G[m + c, b] * e1) - pred  # (5-37)
             scr[c, i] = G[c, b] * e2  # k_b e2 (5-42)
@@ -345,17 +365,36 @@ def pd_comp_law(b0, n, t, dt, Y, ref, G, S, U, scr):
                 scr[1, i] = x1
         for c in range(m):
             scr[c, i] = G[g0 + c, b] + scr[c, i]  # u_0 + ...
-        for j in range(D - 1, 0, -1):
-            for c in range(m):
-                S[j * m + c, b] = S[(j - 1) * m + c, b]
-        for c in range(m):
-            if D > 0:
-                S[c, b] = scr[c, i]
             U[c, b] = scr[c, i]
+        if D > 0:
+            ns = hd + 1
+            ns = 0 if ns == D else ns  # u_k overwrites the oldest command, u_{k-D}
+            for c in range(m):
+                u0 = G[g0 + c, b]
+                if d > 0:  # u_k enters the window, u_{k-d} leaves it
+                    un = scr[c, i]
+                    un = lo if un < lo else (hi if un > hi else un)
+                    uo = S[so * m + c, b]
+                    uo = lo if uo < lo else (hi if uo > hi else uo)
+                    S[SSUM + c, b] += (un - u0) - (uo - u0)
+                S[ns * m + c, b] = scr[c, i]
+            S[SHEAD, b] = float(ns)
+            if d > 0 and k % d == 0:
+                for c in range(m):
+                    ez = 0.0
+                    for j in range(d):
+                        sj = ns - j
+                        sj = sj + D if sj < 0 else sj
+                        u = S[sj * m + c, b]
+                        u = lo if u < lo else (hi if u > hi else u)
+                        ez += u - G[g0 + c, b]
+                    S[SSUM + c, b] = ez
 
 
 class PDCompState(NamedTuple):
-    history: np.ndarray  # (B, d, n) commands u_{k-1}, ..., u_{k-d}
+    history: np.ndarray  # (B, D, n) the last D commands, a ring (see ``head``)
+    head: np.ndarray  # (B,) the ring slot of u_{k-1}; u_{k-1-j} is at (head - j) mod D
+    window_sum: np.ndarray  # (B, n) sum over the member's d newest of (clip(u) - u_0)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -465,11 +504,23 @@ class PDCompensated:
                               f"({batch}, {self.n_out}, {self.n_out}) (got {B.shape})")
         if self.discretisation == "explicit":
             _warn_explicit("controller.k_b", self.own_loop_gain(), bool(np.max(d) > 0))
-        # The finite integral starts empty: the history holds u_0 (zero deviation).
+        # The finite integral starts empty: the history holds u_0 (zero deviation, unless
+        # u_0 lies outside the delivered-input limits).
         shape = (batch, self.assumed_delay_samples, self.n_out)
         u0 = np.asarray(self.bias, dtype=float)
         u0 = u0.reshape(-1, 1, 1) if u0.ndim == 2 else u0
-        return PDCompState(history=np.broadcast_to(u0, shape).astype(float))
+        history = np.broadcast_to(u0, shape).astype(float)
+        dev = np.broadcast_to(np.clip(u0, self.u_min, self.u_max) - u0, shape)
+        dd = np.broadcast_to(np.asarray(d, dtype=float).reshape(-1), (batch,))
+        return PDCompState(history=history, head=np.zeros(batch),
+                           window_sum=dev[:, 0, :] * dd[:, None] if shape[1] else
+                           np.zeros((batch, self.n_out)))
+
+    def newest_first(self, state: PDCompState) -> np.ndarray:
+        """The history as ``(B, D, n)`` commands u_{k-1}, ..., u_{k-D} (unrolled ring)."""
+        D = state.history.shape[1]
+        j = (np.asarray(state.head, dtype=int)[:, None] - np.arange(D)[None, :]) % max(D, 1)
+        return np.take_along_axis(state.history, j[:, :, None], axis=1)
 
     def predictor_term(self, state: PDCompState) -> np.ndarray:
         """B int_{t-tau}^t (u - u_0), the delay-compensating part of e2 (Fig. 5-2), (B, n).
@@ -478,7 +529,7 @@ class PDCompensated:
         """
         u0 = np.asarray(self.bias, dtype=float)
         u0 = u0[:, :, None] if u0.ndim == 2 else u0  # a (B, 1) bias is one per member
-        dev = np.clip(state.history, self.u_min, self.u_max) - u0
+        dev = np.clip(self.newest_first(state), self.u_min, self.u_max) - u0
         ez = self.dt * (dev * self._mask()).sum(axis=1)
         B = self._B()
         return np.einsum("bij,bj->bi", B, ez) if B.ndim == 3 else ez @ B.T
