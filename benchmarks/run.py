@@ -7,8 +7,11 @@
     scenario_rtf_<name>           the same for every built-in scenario (its own duration)
     nmes_run_wall_s               ``nmes run rise-dual-period``: process start to exit,
                                   figure and Parquet written, warm compile cache
-    compile_all_s, load_all_s     every built-in scenario's kernels in a fresh process with
-                                  an empty numba cache, then again from that cache
+    compile_all_s, load_all_s     every built-in scenario's kernels compiled by ``nmes
+                                  compile --jobs 2`` (both cores) with an empty numba
+                                  cache, then loaded by it from that cache
+    compile_all_serial_s          the same kernels in one process, each scenario's first
+                                  simulate(), as a fresh install meets them one by one
     cohort_subject_seconds_per_s  the same trial for 10,000 subjects (1,000 with --quick)
     cohort_peak_rss_mb            peak resident memory during that cohort (metrics only)
     vs_solve_ivp                  our single-trial speed / scipy solve_ivp restarted every
@@ -91,15 +94,22 @@ _ALL = ("from nmes.experiments.registry import build, get_scenario, list_scenari
 
 
 def bench_compile_all():
-    """Every built-in scenario's kernels: fresh process, empty cache; then from the cache."""
+    """Every built-in scenario's kernels, empty cache: ``nmes compile --jobs 2``, then the
+    same from its cache; and one process simulating every scenario (its own empty cache)."""
+    out = {}
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        walls = []
-        for _ in range(2):
+        for name in ("compile_all_s", "load_all_s"):
             t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-c", _ALL], env=env, check=True)
-            walls.append(time.perf_counter() - t0)
-    return {"compile_all_s": walls[0], "load_all_s": walls[1]}
+            subprocess.run([sys.executable, "-m", "nmes.cli", "compile", "--jobs", "2",
+                            "--quiet"], env=env, check=True, capture_output=True)
+            out[name] = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", _ALL], env=env, check=True)
+        out["compile_all_serial_s"] = time.perf_counter() - t0
+    return out
 
 
 def bench_nmes_run(repeats=3):
@@ -381,12 +391,14 @@ def main(argv=None) -> int:
         ts = f"{tgt:,}" if tgt is not None else ""
         print(f"{name:<30} {v:>12,.2f} {unit:<12} {ts:>8}  {ok:<6} {note}")
     if "compile_all_s" in r:
-        for name in ("compile_all_s", "load_all_s"):
+        how = {"compile_all_s": "nmes compile --jobs 2, empty cache",
+               "load_all_s": "nmes compile --jobs 2, from that cache",
+               "compile_all_serial_s": "one process, each scenario's first simulate()"}
+        for name, text in how.items():
             tgt = TARGETS.get(name)
             note = ("met" if r[name] <= tgt else "MISSED") if tgt else ""
             print(f"{name:<30} {r[name]:>12,.2f} {'s':<12} {tgt or '':>8}  {note:<6} every "
-                  "built-in scenario, fresh process, "
-                  + ("empty cache" if name == "compile_all_s" else "from that cache"))
+                  f"built-in scenario's kernels: {text}")
     print(f"\n{'scenario':<28} {'simulate() x real time':>24}")
     for name, v in r["scenario_rtf"].items():
         print(f"{name:<28} {v:>24,.0f}")

@@ -3,6 +3,7 @@
     nmes list                               built-in scenarios and what they mirror
     nmes show SCENARIO [--set K=V ...]      the fully resolved scenario (TOML-like JSON)
     nmes run SCENARIO [--set K=V ...] [--seed N] [--out DIR]
+    nmes compile [SCENARIO ...] [--jobs N]  compile the engine's kernels ahead of use
 
 Further command groups (``hw``, ``reproduce``, ``cohort``, ``tune``, ``fit``, ``export``,
 ``import``) are added by their modules' ``register(subparsers)``. Exit status: 0
@@ -21,7 +22,7 @@ import sys
 import time
 from pathlib import Path
 
-from nmes.argtypes import nonneg_int
+from nmes.argtypes import int_range, nonneg_int
 from nmes.errors import NmesError, Terminated, warn
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_ABORTED = 0, 2, 3
@@ -124,6 +125,20 @@ def format_metrics(m: dict, unit: str) -> str:
     return "\n".join(out)
 
 
+def _cmd_compile(args) -> int:
+    from nmes.experiments.precompile import compile_scenarios
+    from nmes.experiments.registry import get_scenario, list_scenarios
+
+    names = args.scenarios or [s["name"] for s in list_scenarios()]
+    for name in names:  # unknown names fail here, before any compiling
+        get_scenario(name)
+    wall = compile_scenarios(names, jobs=args.jobs,
+                             report=(lambda line: None) if args.quiet else print)
+    print(f"kernels of {len(names)} scenarios compiled or loaded in {wall:.1f} s "
+          f"({args.jobs} process{'es' if args.jobs > 1 else ''})")
+    return EXIT_OK
+
+
 def _cmd_run(args) -> int:
     from nmes.report.figure_worker import FigureProcess
 
@@ -184,6 +199,16 @@ def make_parser() -> argparse.ArgumentParser:
     # everything is written and closed when it returns: the interpreter's teardown (0.4 s
     # of module-finalising collections over numba's objects, measured) is skipped
     s.set_defaults(func=_cmd_run, exit_now=True)
+
+    s = sub.add_parser("compile", help="compile the engine's kernels ahead of use",
+                       description="Compile (or load from numba's cache) the kernels of "
+                       "the given scenarios, each distinct kernel once.")
+    s.add_argument("scenarios", nargs="*", metavar="SCENARIO",
+                   help="built-in names or .toml files (default: every built-in scenario)")
+    s.add_argument("--jobs", type=int_range(1, 64), default=min(os.cpu_count() or 1, 8),
+                   help="parallel processes (default: the number of CPUs, at most 8)")
+    s.add_argument("--quiet", action="store_true", help="only the summary line")
+    s.set_defaults(func=_cmd_compile)
 
     for mod, (commands, extra) in PLUGINS.items():
         try:

@@ -1,0 +1,80 @@
+"""``nmes compile [SCENARIO ...] [--jobs N]``: compile the engine's kernels ahead of use.
+
+Each combination of plant law, sensor law and controller law is one compiled tick
+(:func:`nmes.engine.build.kernel`), built the first time a trial of that combination
+runs and cached on disk by numba afterwards. A fresh install compiles them one by one
+as scenarios are first run (about 4 s each); this command compiles the kernels of the
+given scenarios (default: every built-in one) at once, each distinct kernel once, over
+``jobs`` processes, so that later runs load them from the cache.
+"""
+
+from __future__ import annotations
+
+import time
+
+SHORT_S = 0.5  # s, the trial each kernel is compiled (and checked) with
+
+
+def kernel_key(built) -> tuple:
+    """What decides a scenario's single-run kernel (the key of the engine's cache)."""
+    plant, ctrl, sensor = built.plant, built.controller, built.sensor
+    return (plant.engine_rhs.__qualname__, plant.engine_rhs.__module__,
+            int(plant.packed(1).shape[0]), sensor.law.__qualname__, sensor.law.__module__,
+            ctrl.law.__qualname__, ctrl.law.__module__, plant.state_delay_s > 0)
+
+
+def plan(names: list[str]) -> list[tuple[str, list[str]]]:
+    """One scenario per distinct kernel, with the scenarios that share it."""
+    from nmes.experiments.registry import build, get_scenario
+
+    groups: dict[tuple, list[str]] = {}
+    for name in names:
+        built = build(get_scenario(name, [f"sim.duration_s={SHORT_S}"]))
+        groups.setdefault(kernel_key(built), []).append(name)
+    return [(members[0], members) for members in groups.values()]
+
+
+def compile_one(name: str) -> tuple[str, float]:
+    """Run scenario ``name`` for :data:`SHORT_S`: compiles (or loads) its kernel."""
+    from nmes.experiments.registry import build, get_scenario
+
+    t0 = time.perf_counter()
+    build(get_scenario(name, [f"sim.duration_s={SHORT_S}"])).simulate()
+    return name, time.perf_counter() - t0
+
+
+def compile_scenarios(names: list[str], *, jobs: int = 1, report=print) -> float:
+    """Compile the kernels of ``names``; ``report(line)`` per kernel. Returns the wall
+    time (s)."""
+    t0 = time.perf_counter()
+    todo = plan(names)
+    shared = {first: members for first, members in todo}
+    firsts = [first for first, _ in todo]
+
+    def line(name, sec):
+        others = [m for m in shared[name] if m != name]
+        also = f" (also {', '.join(others)})" if others else ""
+        report(f"  {name}: {sec:.1f} s{also}")
+
+    if jobs <= 1 or len(firsts) <= 1:
+        for name in firsts:
+            line(*compile_one(name))
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        from nmes.experiments.studies.runner import _stop_pool, _worker_init
+        from nmes.io.processes import quiet_resource_tracker
+
+        quiet_resource_tracker()
+        ex = ProcessPoolExecutor(max_workers=min(jobs, len(firsts)),
+                                 mp_context=mp.get_context("spawn"), initializer=_worker_init)
+        try:
+            for name, sec in ex.map(compile_one, firsts, chunksize=1):
+                line(name, sec)
+        except BaseException:
+            _stop_pool(ex)  # Ctrl-C, SIGTERM or a failure: stop the workers now
+            raise
+        finally:
+            ex.shutdown(wait=True, cancel_futures=True)
+    return time.perf_counter() - t0
