@@ -204,6 +204,11 @@ def fit(problem: mdl.Problem, *, starts: int = 4, refine: int = 1, seed: int = 0
         if best.cost > floor_cost:  # maybe the delay-calcium valley: look further along it
             z = _wide_delay(resid, z, float(best.cost), lo, hi, i, dt, polish)
         z, profile = _profile_delay(resid, z, lo, hi, i, dt)
+        # The profile refits the rest at each delay with a few passes only; at the chosen
+        # delay they are polished to convergence, as the continuous pass was (the 50-
+        # subject study: stopped after the profile's passes, the calcium rate w sat
+        # 0.45 standard errors below the truth on average, the peak force 0.31).
+        z, _, _ = _levenberg_marquardt(resid, z, lo, hi, polish, fixed=i)
     return _statistics(problem, resid, z, names, cnt, t_start, start_log, profile)
 
 
@@ -213,24 +218,33 @@ def _repeated(costs, rel: float = 0.01) -> bool:
     return len(c) >= 2 and c[1] <= c[0] * (1.0 + rel)
 
 
-def _levenberg_marquardt(resid, z, lo, hi, steps: int):
+def _levenberg_marquardt(resid, z, lo, hi, steps: int, fixed: int | None = None):
     """Levenberg-Marquardt steps from ``z``, several damping factors tried at once (one
     batched engine run per step). The trust-region passes crawl along the valley of the
     delay and the calcium rate (both delay the onset) and along the k1-k3 direction of
-    (2-3); damped steps of every size from one Jacobian cross them."""
+    (2-3); damped steps of every size from one Jacobian cross them. ``fixed``: the index
+    of a parameter held where it is (the profiled delay)."""
     lams = np.array([1e-8, 1e-6, 1e-4, 1e-2, 1.0])
+    free = np.ones(z.size, bool)
+    if fixed is not None:
+        free[fixed] = False
     done = 0
     cost = None
     for _ in range(steps):
         Zp, step = _perturbed(z, hi)
-        R = resid(np.vstack([z[None, :], Zp]))
+        R = resid(np.vstack([z[None, :], Zp[free]]))
         r = R[0]
         cost = 0.5 * float(r @ r) if cost is None else cost
-        J = ((R[1:] - r[None, :]) / step[:, None]).T
+        J = ((R[1:] - r[None, :]) / step[free][:, None]).T  # the free columns
         A, g = J.T @ J, J.T @ r
         D = np.diag(np.maximum(np.diag(A), 1e-300))
         dz = np.stack([-np.linalg.solve(A + lam * D, g) for lam in lams])
-        Zc = np.clip(z[None, :] + dz, lo, hi)
+        if fixed is None:
+            Zc = np.clip(z[None, :] + dz, lo, hi)
+        else:
+            Zc = np.repeat(z[None, :], lams.size, axis=0)
+            Zc[:, free] += dz
+            Zc = np.clip(Zc, lo, hi)
         c = 0.5 * np.sum(resid(Zc) ** 2, axis=1)
         j = int(np.argmin(c))
         if not c[j] < cost:
