@@ -11,7 +11,8 @@ refined too, until one reaches it, two end at the same cost (the floor is then t
 model's) or the starts run out. Every
 Jacobian is a forward difference whose columns are one batched engine run. The delay is
 continuous in those passes (the held amplitude shifted by cubic interpolation), then
-profiled over whole samples, as the engine delays, with the rest refitted at each.
+profiled over whole samples, as the engine delays, with the rest refitted at each and
+polished to convergence at the best.
 Uncertainty is the Gauss-Newton covariance s^2 (J^T J)^-1 (the delay's from the
 profile's curvature); from it come the standard errors, 95 % intervals (transformed
 back from log coordinates), correlations and the identifiability warnings. The
