@@ -314,13 +314,18 @@ def test_unknown_discretisation_is_refused():
         PDCompensated(k_b=1.0, alpha=1.0, B=1.0, delay_s=0.1, discretisation="euler", dt=1e-3)
 
 
+def _random_inputs(seed: int, T: int, members: int = 4, n: int = 2):
+    """Measured (q, q') per member and the reference (q_d, q_d'): standard normals."""
+    rng = np.random.default_rng(seed)
+    q, dq = rng.normal(size=(T, members, n)), rng.normal(size=(T, members, n))
+    return q, dq, rng.normal(size=(T, n)), rng.normal(size=(T, n))
+
+
 @pytest.mark.parametrize("kind", ["pd", "pid"])
 def test_implicit_per_member_delays_equal_members_alone(kind):
-    rng = np.random.default_rng(4)
-    T, n = 40, 2
+    T = 40
     delays = np.array([0.0, 0.004, 0.01, 0.001])
-    q, dq = rng.normal(size=(T, 4, n)), rng.normal(size=(T, 4, n))
-    qd, dqd = rng.normal(size=(T, n)), rng.normal(size=(T, n))
+    q, dq, qd, dqd = _random_inputs(4, T)
     from nmes.plants.two_link import TwoLinkParams
 
     def make(d):
@@ -350,15 +355,12 @@ def test_history_ring_equals_the_shift_register_over_many_windows(kind):
     # and sums it every tick. Members with different assumed delays (0, 3, 7, 11
     # samples), a bias outside the delivered-input limits and commands that hit both
     # limits, over 40 windows of the longest delay.
+    from nmes.plants.two_link import TwoLinkParams
     from oracle import predictor as ref_pred
 
-    from nmes.plants.two_link import TwoLinkParams
-
-    rng = np.random.default_rng(11)
-    T, n = 440, 2
+    T = 440
     delays = np.array([0.0, 0.003, 0.007, 0.011])
-    q, dq = rng.normal(size=(T, 4, n)), rng.normal(size=(T, 4, n))
-    qd, dqd = rng.normal(size=(T, n)), rng.normal(size=(T, n))
+    q, dq, qd, dqd = _random_inputs(11, T)
     if kind == "pd":
         kw = dict(k_b=np.array([3.0, 2.0]), alpha=4.0, B=np.eye(2) * 40.0, delay_s=delays,
                   bias=np.array([2.5, -0.2]), u_min=-2.0, u_max=2.0, dt=1e-3)
