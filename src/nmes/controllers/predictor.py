@@ -320,9 +320,11 @@ def pd_comp_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     solved for (implicit): (I + k_b B dt / 2)(u - u_0) = k_b e2.
 
     The sum over the window is kept as a running sum (the command entering added, the
-    one leaving subtracted), summed afresh from the ring every d ticks, newest first as
-    written above, so its rounding never builds up over more than d updates: O(1) per
-    tick instead of O(d) (the 200 ms robot trial: d = 200 per channel)."""
+    one leaving subtracted), summed afresh from the ring, newest first as written above,
+    at every tick k = t / dt that is a multiple of d, so its rounding never builds up
+    over more than d updates (in the real-time loop t is the measured time: about every
+    d ticks): O(1) per tick instead of O(d) (the 200 ms robot trial: d = 200 per
+    channel)."""
     m = U.shape[0]
     gB = 2 * m
     g0 = gB + m * m

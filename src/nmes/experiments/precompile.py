@@ -60,21 +60,10 @@ def compile_scenarios(names: list[str], *, jobs: int = 1, report=print) -> float
         for name in firsts:
             line(*compile_one(name))
     else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
+        from nmes.io.processes import spawn_pool
 
-        from nmes.experiments.studies.runner import _stop_pool, _worker_init
-        from nmes.io.processes import quiet_resource_tracker
-
-        quiet_resource_tracker()
-        ex = ProcessPoolExecutor(max_workers=min(jobs, len(firsts)),
-                                 mp_context=mp.get_context("spawn"), initializer=_worker_init)
-        try:
+        # Ctrl-C, SIGTERM or a failure: the pool's workers are killed at once
+        with spawn_pool(min(jobs, len(firsts))) as ex:
             for name, sec in ex.map(compile_one, firsts, chunksize=1):
                 line(name, sec)
-        except BaseException:
-            _stop_pool(ex)  # Ctrl-C, SIGTERM or a failure: stop the workers now
-            raise
-        finally:
-            ex.shutdown(wait=True, cancel_futures=True)
     return time.perf_counter() - t0

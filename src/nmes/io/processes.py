@@ -3,6 +3,7 @@ a stop stays quiet, stopped fast."""
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import sys
@@ -23,6 +24,46 @@ def quiet_resource_tracker() -> None:
         resource_tracker.ensure_running()
     finally:
         sys.warnoptions.remove(opt)
+
+
+def ignore_sigint() -> None:
+    """A pool worker's initializer: Ctrl-C reaches the whole process group, and the main
+    process stops the workers, so they must not each print a KeyboardInterrupt
+    traceback."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def stop_pool(ex) -> None:
+    """Kill a ProcessPoolExecutor's workers now (a graceful shutdown waits for the tasks
+    they are running)."""
+    procs = list((getattr(ex, "_processes", None) or {}).values())
+    ex.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.kill()
+    for p in procs:
+        p.join(timeout=1)
+
+
+@contextlib.contextmanager
+def spawn_pool(workers: int):
+    """A ProcessPoolExecutor of ``workers`` fresh interpreters (nothing inherited by
+    accident), quiet on a stop: on any exception in the block (Ctrl-C, SIGTERM, a failed
+    task) its workers are killed at once, otherwise it shuts down normally."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    quiet_resource_tracker()
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(
+        "spawn"), initializer=ignore_sigint)
+    try:
+        yield ex
+    except BaseException:
+        stop_pool(ex)
+        raise
+    finally:
+        ex.shutdown(wait=True, cancel_futures=True)
 
 
 def kill_children() -> None:

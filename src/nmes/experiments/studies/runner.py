@@ -7,7 +7,6 @@ through a trial that did not complete."""
 from __future__ import annotations
 
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
@@ -121,45 +120,17 @@ def run_trials(trials: dict[str, Trial], *, jobs: int = 1, progress: bool = True
                 timings[key] = sec
             bar.update(1)
     else:
-        import multiprocessing as mp
+        from nmes.io.processes import spawn_pool
 
-        from nmes.io.processes import quiet_resource_tracker
-
-        ctx = mp.get_context("spawn")  # fresh interpreters: nothing inherited by accident
-        quiet_resource_tracker()
-        ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init)
-        try:
+        # Ctrl-C, SIGTERM or a failed trial: the pool's workers are killed at once
+        with spawn_pool(jobs) as ex:
             for key, res, sec in ex.map(_run_one, todo, chunksize=1):
                 out[key] = res
                 if timings is not None:
                     timings[key] = sec
                 bar.update(1)
-        except BaseException:
-            _stop_pool(ex)  # Ctrl-C, SIGTERM or a failed trial: stop computing now
-            raise
-        finally:
-            ex.shutdown(wait=True, cancel_futures=True)
     bar.close()
     return out
-
-
-def _worker_init() -> None:
-    # Ctrl-C reaches the whole process group; the main process stops the workers, so
-    # they must not each print a KeyboardInterrupt traceback.
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-def _stop_pool(ex: ProcessPoolExecutor) -> None:
-    """Kill the pool's workers (a graceful shutdown waits for the running trials)."""
-    procs = list((getattr(ex, "_processes", None) or {}).values())
-    ex.shutdown(wait=False, cancel_futures=True)
-    for p in procs:
-        if p.is_alive():
-            p.kill()
-    for p in procs:
-        p.join(timeout=1)
 
 
 def analyze(studies: list[Study], results: dict, *, progress: bool = True) -> dict[str,
