@@ -131,7 +131,8 @@ def solve_small(a00, a01, a10, a11, r0, r1, m):
 # state rows e2(0) (m), the integral (m), the history ring of the last L commands (slot s
 # in rows s m + c), the ring slot of u_{k-1} (1 row) and the integrand at t_{k-1} (m,
 # implicit form). A ring, not a shift register: a command is written once, not moved
-# d times (measured: the 200 ms robot trial ran at half the speed with the shift).
+# d times (measured: the 100 ms robot trial ran at about 890 x real time with the shift,
+# 1,270 x with the ring).
 def pid_comp_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     """(5-5), (5-8): u_k = k_a (e2 + I_k) - k_a e2(0). Explicit (the printed sum):
     I_k = I_{k-1} + dt (alpha2 e2 + M^-1(q) (u_{k-1-d} - u_{k-1})). Implicit: the
