@@ -37,7 +37,7 @@ def _pair(name, family, tau=None):
     comp, ok = _batch(name, c if tau is None else dataclasses.replace(c, delay_s=tau), 1, tau)
     assert ok[0]
     pairs = [(a, b) for a in LOWER for b in LOWER]
-    ones = np.ones((len(pairs), 2))
+    ones = np.ones((len(pairs), 4))
     trad = rb._trad_controller(family, c, ones, np.array([[a] for a, _ in pairs]),
                                np.array([[b] for _, b in pairs]))
     rms, ok = _batch(name, trad, len(pairs), tau)
@@ -66,7 +66,7 @@ def test_comparable_at_1ms_without_retuning():
     for name, family in (("robot-pd-comp-100ms", "pd"), ("robot-pid-comp-100ms", "pid")):
         c = build(get_scenario(name), batch=1, seed=0).controller
         comp, ok = _batch(name, dataclasses.replace(c, delay_s=0.001), 1, 0.001)
-        trad = rb._trad_controller(family, c, np.ones((1, 2)), np.ones((1, 1)),
+        trad = rb._trad_controller(family, c, np.ones((1, 4)), np.ones((1, 1)),
                                    np.ones((1, 1)))
         base, ok2 = _batch(name, trad, 1, 0.001)
         assert ok[0] and ok2[0]

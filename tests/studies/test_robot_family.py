@@ -11,13 +11,14 @@ from nmes.experiments.studies import ch5_robot as rb
 from nmes.units import DEG_PER_RAD
 
 SMALL_GRID = ((1.0, 1.0), (4.0, 1.0))
+SMALL_PROP = (0.5, 1.0, 2.0)
 SMALL_TRAD = (1.0, 0.25, 0.0625)
 
 
 @pytest.fixture(scope="module")
 def family():
     return rb.robot_family(family="pd", delays_ms=(1, 50, 100), series_at_ms=50, every=1,
-                           grid=SMALL_GRID, trad_scales=SMALL_TRAD)
+                           grid=SMALL_GRID, prop=SMALL_PROP, trad_scales=SMALL_TRAD)
 
 
 def test_member_equals_the_setting_run_alone(family):
@@ -35,11 +36,41 @@ def test_member_equals_the_setting_run_alone(family):
 def test_compensated_gains_are_the_best_completing_grid_setting(family):
     for d in (1, 50, 100):
         r = family[rb.result_key("pd_comp", d)]
-        grid = r["grid"]  # overall scale, link-2 scale, completed, summed RMS
-        done = grid[grid[:, 2] == 1]
+        grid = r["grid"]  # 4 factors, completed, summed RMS, robustness (NaN: not run)
+        done = grid[grid[:, 4] == 1]
         assert r["status"] == "completed"
         # no Table 5-2 / 5-3 trials asked for here, so 100 ms too keeps the plain best
-        assert np.sum(r["rms_deg"]) == pytest.approx(done[:, 3].min(), rel=1e-12)
+        assert np.sum(r["rms_deg"]) == pytest.approx(done[:, 5].min(), rel=1e-12)
+        assert np.isnan(grid[:, 6]).all()
+
+
+def test_second_pass_varies_alpha_at_the_first_pass_best_gain(family):
+    for d in (50, 100):
+        grid = family[rb.result_key("pd_comp", d)]["grid"]
+        first = grid[(grid[:, 2] == 1) & (grid[:, 3] == 1)]
+        # the first pass: every gain of the grid at the scenario's alpha
+        assert {(a, b) for a, b in first[:, :2]} == {(a, a * m) for a, m in SMALL_GRID}
+        best = first[first[:, 4] == 1][np.argmin(first[first[:, 4] == 1][:, 5])]
+        second = grid[(grid[:, 0] == best[0]) & (grid[:, 1] == best[1])]
+        assert set(second[:, 2]) == set(SMALL_PROP)
+        assert set(second[:, 3]) == {1.0}  # the PD has no integral factor
+    # the factor reaches the controller: alpha x 2 at 50 ms tracks differently
+    sc, build = rb._base("pd_comp", 0.05)
+    c = build(sc, batch=1, seed=0).controller
+    ctrl = rb._comp_controller("pd_comp", c, np.array([[1, 1, 1, 1], [1, 1, 2, 1.0]]), 0.05)
+    np.testing.assert_allclose(ctrl.alpha, [c.alpha, 2 * np.asarray(c.alpha)])
+    np.testing.assert_allclose(ctrl.k_b, [c.k_b, c.k_b])
+
+
+def test_a_gain_setting_has_four_factors():
+    sc, build = rb._base("pid_comp", 0.05)
+    c = build(sc, batch=1, seed=0).controller
+    with pytest.raises(ValueError, match="rows of 4 factors"):
+        rb._comp_controller("pid_comp", c, np.ones((3, 2)), 0.05)
+    pid = rb._comp_controller("pid_comp", c, np.array([2.0, 3.0, 0.5, 4.0]), 0.05)
+    np.testing.assert_allclose(pid.k_a, [2 * c.k_a[0], 3 * c.k_a[1]])
+    np.testing.assert_allclose(pid.alpha1, 0.5 * np.asarray(c.alpha1))
+    np.testing.assert_allclose(pid.alpha2, 4.0 * np.asarray(c.alpha2))
 
 
 def test_traditional_kp_and_kd_are_retuned_independently(family):
@@ -122,7 +153,7 @@ def test_100ms_keeps_the_best_setting_that_completes_every_robustness_trial(monk
             self.err_deg = np.ones((len(self.status), 10, 2))
             self.t = np.arange(10) * 1e-3
 
-    g = np.array([[1.0, 1.0], [2.0, 2.0], [4.0, 4.0]])
+    g = np.array([[1.0, 1.0, 1.0, 1.0], [2.0, 2.0, 1.0, 1.0], [4.0, 4.0, 1.0, 1.0]])
     seen = []
 
     def fake_batch(family, comp, sc, build, c, scales, cs):
@@ -136,3 +167,27 @@ def test_100ms_keeps_the_best_setting_that_completes_every_robustness_trial(monk
     pick, tried = rb._robust_pick("pd", "pd_comp", None, None, None, g, [2, 0, 1], conds, out)
     assert (pick, tried) == (0, 2) and seen == [[2], [0]]
     assert out[rb.result_key("pd_comp", 100, 90)]["status"] == "completed"
+    # a setting already known to abort one is not run again; a new abort is recorded
+    failed = {tuple(g[2])}
+    seen.clear()
+    aborting[0] = {0}
+    pick, tried = rb._robust_pick("pd", "pd_comp", None, None, None, g, [2, 0, 1], conds, {},
+                                  failed)
+    assert (pick, tried) == (1, 2) and seen == [[0], [1]]
+    assert failed == {tuple(g[2]), tuple(g[0])}
+
+
+def test_the_100ms_reason_is_stated_only_when_measured():
+    from nmes.experiments.studies.ch5 import _why_not_better
+
+    trad = {"rms_deg": np.array([0.5, 1.0])}
+    comp = {"scale": np.array([1.0, 1.0, 1.0, 1.0]),
+            # 4 factors, completed, summed RMS, robustness (1 / 0 / NaN: not run)
+            "grid": np.array([[32, 32, 1, 1, 1, 0.4, 0], [16, 16, 1, 1, 1, 1.2, 0],
+                              [1, 1, 1, 1, 1, 3.0, 1], [2, 2, 1, 1, 0, 9.0, np.nan]])}
+    why = _why_not_better(comp, trad, 100)
+    assert "2 of the 4 compensated settings" in why and "aborts a Table 5-2 / 5-3" in why
+    # a better setting whose robustness was never run: no such statement
+    comp["grid"][0, 6] = np.nan
+    assert "aborts" not in _why_not_better(comp, trad, 100)
+    assert "aborts" not in _why_not_better(comp, trad, 50)

@@ -15,7 +15,7 @@ from nmes.experiments.studies.base import (
     claim_from_test,
     same_input_claim,
 )
-from nmes.experiments.studies.ch5_robot import DELAYS_MS
+from nmes.experiments.studies.ch5_robot import DELAYS_MS, ROBUST_MS
 from nmes.experiments.studies.ch5_robot import result_key as _key
 from nmes.units import DEG_PER_RAD
 
@@ -126,6 +126,8 @@ def _t51_analyze(results):
             table.append({"delay_ms": d, "controller": LABEL[k], "status": r["status"],
                           "gain_scale_link1": float(r["scale"][0]),
                           "gain_scale_link2": float(r["scale"][1]),
+                          "prop_factor": float(r["scale"][2]),
+                          "integ_factor": float(r["scale"][3]) if _is_pid(k) else np.nan,
                           "kp_scale": r["kp_scale"] if trad else np.nan,
                           "kd_scale": r["kd_scale"] if trad else np.nan,
                           "rms_link1_deg": float(r["rms_deg"][0]),
@@ -150,8 +152,7 @@ def _t51_analyze(results):
                 f"RMS link 1: {a['rms_deg'][0]:.3f} vs {b['rms_deg'][0]:.3f} deg, link 2: "
                 f"{a['rms_deg'][1]:.3f} vs {b['rms_deg'][1]:.3f} deg (traditional Kp x"
                 f"{b['kp_scale']:g}, Kd x{b['kd_scale']:g}){_status_note(a, b)}",
-                reason="" if ok else "the compensated controller is not better on every link "
-                "with the protocol's gains",
+                reason="" if ok else _why_not_better(a, b, d),
                 trials=(_key(base + "_comp", d), _key(base, d))))
     small = [(d, base) for d in (1, 2, 5, 10) for base in ("pid", "pd")]
     ratio = max(_ratio(get[(b + "_comp", d)]["rms_deg"], get[(b, d)]["rms_deg"])
@@ -180,16 +181,39 @@ def _t51_analyze(results):
     return out
 
 
+def _is_pid(k: str) -> bool:
+    return k.startswith("pid")
+
+
+def _why_not_better(comp, trad, d) -> str:
+    """Why the compensated controller loses at delay d, from the settings tried there
+    (``comp["grid"]``: four factors, completed, summed RMS, robustness 1 / 0 / NaN)."""
+    g = comp["grid"]
+    cost = float(np.sum(trad["rms_deg"]))
+    beat = g[(g[:, 4] == 1) & (g[:, 5] < cost)]
+    if d == ROBUST_MS and len(beat) and np.all(beat[:, 6] == 0):
+        return (f"{len(beat)} of the {len(g)} compensated settings tried at {d} ms track "
+                f"better than the traditional controller (best summed RMS "
+                f"{beat[:, 5].min():.3f} vs {cost:.3f} deg), and every one of them aborts a "
+                f"Table 5-2 / 5-3 trial; the best setting that completes all of them (gain "
+                f"x{comp['scale'][0]:g}, x{comp['scale'][1]:g}, proportional x"
+                f"{comp['scale'][2]:g}) is so low that the traditional controller with "
+                f"the same gains completes at {d} ms and tracks better")
+    return "the compensated controller is not better on every link with the protocol's gains"
+
+
 GAIN_NOTE = (
-    "Gains (ch. 5.4): at each delay the compensated controller is tuned on a grid (overall "
-    "scale 0.5-32 x link-2 multiplier 0.5-2 of the scenario gains) and the completing "
-    "setting with the lowest summed RMS error is kept; at 100 ms, the delay of Tables 5-2 "
-    "and 5-3, it must also complete every trial of those tables, as all of the "
-    "experiments' did. The traditional controller starts from the compensated gains of "
-    "its delay; except at 1 ms its Kp (with Ki) and Kd are lowered independently by "
-    "1, 1/2, ..., 1/32 and the completing setting with the lowest summed RMS error is "
-    "kept. 20 s trials; a trial reaching a torque limit (240 / 20 N m) is aborted and "
-    "counts as failed, never as a larger error.")
+    "Gains (ch. 5.4): at each delay the compensated controller is tuned in two passes over "
+    "factors of the scenario gains, first the gain (overall scale 0.5-32 x link-2 "
+    "multiplier 0.5-2), then at the best gain the proportional factor of alpha (0.25-4) "
+    "and for the PID the integral factor of alpha2 (0.25-16); the completing setting with "
+    "the lowest summed RMS error is kept; at 100 ms, the delay of Tables 5-2 and 5-3, it "
+    "must also complete every trial of those tables, as all of the experiments' did. The "
+    "traditional controller starts from the compensated gains of its delay; except at "
+    "1 ms its Kp (with Ki) and Kd are lowered independently by 1, 1/4, ..., 1/256 and "
+    "refined by factors of 2, and the completing setting with the lowest summed RMS "
+    "error is kept. 20 s trials; a trial reaching a torque limit (240 / 20 N m) is "
+    "aborted and counts as failed, never as a larger error.")
 
 
 def _t51_figures(out, get):

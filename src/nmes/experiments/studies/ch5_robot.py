@@ -2,18 +2,23 @@
 
 Gain protocol (ch. 5.4: "at a particular input delay value, the control gains were first
 tuned for the PID/PD controllers with delay compensation and then compared with
-traditional PID/PD controllers ... for each case of input delay (except at 1 ms), control
+traditional PID/PD controllers ... If the response exhibited a prolonged transient
+response ..., the proportional gains were adjusted. If the response exhibited overshoot,
+derivative gains were adjusted ... for each case of input delay (except at 1 ms), control
 gains for the traditional PID/PD controllers were retuned (i.e., lowered) to avoid torque
 saturation"):
 
-1. The compensated controller is tuned at each delay on a grid (:data:`GRID`: overall
-   scale x link-2 multiplier of the scenario gains of robot-pd-comp-100ms /
-   robot-pid-comp-100ms); the completing setting with the lowest summed RMS error is
-   kept. At 100 ms, the delay of Tables 5-2 and 5-3, every trial of those tables
-   completed in the experiments, so the setting kept there is the best one for which
-   they all complete as well (candidates in order of nominal RMS error).
-   At 1 ms, where the dissertation compared the controllers without retuning, the
-   setting kept is the best one with which the traditional controller completes too.
+1. The compensated controller is tuned at each delay in two passes over factors of the
+   scenario gains of robot-pd-comp-100ms / robot-pid-comp-100ms: first the gain k_b /
+   k_a (:data:`GRID`: overall scale x link-2 multiplier), then, at the best gain, the
+   proportional factor of alpha / alpha1 (:data:`PROP`) and for the PID the integral
+   factor of alpha2 (:data:`INTEG`). Of every setting tried at the delay, the completing
+   one with the lowest summed RMS error is kept. At 100 ms, the delay of Tables 5-2 and
+   5-3, every trial of those tables completed in the experiments, so the setting kept
+   there (in both passes) is the best one for which they all complete as well
+   (candidates in order of nominal RMS error). At 1 ms, where the dissertation compared
+   the controllers without retuning, the setting kept is the best one with which the
+   traditional controller completes too.
 2. The traditional controller starts from the compensated gains of its delay; except at
    1 ms, its proportional and derivative gains are lowered independently
    (:data:`TRAD_SCALES` each, a 2-D grid, then a factor-of-2 refinement around the best;
@@ -39,8 +44,12 @@ from nmes.units import DEG_PER_RAD
 DELAYS_MS = (1, 2, 5, 10, 50, 100, 200)  # Table 5-1 [seed]
 ROBUST_MS = 100  # the delay of Tables 5-2, 5-3 [seed]
 PD_SCEN, PID_SCEN = "robot-pd-comp-100ms", "robot-pid-comp-100ms"
-# Compensated-gain grid per delay: overall scale x link-2 multiplier (one batch).
+# Compensated gains, first pass: overall scale x link-2 multiplier of k_b / k_a.
 GRID = tuple((a, b) for a in (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0) for b in (0.5, 1.0, 2.0))
+# Second pass, at the first pass's best gain: factors of alpha (PD) / alpha1 (PID), and of
+# the PID's alpha2.
+PROP = (0.25, 0.5, 1.0, 2.0, 4.0)
+INTEG = (0.25, 1.0, 4.0, 16.0)
 # Traditional retuning: Kp and Kd each lowered by these factors, independently (a 2-D
 # grid), then refined by factors of 2 around the best completing pair.
 TRAD_SCALES = tuple(4.0 ** -k for k in range(5))
@@ -56,28 +65,45 @@ def _base(kind: str, delay_s: float):
     return sc, build
 
 
+def _factors(scale):
+    """A gain-setting row (or rows) (link-1 gain, link-2 gain, proportional, integral
+    factor) split into the gain factors (..., 2) and the proportional and integral
+    factors (..., 1)."""
+    s = np.asarray(scale, dtype=float)
+    if s.shape[-1:] != (4,):
+        raise ValueError(f"gain setting: rows of 4 factors (link-1 gain, link-2 gain, "
+                         f"proportional, integral), got shape {s.shape}")
+    return s[..., :2], s[..., 2:3], s[..., 3:4]
+
+
 def _comp_controller(kind, c, scale, assumed, B=None):
+    """The compensated controller ``c`` with the gain setting(s) ``scale``: k_b (k_a)
+    times the gain factors, alpha (alpha1) times the proportional factor and, for the
+    PID, alpha2 times the integral factor."""
     from nmes.controllers.predictor import PDCompensated
 
-    sc = np.asarray(scale, dtype=float)
+    k, p, i = _factors(scale)
     if kind == "pd_comp":
-        return PDCompensated(k_b=sc * np.asarray(c.k_b), alpha=c.alpha,
+        return PDCompensated(k_b=k * np.asarray(c.k_b), alpha=p * np.asarray(c.alpha),
                              B=c._B() if B is None else B, delay_s=assumed, dt=c.dt, n_out=2,
                              unit=c.unit, discretisation=c.discretisation)
-    return dataclasses.replace(c, k_a=sc * np.asarray(c.k_a), delay_s=assumed)
+    return dataclasses.replace(c, k_a=k * np.asarray(c.k_a), alpha1=p * np.asarray(c.alpha1),
+                               alpha2=i * np.asarray(c.alpha2), delay_s=assumed)
 
 
 def _trad_controller(family, c, scale, kp_scale, kd_scale):
-    """The traditional PD / PID with the compensated gains ``scale`` (B, 2) and its Kp
-    (with Ki, for the PID) and Kd lowered by ``kp_scale``, ``kd_scale`` (B, 1)."""
+    """The traditional PD / PID with the compensated gain settings ``scale`` (B, 4) and
+    its Kp (with Ki, for the PID) and Kd lowered by ``kp_scale``, ``kd_scale`` (B, 1)."""
     from nmes.controllers.baseline import PD, PID, pid_like_compensated
 
-    sc = np.asarray(scale, dtype=float)
+    k, p, i = _factors(scale)
     sp, sd = np.asarray(kp_scale, float), np.asarray(kd_scale, float)
     if family == "pd":
-        kb = sc * np.asarray(c.k_b)  # (5-42) without its predictor: Kp = k_b alpha, Kd = k_b
-        return PD(kp=sp * kb * np.asarray(c.alpha), kd=sd * kb, dt=c.dt, n_out=2, unit=c.unit)
-    base = pid_like_compensated(sc * np.asarray(c.k_a), c.alpha1, c.alpha2, dt=c.dt, n_out=2)
+        kb = k * np.asarray(c.k_b)  # (5-42) without its predictor: Kp = k_b alpha, Kd = k_b
+        return PD(kp=sp * kb * (p * np.asarray(c.alpha)), kd=sd * kb, dt=c.dt, n_out=2,
+                  unit=c.unit)
+    base = pid_like_compensated(k * np.asarray(c.k_a), p * np.asarray(c.alpha1),
+                                i * np.asarray(c.alpha2), dt=c.dt, n_out=2)
     return PID(kp=sp * base.kp, ki=sp * base.ki, kd=sd * base.kd, dt=c.dt, n_out=2,
                unit=c.unit)
 
@@ -170,7 +196,7 @@ def _robust_batch(family, comp, sc, build, c, scales, conds):
 
 
 def robot_family(*, family: str, delays_ms=DELAYS_MS, b_changes_pct=(), assumed_pcts=(),
-                 series_at_ms: int = 50, every: int = 10, grid=GRID,
+                 series_at_ms: int = 50, every: int = 10, grid=GRID, prop=PROP, integ=INTEG,
                  trad_scales=TRAD_SCALES) -> dict:
     """Every robot trial of one controller family ("pd" or "pid") at once.
 
@@ -178,68 +204,67 @@ def robot_family(*, family: str, delays_ms=DELAYS_MS, b_changes_pct=(), assumed_
     delay, the gains, the assumed delay or B; the simulator and the controllers take one
     of each per batch member, so the family runs as a few batches:
 
-    1. the compensated controller with the gain grid at every delay (ch. 5.4: tuned
-       first); at 100 ms with Tables 5-2 / 5-3 asked for, the candidates in order of RMS
-       error are run through those tables until one completes every trial;
+    1. the compensated controller (ch. 5.4: tuned first) with the gain grid ``grid`` at
+       every delay, then the proportional (and for the PID the integral) factors
+       ``prop`` x ``integ`` around each delay's best; at 100 ms with Tables 5-2 / 5-3
+       asked for, the candidates in order of RMS error are run through those tables
+       until one completes every trial;
     2. the traditional controller at every delay, from the compensated gains of that
        delay, Kp and Kd lowered independently (not at 1 ms);
 
-    Returns results by :func:`result_key`, plus per delay the traditional grid
-    (``"trad_grid"``: kp_scale, kd_scale, completed, summed RMS) in the traditional record.
-    Every member is independent of its batch mates, so a result equals the same setting
-    run alone.
+    A gain setting is a row (link-1 gain factor, link-2 gain factor, proportional
+    factor, integral factor) of the scenario's gains (:func:`_comp_controller`).
+    Returns results by :func:`result_key`; the compensated record holds every setting
+    tried at its delay (``"grid"``: the four factors, completed, summed RMS, and
+    whether it completes every robustness trial: 1, 0, or NaN where not run), the
+    traditional record its grid (``"trad_grid"``: kp_scale, kd_scale, completed, summed
+    RMS). Every member is independent of its batch mates, so a result equals the same
+    setting run alone.
     """
     if family not in ("pd", "pid"):
         raise ValueError(f"family: must be pd or pid (got {family!r})")
     comp = family + "_comp"
     sc, build = _base(comp, ROBUST_MS / 1000.0)
     c = build(sc, batch=1, seed=0).controller
-    delays = [d / 1000.0 for d in delays_ms]
     conds = _conditions(family, b_changes_pct, assumed_pcts)
     out: dict[str, dict] = {}
 
-    # 1. gain grid of the compensated controller, all delays in one batch
-    g = np.array([[a, a * b] for a, b in grid if _own_gain(comp, c, (a, a * b)) < 1.0])
-    ng = len(g)
-    member_delay = np.repeat(delays, ng)
-    scales = np.tile(g, (len(delays), 1))
-    res = _run(sc, build, _comp_controller(comp, c, scales, member_delay), member_delay)
-    one_ms = None
-    if 1 in delays_ms:  # the traditional controller with each grid setting, unretuned
-        one_ms = _run(sc, build, _trad_controller(family, c, g, np.ones((ng, 1)),
-                                                  np.ones((ng, 1))), np.full(ng, 1e-3))
+    # 1. the compensated controller: the gain grid, then the proportional / integral
+    # factors around each delay's best gain
+    g1 = [(a, a * b, 1.0, 1.0) for a, b in grid]
+    first = _comp_stage(family, comp, sc, build, c, {d: g1 for d in delays_ms})
+    failed: set = set()  # settings known to abort a robustness trial
+    pick1 = {d: _pick(family, comp, sc, build, c, d, first[d], conds, {}, failed)
+             for d in delays_ms}
+    factors = [(p, i) for p in prop for i in (integ if family == "pid" else (1.0,))]
+    around = {d: [(*pick1[d]["setting"][:2], p, i) for p, i in factors] for d in delays_ms}
+    second = _comp_stage(family, comp, sc, build, c, around)
     chosen = {}
-    for j, d_ms in enumerate(delays_ms):
-        idx = list(range(j * ng, (j + 1) * ng))
-        cost = [float(np.sum(_rms(res, i))) for i in idx]
-        status = [res.status[i] for i in idx]
-        order = sorted((k for k in range(ng) if status[k] == "completed"),
-                       key=lambda k: (cost[k], k))
-        if d_ms == 1:
-            both = [k for k in order if one_ms.status[k] == "completed"]
-            order = both or order
-        pick = order[0] if order else 0
-        if d_ms == ROBUST_MS and conds and order:
-            pick, _ = _robust_pick(family, comp, sc, build, c, g, order, conds, out)
-        chosen[d_ms] = g[pick]
-        best = idx[pick]
-        r = _summary(res, best, scale=g[pick])
-        r["grid"] = np.array([[*g[k], status[k] == "completed", cost[k]] for k in range(ng)])
+    for d_ms in delays_ms:
+        cands = first[d_ms] + [x for x in second[d_ms] if x["setting"] not in
+                               {y["setting"] for y in first[d_ms]}]
+        best = _pick(family, comp, sc, build, c, d_ms, cands, conds, out, failed)
+        chosen[d_ms] = np.array(best["setting"])
+        res, i = best["res"], best["i"]
+        r = _summary(res, i, scale=chosen[d_ms])
+        r["grid"] = np.array([[*x["setting"], x["ok"], x["cost"],
+                               _robust_mark(x["setting"], best["setting"], d_ms, conds, failed)]
+                              for x in cands])
         if d_ms == series_at_ms:
-            _add_series(r, res, best, every)
+            _add_series(r, res, i, every)
             if family == "pd":
-                r.update(_pd_components(res, best, c, g[pick], delays[j], every))
+                r.update(_pd_components(res, i, c, chosen[d_ms], d_ms / 1000.0, every))
         out[result_key(comp, d_ms)] = r
+        if d_ms == 1:  # the traditional controller with the same gains, unretuned
+            tr, ti = best["trad"]
+            r = _summary(tr, ti, scale=chosen[1])
+            r["trad_grid"] = np.array([[1.0, 1.0, tr.status[ti] == "completed",
+                                        float(np.sum(_rms(tr, ti)))]])
+            if series_at_ms == 1:
+                _add_series(r, tr, ti, every)
+            out[result_key(family, 1)] = r
 
     # 2. the traditional controller: Kp and Kd lowered independently, not at 1 ms
-    if one_ms is not None:
-        k = int(np.flatnonzero((g == chosen[1]).all(axis=1))[0])
-        r = _summary(one_ms, k, scale=chosen[1])
-        r["trad_grid"] = np.array([[1.0, 1.0, one_ms.status[k] == "completed",
-                                    float(np.sum(_rms(one_ms, k)))]])
-        if series_at_ms == 1:
-            _add_series(r, one_ms, k, every)
-        out[result_key(family, 1)] = r
     later = [d for d in delays_ms if d != 1]
     ts = np.array(trad_scales, dtype=float)
     coarse = [(a, b) for a in ts for b in ts]
@@ -270,11 +295,70 @@ def robot_family(*, family: str, delays_ms=DELAYS_MS, b_changes_pct=(), assumed_
     return out
 
 
+def _robust_mark(setting, kept, d_ms, conds, failed) -> float:
+    """1 if ``setting`` completes every robustness trial (the kept one at 100 ms), 0 if
+    it aborts one, NaN where that was not run."""
+    if d_ms != ROBUST_MS or not conds:
+        return np.nan
+    if setting in failed:
+        return 0.0
+    return 1.0 if setting == kept else np.nan
+
+
+def _comp_stage(family, comp, sc, build, c, settings):
+    """The compensated controller with ``settings[d]`` (gain-setting rows) at each delay
+    d (ms), one batch; settings whose explicit past-input sum is unstable in its own
+    loop are left out. At 1 ms the traditional controller runs with each setting too,
+    unretuned. Returns per delay a list of candidates (setting, batch, member, completed,
+    summed RMS, and at 1 ms the traditional's (batch, member))."""
+    rows = [(d, tuple(map(float, s))) for d, ss in settings.items() for s in ss
+            if _own_gain(comp, c, s) < 1.0]
+    g = np.array([s for _, s in rows])
+    delay = np.array([d / 1000.0 for d, _ in rows])
+    res = _run(sc, build, _comp_controller(comp, c, g, delay), delay)
+    at1 = [k for k, (d, _) in enumerate(rows) if d == 1]
+    trad = None
+    if at1:
+        n = len(at1)
+        trad = _run(sc, build, _trad_controller(family, c, g[at1], np.ones((n, 1)),
+                                                np.ones((n, 1))), np.full(n, 1e-3))
+    out = {d: [] for d in settings}
+    for k, (d, s) in enumerate(rows):
+        done = res.status[k] == "completed"
+        cand = {"setting": s, "res": res, "i": k, "ok": done,
+                "cost": float(np.sum(_rms(res, k)))}
+        if d == 1:
+            cand["trad"] = (trad, at1.index(k))
+        out[d].append(cand)
+    return out
+
+
+def _pick(family, comp, sc, build, c, d_ms, cands, conds, out, failed=None):
+    """The kept candidate at one delay: the completing one with the lowest summed RMS; at
+    1 ms the best with which the traditional controller completes too (unretuned); at
+    100 ms with robustness conditions, the best that completes every one of them (its
+    trials go into ``out``). None completes: the first candidate."""
+    order = sorted((k for k, x in enumerate(cands) if x["ok"]),
+                   key=lambda k: (cands[k]["cost"], k))
+    if d_ms == 1:
+        both = [k for k in order if cands[k]["trad"][0].status[cands[k]["trad"][1]]
+                == "completed"]
+        order = both or order
+    if not order:
+        return cands[0]
+    if d_ms == ROBUST_MS and conds:
+        g = np.array([x["setting"] for x in cands])
+        k, _ = _robust_pick(family, comp, sc, build, c, g, order, conds, out, failed)
+        return cands[k]
+    return cands[order[0]]
+
+
 def _own_gain(comp, c, scale) -> float:
-    """lambda_max(k B dt) of a grid setting at q = 0 (the explicit sum needs < 1)."""
+    """lambda_max(k B dt) of a gain setting at q = 0 (the explicit sum needs < 1; the
+    proportional and integral factors do not enter it)."""
     from nmes.controllers.predictor import own_loop_gain
 
-    k = np.asarray(scale, float) * np.asarray(c.k_b if comp == "pd_comp" else c.k_a)
+    k = _factors(scale)[0] * np.asarray(c.k_b if comp == "pd_comp" else c.k_a)
     X = c._B() if comp == "pd_comp" else c.inverse_inertia(np.zeros((1, 2)))[0]
     return own_loop_gain(k, X, c.dt)
 
@@ -301,10 +385,13 @@ def _best_pair(tried_d):
     return None if k is None else items[k][0]
 
 
-def _robust_pick(family, comp, sc, build, c, g, order, conds, out):
+def _robust_pick(family, comp, sc, build, c, g, order, conds, out, failed=None):
     """The first candidate (in ``order``) whose Table 5-2 / 5-3 trials all complete; its
-    trials go into ``out``. When none does, the best nominal one is kept, its aborts
-    recorded. Returns (index into g, number of candidates tried)."""
+    trials go into ``out``. ``failed``: settings (tuples) already known to abort one,
+    skipped, and the ones found here added. When none does, the best nominal one is
+    kept, its aborts recorded. Returns (index into g, number of candidates tried)."""
+    failed = set() if failed is None else failed
+    full, order = list(order), [k for k in order if tuple(g[k]) not in failed]
     first = None
     tried = 0
     for at in range(0, len(order), ROBUST_CHUNK):
@@ -319,6 +406,9 @@ def _robust_pick(family, comp, sc, build, c, g, order, conds, out):
             if all(r["status"] == "completed" for r in recs.values()):
                 _store_robust(out, comp, recs)
                 return k, tried
+            failed.add(tuple(g[k]))
+    if first is None:  # every candidate known to fail: the best one, run again
+        return _robust_pick(family, comp, sc, build, c, g, full[:1], conds, out)
     k, recs = first
     _store_robust(out, comp, recs)
     return k, tried
