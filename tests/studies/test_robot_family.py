@@ -191,3 +191,27 @@ def test_the_100ms_reason_is_stated_only_when_measured():
     comp["grid"][0, 6] = np.nan
     assert "aborts" not in _why_not_better(comp, trad, 100)
     assert "aborts" not in _why_not_better(comp, trad, 50)
+
+
+def test_pid_gain_search_records_each_setting_and_its_traditional_counterpart():
+    # two settings: robust (completes every Table 5-3 trial) or not, and the traditional
+    # PID with the same gains run only for the robust ones; a seed repeats the draw
+    a = rb.pid_gain_search(3, seed=1, assumed_pcts=(100, -90))
+    b = rb.pid_gain_search(3, seed=1, assumed_pcts=(100, -90))
+    assert [x["k_a"].tolist() for x in a] == [x["k_a"].tolist() for x in b]
+    for x in a:
+        for k, r in rb.SEARCH_RANGES.items():
+            lo, hi = np.array(r).T
+            assert np.all((x[k] >= lo) & (x[k] <= hi))
+        assert (x["trad_status"] != "not run") == x["robust"]
+        if x["robust"]:
+            assert np.isfinite(x["comp_rms_deg"])
+    # a setting the study keeps at 100 ms is robust there, and the search agrees
+    sc, build = rb._base("pid_comp", 0.1)
+    c = build(sc, batch=1, seed=0).controller
+    fixed = {k: tuple((v, v) for v in np.ravel(getattr(c, k)) * np.ones(2))
+             for k in rb.SEARCH_RANGES}  # the scenario's gains, drawn exactly
+    one = rb.pid_gain_search(1, ranges=fixed, assumed_pcts=(100, -90))[0]
+    assert one["robust"] and one["trad_status"] == "completed"
+    with pytest.raises(ValueError, match="n: a positive number"):
+        rb.pid_gain_search(0)

@@ -438,3 +438,72 @@ def _pd_components(res, i, c, scale, delay_s, every):
     comp = -kb * (ctrl.dt * window @ B.T)
     sl = slice(0, None, max(1, every))
     return {"pd_part": pd[sl], "comp_part": comp[sl]}
+
+
+# Log-uniform ranges of the PID + compensator gain search at 100 ms (absolute values:
+# k_a in N m s/rad, alpha1 and alpha2 in 1/s, per link); they span the base gains
+# k_a = (25, 2.5), alpha1 = 10, alpha2 = 2 by a factor of 4-20 either way.
+SEARCH_RANGES = {"k_a": ((5.0, 100.0), (0.5, 6.0)), "alpha1": ((1.0, 20.0), (1.0, 40.0)),
+                 "alpha2": ((0.5, 20.0), (0.5, 40.0))}
+SEARCH_ASSUMED_PCTS = (10, -10, 20, -20, 30, -30, 50, -50, 80, -80, 90, -90, 100)  # Table 5-3
+
+
+def pid_gain_search(n: int = 160, seed: int = 0, *, ranges=SEARCH_RANGES,
+                    assumed_pcts=SEARCH_ASSUMED_PCTS, chunk: int = 16,
+                    progress: bool = False) -> list[dict]:
+    """A random search beyond the study's grid for a PID + compensator gain that both
+    completes every Table 5-3 trial at 100 ms and beats the traditional PID there.
+
+    ``n`` settings are drawn log-uniformly from ``ranges`` (per link); each runs the
+    nominal trial and every assumed-delay error of ``assumed_pcts`` at a 100 ms input
+    delay. For the settings that complete all of them, the traditional PID with the same
+    gains (:func:`~nmes.controllers.baseline.pid_like_compensated`, not retuned) runs the
+    nominal trial too. Returns one record per setting (gains, "robust": completes every
+    trial, "comp_rms_deg": nominal summed RMS over both links, "trad_status",
+    "trad_rms_deg"), in the order drawn; ``seed`` makes it repeatable.
+    """
+    from tqdm import tqdm
+
+    from nmes.controllers.baseline import pid_like_compensated
+    from nmes.controllers.predictor import own_loop_gain
+
+    if not (isinstance(n, int) and n >= 1):
+        raise ValueError(f"n: a positive number of settings (got {n!r})")
+    rng = np.random.default_rng(seed)
+    draw = {k: np.exp(rng.uniform(np.log([lo for lo, _ in r]), np.log([hi for _, hi in r]),
+                                  size=(n, 2))) for k, r in ranges.items()}
+    sc, build = _base("pid_comp", ROBUST_MS / 1000.0)
+    c = build(sc, batch=1, seed=0).controller
+    X = c.inverse_inertia(np.zeros((1, 2)))[0]
+    conds = _conditions("pid", (), (0, *assumed_pcts))
+    recs = [{k: draw[k][j].copy() for k in draw} for j in range(n)]
+    for r in recs:
+        r.update(robust=False, comp_rms_deg=np.nan, trad_status="not run",
+                 trad_rms_deg=np.nan, own_loop_gain=own_loop_gain(r["k_a"][None], X, c.dt))
+    runnable = [j for j, r in enumerate(recs) if r["own_loop_gain"] < 1.0]
+    m = len(conds)
+    for at in tqdm(range(0, len(runnable), chunk), desc="pid gain search", unit="chunk",
+                   disable=not progress):
+        js = runnable[at:at + chunk]
+        rep = {k: np.repeat(draw[k][js], m, axis=0) for k in draw}
+        dp = np.tile([d for _, d in conds], len(js)) / 100.0
+        ctrl = dataclasses.replace(c, k_a=rep["k_a"], alpha1=rep["alpha1"],
+                                   alpha2=rep["alpha2"],
+                                   delay_s=np.round(ROBUST_MS / 1000.0 * (1.0 + dp), 9))
+        res = _run(sc, build, ctrl, np.full(len(js) * m, ROBUST_MS / 1000.0))
+        for q, j in enumerate(js):
+            rows = range(q * m, (q + 1) * m)
+            recs[j]["robust"] = all(res.status[i] == "completed" for i in rows)
+            if res.status[q * m] == "completed":  # conds[0] is the nominal trial
+                recs[j]["comp_rms_deg"] = float(np.sum(_rms(res, q * m)))
+    robust = [j for j in runnable if recs[j]["robust"]]
+    if robust:
+        trad = pid_like_compensated(draw["k_a"][robust], draw["alpha1"][robust],
+                                    draw["alpha2"][robust], dt=c.dt, n_out=2)
+        res = _run(sc, build, dataclasses.replace(trad, unit=c.unit),
+                   np.full(len(robust), ROBUST_MS / 1000.0))
+        for q, j in enumerate(robust):
+            recs[j]["trad_status"] = str(res.status[q])
+            if res.status[q] == "completed":
+                recs[j]["trad_rms_deg"] = float(np.sum(_rms(res, q)))
+    return recs
