@@ -36,6 +36,7 @@ and gain per member.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 
@@ -192,7 +193,14 @@ def _robust_batch(family, comp, sc, build, c, scales, conds):
     if family == "pd":
         B = c._B()[None, :, :] * (1.0 + bp)[:, None, None]
     ctrl = _comp_controller(comp, c, s, assumed, B=B)
-    return _run(sc, build, ctrl, np.full(s.shape[0], ROBUST_MS / 1000.0))
+    # Over-estimating B (Table 5-2) raises lambda_max(k B dt) with it: for a high-gain
+    # candidate the explicit sum's own loop is then unstable on purpose, the trial aborts
+    # and the candidate counts as failing; the warning meant for users is not news here.
+    from nmes.controllers.predictor import ExplicitSumUnstable
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ExplicitSumUnstable)
+        return _run(sc, build, ctrl, np.full(s.shape[0], ROBUST_MS / 1000.0))
 
 
 def robot_family(*, family: str, delays_ms=DELAYS_MS, b_changes_pct=(), assumed_pcts=(),
