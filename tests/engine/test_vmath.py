@@ -33,11 +33,21 @@ def test_python_form_within_two_ulp_of_numpy(name):
 
 @pytest.mark.parametrize("name", list(CASES) + ["cos"])
 def test_compiled_form_equals_python_form(name):
+    import numba as nb
+
     from nmes.engine import jit
 
-    fn = getattr(jit.FAST_NP, name)
+    law = getattr(jit.FAST_NP, name)  # inlined into compiled callers only (no wrapper)
+
+    @nb.njit
+    def each(xs):
+        out = np.empty_like(xs)
+        for i in range(xs.size):
+            out[i] = law(xs[i])
+        return out
+
     xs = CASES[name if name != "cos" else "sin"][1][:300]
-    got = np.array([fn(float(x)) for x in xs])
+    got = each(np.ascontiguousarray(xs, dtype=float))
     ref = np.array([getattr(vmath, name)(np.float64(x)) for x in xs])
     np.testing.assert_allclose(got, ref, rtol=4.5e-16, atol=1e-300)
 

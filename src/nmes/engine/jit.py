@@ -17,14 +17,51 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import inspect
+import os
 import types
 
 import numba as nb
 import numpy as np
 from numba import types as nt
+from numba.core import config as _nb_config
 from numba.extending import intrinsic
 
 from nmes.engine import vmath
+
+#: Environment variable: "256" keeps LLVM's own vector width on CPUs that prefer 256 bits.
+VECTOR_BITS_ENV = "NMES_VECTOR_BITS"
+
+
+def _prefer_full_vectors() -> str | None:
+    """Let LLVM use 512-bit vectors on a CPU with AVX-512 (features ``-prefer-256-bit``).
+
+    LLVM tunes Skylake-X, Ice Lake and later server CPUs to prefer 256-bit vectors; the
+    batch tick's subject loops are arithmetic on contiguous rows and run faster at full
+    width (measured on an Ice Lake Xeon, knee + RISE, 1,024 subjects: 131 -> 103 ns per
+    subject-tick on one core; docs/scale.md). The element-wise arithmetic is the same at
+    any width (no reductions are reordered), so results do not depend on it. This sets
+    numba's target features for the process, and only if numba has not compiled
+    anything yet and neither ``NUMBA_CPU_FEATURES`` nor ``NMES_VECTOR_BITS=256`` is set;
+    numba's disk cache keys on the features, so builds of either width never mix.
+    Returns the features set, or None.
+    """
+    from numba.core.registry import cpu_target
+
+    if (os.environ.get(VECTOR_BITS_ENV) == "256" or _nb_config.CPU_FEATURES is not None
+            or _nb_config.CPU_NAME is not None
+            or "_toplevel_target_context" in vars(cpu_target)):
+        return None
+    import llvmlite.binding as llvm
+
+    llvm.initialize_native_target()
+    feats = llvm.get_host_cpu_features()
+    if not feats.get("avx512f"):
+        return None
+    _nb_config.CPU_FEATURES = feats.flatten() + ",-prefer-256-bit"
+    return _nb_config.CPU_FEATURES
+
+
+VECTOR_FEATURES = _prefer_full_vectors()
 
 
 @intrinsic
