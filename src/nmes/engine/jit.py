@@ -90,12 +90,15 @@ def _llvm_sqrt(typingctx, x):
 # times slower, for no speed-up; left to LLVM's size heuristics, the RK4 stage and the
 # plant law stay calls, the subject loop is not vectorised and a single trial runs
 # about 1.6x slower).
-inline = nb.njit(error_model="numpy", nogil=True, fastmath={"contract"}, forceinline=True)
+# They are called from compiled code only, so they get no CPython or C entry wrapper
+# (measured: a fresh process compiles its first three kernels in 22 s against 25 s).
+inline = nb.njit(error_model="numpy", nogil=True, fastmath={"contract"}, forceinline=True,
+                 no_cpython_wrapper=True, no_cfunc_wrapper=True)
 # FMA contraction is the one liberty taken: results differ from an uncontracted
 # evaluation in the last bits (well inside the tested 1e-9); a batch and its subjects
 # alone stay identical because every subject runs through the same vector code.
 plain = nb.njit(error_model="numpy", nogil=True, _nrt=False, fastmath={"contract"},
-                forceinline=True)
+                forceinline=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 
 
 # LLVM's budget of run-time alias checks per vectorised loop (its default: 128). The RK4
