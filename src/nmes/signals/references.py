@@ -58,7 +58,16 @@ class _SmoothStart:
 
     def sample_many(self, ts) -> np.ndarray:
         t = np.atleast_1d(np.asarray(ts, dtype=float))
-        y = _leibniz(_window_derivs(t, self.window_c), self._f(t))
+        y = self._f(t)
+        c = self.window_c
+        # Where exp(-c t^3) underflows to 0 (c t^3 >= 750), w = 1 and its derivatives
+        # are 0 exactly, and the product rule returns f to the last bit: the window is
+        # evaluated where it is still open only (the 30 s knee trial: t < 18.2 s).
+        live = (np.maximum(t, 0.0) ** 3 * c < 750.0) if c != 0.0 else np.ones(t.size, bool)
+        if live.all():
+            y = _leibniz(_window_derivs(t, c), y)
+        elif live.any():
+            y[:, live] = _leibniz(_window_derivs(t[live], c), y[:, live])
         y[0] += self.start
         return np.repeat(y.T[:, :, None], self.n, axis=2)
 
