@@ -72,6 +72,25 @@ class FigureProcess:
         self.proc.wait()
 
 
+def _warm_up(figures) -> None:
+    """Draw a throwaway run figure into memory while the command still simulates.
+
+    The first figure a process draws loads fonts and fills matplotlib's text and glyph
+    caches; done here, that time is off the command's path to exit (measured, 30 s knee
+    trial: the drawing after the trace arrives takes ~0.1 s less).
+    """
+    import io
+
+    import numpy as np
+
+    t = np.linspace(0.0, 1.0, 50)
+    q = 0.5 + 0.1 * np.sin(6.0 * t)
+    res = SimpleNamespace(t=t, q=q.reshape(1, -1, 1), q_des=np.zeros((t.size, 5, 1)),
+                          u_cmd=np.zeros((1, t.size, 1)), u_applied=np.zeros((1, t.size, 1)),
+                          end_index=np.array([t.size]), input_unit="V")
+    figures.trial_figure(res, io.BytesIO(), title="warm-up\nwarm-up", settle_s=0.5)
+
+
 def main() -> int:
     signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C reaches the whole group
     import matplotlib
@@ -80,6 +99,7 @@ def main() -> int:
     from nmes.report import figures
 
     figures._plt()  # pyplot imported before the job arrives
+    _warm_up(figures)
 
     try:
         job = pickle.load(sys.stdin.buffer)
