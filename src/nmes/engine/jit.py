@@ -51,13 +51,16 @@ def _prefer_full_vectors() -> str | None:
             or _nb_config.CPU_NAME is not None
             or "_toplevel_target_context" in vars(cpu_target)):
         return None
-    import llvmlite.binding as llvm
+    from numba.core import codegen
 
-    llvm.initialize_native_target()
-    feats = llvm.get_host_cpu_features()
-    if not feats.get("avx512f"):
+    try:  # numba's own view of the host (it honours NUMBA_ENABLE_AVX=0)
+        codegen.initialize_llvm()
+        feats = codegen.get_host_cpu_features()
+    except Exception:  # an llvmlite that changed its API: keep numba's defaults
         return None
-    _nb_config.CPU_FEATURES = feats.flatten() + ",-prefer-256-bit"
+    if "+avx512f" not in feats.split(","):
+        return None
+    _nb_config.CPU_FEATURES = feats + ",-prefer-256-bit"
     return _nb_config.CPU_FEATURES
 
 
