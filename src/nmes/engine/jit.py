@@ -37,12 +37,14 @@ def _prefer_full_vectors() -> str | None:
 
     LLVM tunes Skylake-X, Ice Lake and later server CPUs to prefer 256-bit vectors; the
     batch tick's subject loops are arithmetic on contiguous rows and run faster at full
-    width (measured on an Ice Lake Xeon, knee + RISE, 1,024 subjects: 131 -> 103 ns per
-    subject-tick on one core; docs/scale.md). The element-wise arithmetic is the same at
-    any width (no reductions are reordered), so results do not depend on it. This sets
-    numba's target features for the process, and only if numba has not compiled
-    anything yet and neither ``NUMBA_CPU_FEATURES`` nor ``NMES_VECTOR_BITS=256`` is set;
-    numba's disk cache keys on the features, so builds of either width never mix.
+    width (measured on an Ice Lake Xeon, knee + RISE, 64 subjects on one core: 131 ->
+    104-108 ns per subject-tick; docs/scale.md). The element-wise arithmetic is the same
+    at any width (no reductions are reordered), so results do not depend on it
+    (tests/engine/test_vector_width.py). This sets numba's target features for the
+    process, and only if numba has not compiled anything yet and none of
+    ``NUMBA_CPU_FEATURES``, ``NUMBA_CPU_NAME``, ``NUMBA_ENABLE_AVX=0`` and
+    ``NMES_VECTOR_BITS=256`` is set; numba's disk cache keys on the features, so builds
+    of either width never mix.
     Returns the features set, or None.
     """
     from numba.core.registry import cpu_target

@@ -76,8 +76,9 @@ def _warm_up(figures) -> None:
     """Draw a throwaway run figure into memory while the command still simulates.
 
     The first figure a process draws loads fonts and fills matplotlib's text and glyph
-    caches; done here, that time is off the command's path to exit (measured, 30 s knee
-    trial: the drawing after the trace arrives takes ~0.1 s less).
+    caches; done here, that time is off the command's path to exit (measured: ``nmes run
+    rise-dual-period``, 7 alternating runs in one slow period of the 2-core machine,
+    median 2.37 s against 2.59 s without).
     """
     import io
 
