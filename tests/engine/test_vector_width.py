@@ -16,8 +16,8 @@ print(jit.VECTOR_FEATURES is not None, h.hexdigest())
 
 
 def _probe(**env):
-    e = {k: v for k, v in os.environ.items() if k not in ("NMES_VECTOR_BITS",
-                                                          "NUMBA_CPU_FEATURES")}
+    e = {k: v for k, v in os.environ.items() if k not in (
+        "NMES_VECTOR_BITS", "NUMBA_CPU_FEATURES", "NUMBA_CPU_NAME", "NUMBA_ENABLE_AVX")}
     e.update(env)
     out = subprocess.run([sys.executable, "-c", PROBE], env=e, capture_output=True, text=True,
                          timeout=600)
