@@ -4,6 +4,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 PROBE = """
 import hashlib
 import numpy as np
@@ -27,15 +29,18 @@ def _probe(**env):
 
 
 def _host_has_avx512() -> bool:
-    import llvmlite.binding as llvm
+    """The host as the engine reads it (numba's helpers)."""
+    from numba.core import codegen
 
-    llvm.initialize_native_target()
-    return bool(llvm.get_host_cpu_features().get("avx512f"))
+    codegen.initialize_llvm()
+    return "+avx512f" in codegen.get_host_cpu_features().split(",")
 
 
+@pytest.mark.skipif(not _host_has_avx512(), reason="no AVX-512: both widths are the same "
+                    "build, so there is nothing to compare")
 def test_batch_numbers_do_not_depend_on_the_vector_width():
     wide, digest = _probe()
-    assert wide == _host_has_avx512()
+    assert wide
     narrow, digest_256 = _probe(NMES_VECTOR_BITS="256")
     assert not narrow
     # 70 legs: one full block of 64 (vector body) and one of 6 (remainder loop)

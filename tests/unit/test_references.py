@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from nmes.signals.references import SmoothSteps, SumOfSines, periods_to_omegas
+from nmes.signals.references import CycleSequence, SmoothSteps, SumOfSines, periods_to_omegas
 
 DEG = np.pi / 180
 
@@ -89,3 +89,21 @@ def test_cycle_sequence_refuses_bad_blend():
         CycleSequence(offset=0.5, amplitude=0.4, periods=(2.0, 4.0), blend_s=3.0)
     with pytest.raises(ValueError, match="periods"):
         CycleSequence(offset=0.5, amplitude=0.4, periods=(2.0, -1.0))
+
+
+@pytest.mark.parametrize("cls_kw", [
+    (SumOfSines, dict(offset=0.5, amplitudes=(0.2, 0.1), omegas=(1.5, 1.0), start=0.3)),
+    (CycleSequence, dict(offset=0.5, amplitude=0.2, periods=(2.0, 4.0, 6.0), start=0.3)),
+])
+def test_window_evaluated_only_while_open_is_bit_identical(cls_kw):
+    """sample_many skips the window where exp(-c t^3) is 0; the product rule over every
+    sample gives the same bits (the samples straddle the cut at c t^3 = 750)."""
+    from nmes.signals.references import _leibniz, _window_derivs
+
+    cls, kw = cls_kw
+    ref = cls(window_c=1.0 / 8.0, **kw)
+    t = np.arange(0, 30000) * 1e-3
+    assert (t**3 / 8.0 >= 750.0).any() and (t**3 / 8.0 < 750.0).any()
+    full = _leibniz(_window_derivs(t, ref.window_c), ref._f(t))
+    full[0] += ref.start
+    assert ref.sample_many(t)[:, :, 0].tobytes() == full.T.tobytes()
