@@ -62,3 +62,55 @@ def test_gain_rows_set_between_ticks_are_the_commands():
     s.advance(2)
     np.testing.assert_array_equal(s.UC[0], [30.0, 0.0])
     assert s.alive.all()
+
+
+def _traces(trial, threads):
+    got = []
+    res = run(trial, time_block=50, trace_every=1, threads=threads,
+              trace_sink=lambda k, t, r, tr: got.append((k.copy(), r.copy(), tr.copy())))
+    return res, got
+
+
+def test_prefetched_inputs_equal_inputs_computed_in_turn():
+    """With threads, the next block's reference, features and noise are computed on a
+    second thread while the current block runs; every number is what the one-thread
+    path computes (noise streams drawn in the same order)."""
+    for batch in (1, 3):
+        trial = _trial(batch=batch)
+        s = Session(trial, time_block=50)
+        assert s._prefetch
+        assert not Session(trial, time_block=50, threads=False)._prefetch
+        (a, ta), (b, tb) = _traces(trial, True), _traces(trial, False)
+        assert len(ta) == len(tb) == 10
+        for (ka, ra, xa), (kb, rb, xb) in zip(ta, tb, strict=True):
+            np.testing.assert_array_equal(ka, kb)
+            np.testing.assert_array_equal(ra, rb)
+            np.testing.assert_array_equal(xa, xb)
+        for k, v in a.metrics.items():
+            np.testing.assert_array_equal(b.metrics[k], v, err_msg=k)
+
+
+def _child(q):
+    trial = _trial(batch=1)
+    q.put(run(trial, time_block=50).x_final)
+
+
+def test_prefetch_works_in_a_forked_child():
+    """A child forked after the parent used the prefetch thread gets a pool of its own
+    (an inherited pool has no thread and would never run the child's work)."""
+    import multiprocessing as mp
+
+    trial = _trial(batch=1)
+    want = run(trial, time_block=50).x_final  # the parent's pool now exists
+    ctx = mp.get_context("fork")
+    q = ctx.Queue()
+    p = ctx.Process(target=_child, args=(q,))
+    p.start()
+    try:
+        got = q.get(timeout=60)
+    finally:
+        p.join(timeout=30)
+        if p.is_alive():
+            p.kill()
+    assert p.exitcode == 0
+    np.testing.assert_array_equal(got, want)

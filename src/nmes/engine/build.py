@@ -15,6 +15,7 @@ real-time loop calls the same laws through each component's ``step``/``read``.
 
 from __future__ import annotations
 
+import os
 import types
 from dataclasses import dataclass, field
 
@@ -245,6 +246,30 @@ def check_trial(trial: Trial) -> None:
             raise ConfigError("sensor.acceleration", "this controller needs q''; set it true")
 
 
+_POOL = None
+
+
+def _inputs_pool():
+    """One worker thread that computes the next time block's inputs (the reference and
+    its features in numpy, each subject's noise) while the compiled tick, which holds no
+    GIL, runs the current block on the other core. Measured on rise-dual-period (one
+    subject, 30 s, 12 alternating runs): 34.9 against 40.2 ms."""
+    global _POOL
+    if _POOL is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="nmes-inputs")
+    return _POOL
+
+
+def _forget_pool():  # a forked child has the pool object but not its thread
+    global _POOL
+    _POOL = None
+
+
+os.register_at_fork(after_in_child=_forget_pool)
+
+
 class Session:
     """A trial held open between calls: :meth:`advance` runs it on to a later tick.
 
@@ -319,6 +344,10 @@ class Session:
                        np.zeros((nq, tick.BLOCK)), np.zeros((self._scr_rows, 1))]
         self.k = 0
         self._widx = 0
+        # Inputs are prefetched on a second thread unless the caller keeps to one thread
+        # (cohort workers: one process per core) or the parallel build uses every core.
+        self._prefetch = threads and _variant(B, threads) != "parallel"
+        self._next = None
         # Tick 0 is sensed before the controller's init (RISE keeps e2(0), NN draws weights).
         T0 = min(time_block, trial.T)
         blk = self._block_inputs(0, T0)
@@ -371,8 +400,14 @@ class Session:
             kb, kb1, blk = self._blk
             if self.k >= kb1:  # the next time block's inputs, computed once for all calls
                 kb, kb1 = self.k, min(self.k + self.time_block, T)
-                blk = self._block_inputs(kb, kb1)
+                nxt, self._next = self._next, None
+                blk = nxt.result() if nxt is not None else self._block_inputs(kb, kb1)
                 self._blk = (kb, kb1, blk)
+            if self._prefetch and self._next is None and kb1 < T:
+                # the following block's inputs, computed on the other core while the
+                # kernel (which holds no GIL) runs this one
+                self._next = _inputs_pool().submit(
+                    self._block_inputs, kb1, min(kb1 + self.time_block, T))
             k0, k1 = self.k, min(k_stop, kb1)
             n_dec = (k1 - k0 + ev - 1) // ev if ev else 0
             tr = np.empty((n_dec, self._n_rows, self.trial.batch)) if n_dec else self._empty_tr

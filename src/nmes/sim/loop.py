@@ -130,6 +130,7 @@ def simulate(
     refs = np.empty((T, 5, nq))
 
     def sink(k, t, r, tr):
+        k = slice(int(k[0]), int(k[-1]) + 1)  # every tick is traced: k is a run of ticks
         xs[:, k] = tr[:, :nx].transpose(2, 0, 1)
         qm[:, k] = tr[:, nx: nx + nq].transpose(2, 0, 1)
         uc[:, k] = tr[:, nx + nq: nx + nq + m].transpose(2, 0, 1)
