@@ -66,42 +66,39 @@ class NNBackState(NamedTuple):
 S_XH, S_PH, S_W = range(3)
 
 
-def _project(S, s0, size, scr, r0, bound, i, b):
-    """proj of the rate in scr[r0: r0 + size, i] for theta = S[s0: s0 + size, b], in
-    place: the operator of :func:`nmes.controllers.nn.projection` (3-46), (3-47)."""
+def _project(Sv, s0, size, sv, r0, bound):
+    """proj of the rate in sv[r0: r0 + size] for theta = Sv[s0: s0 + size], in place:
+    the operator of :func:`nmes.controllers.nn.projection` (3-46), (3-47). ``Sv``, ``sv``
+    are one subject's state and scratch columns."""
     # Unsigned indices: numba then emits no negative-index wrap-around test per access,
     # and these loops over the 70-odd weights compile tighter (NN backstepping's law:
     # 1.2 us -> 0.8 us per tick, measured).
     n2 = 0.0
     inner = 0.0
-    bu = np.uint64(b)
-    iu = np.uint64(i)
     for j in range(size):
-        th = S[np.uint64(s0 + j), bu]
+        th = Sv[np.uint64(s0 + j)]
         n2 += th * th
-        inner += th * scr[np.uint64(r0 + j), iu]
+        inner += th * sv[np.uint64(r0 + j)]
     corr = inner / (n2 if n2 > 0.0 else 1.0) if (n2 >= bound and inner > 0.0) else 0.0
     for j in range(size):
         ju = np.uint64(r0 + j)
-        scr[ju, iu] = scr[ju, iu] - corr * S[np.uint64(s0 + j), bu]
+        sv[ju] = sv[ju] - corr * Sv[np.uint64(s0 + j)]
 
 
-def _projected_step(S, s0, size, scr, r0, bound, dt, i, b):
-    """:func:`nmes.controllers.nn.projected_step` of theta = S[s0: s0 + size, b] with the
-    rate in scr[r0:, i]: projected Euler step, then the pull-back onto the ball."""
-    _project(S, s0, size, scr, r0, bound, i, b)
+def _projected_step(Sv, s0, size, sv, r0, bound, dt):
+    """:func:`nmes.controllers.nn.projected_step` of theta = Sv[s0: s0 + size] with the
+    rate in sv[r0:]: projected Euler step, then the pull-back onto the ball."""
+    _project(Sv, s0, size, sv, r0, bound)
     n2 = 0.0
-    bu = np.uint64(b)
-    iu = np.uint64(i)
     for j in range(size):
         ju = np.uint64(s0 + j)
-        v = S[ju, bu] + dt * scr[np.uint64(r0 + j), iu]
-        S[ju, bu] = v
+        v = Sv[ju] + dt * sv[np.uint64(r0 + j)]
+        Sv[ju] = v
         n2 += v * v
     sc = np.sqrt(bound / (n2 if n2 > 0.0 else 1.0)) if n2 > bound else 1.0
     for j in range(size):
         ju = np.uint64(s0 + j)
-        S[ju, bu] = S[ju, bu] * sc
+        Sv[ju] = Sv[ju] * sc
 
 
 def nn_backstepping_law(b0, n, t, dt, Y, ref, G, S, U, scr):
@@ -111,99 +108,113 @@ def nn_backstepping_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     x^' (the last NN input) affinely, x_d' = a + (g / phi^) x^', and with (4-41) in the
     linear region of sat, x^' = x_d' + phi^ r - k e_x, so the pair is solved exactly:
     x^' = (a + phi^ r - k e_x) / (1 - g / phi^) (|1 - g / phi^| kept >= 1e-3).
+
+    Each subject runs :func:`_subject` on its own state and scratch columns: views of the
+    batch's rows, or, for a lone subject in columns of one, the rows themselves as
+    unit-stride vectors (the same source compiled for both, the same numbers; the single
+    run of nn-backstepping-fatigue-2s, 60 s, measured 102 -> 86-92 ms). The sums over
+    the weights keep their order, so they stay chains of dependent additions.
     """
-    N2 = int(G[G_N2, b0])
+    if n == 1 and S.shape[1] == 1 and scr.shape[1] == 1:
+        _subject(b0, ref, G, Y, U, S.reshape(S.shape[0]), scr.reshape(scr.shape[0]), dt)
+    else:
+        for i in range(n):
+            _subject(b0 + i, ref, G, Y, U, S[:, b0 + i], scr[:, i], dt)
+
+
+def _subject(b, ref, G, Y, U, Sv, sv, dt):
+    """:func:`nn_backstepping_law` for subject b, its state column ``Sv`` and scratch
+    column ``sv``."""
+    N2 = int(G[G_N2, b])
     NI = N_IN + 1
     SU = S_W + N2 + 1
     RS, RD, RW, RU = 0, N2, 2 * N2, 3 * N2 + 1
     RY = RU + NI * N2
     RDY = RY + NI
-    for i in range(n):
-        b = b0 + i
-        a = G[G_ALPHA, b]
-        ks = G[G_KS, b]
-        kk = G[G_K, b]
-        e = ref[0] - Y[0, b]  # (4-8)
-        de = ref[1] - Y[1, b]
-        r = de + a * e  # (4-9)
-        dr = (ref[2] - Y[2, b]) + a * de
-        xh = S[S_XH, b]
-        ph = S[S_PH, b]
-        scr[RY, i] = 1.0  # y of (4-25) and its rate
-        scr[RY + 1, i] = Y[0, b]
-        scr[RY + 2, i] = Y[1, b]
-        scr[RY + 3, i] = ref[2]
-        scr[RY + 4, i] = e
-        scr[RY + 5, i] = r
-        scr[RY + 6, i] = xh
-        scr[RDY, i] = 0.0
-        scr[RDY + 1, i] = Y[1, b]
-        scr[RDY + 2, i] = Y[2, b]
-        scr[RDY + 3, i] = ref[3]
-        scr[RDY + 4, i] = de
-        scr[RDY + 5, i] = dr
-        scr[RDY + 6, i] = 0.0  # x^' enters linearly (g below)
-        S_hat = S[S_W, b]  # W^T sigma with sigma_0 = 1 (4-29)
-        g1 = G[G_GAMMA1, b]
-        g2 = G[G_GAMMA2, b]
-        scr[RW, i] = (g1 * 1.0) * r
-        for j in range(N2):
-            z = 0.0
-            for k in range(NI):
-                z += S[SU + k * N2 + j, b] * scr[RY + k, i]
-            az = z if z >= 0.0 else -z
-            ez = np.exp(-az)
-            s = 1.0 / (1.0 + ez) if z >= 0.0 else ez / (1.0 + ez)
-            scr[RS + j, i] = s
-            scr[RD + j, i] = s * (1.0 - s)
-            S_hat += S[S_W + 1 + j, b] * s
-            scr[RW + 1 + j, i] = (g1 * s) * r  # Gamma1 sigma r (4-30)
-        for j in range(N2):
-            swr = (scr[RD + j, i] * S[S_W + 1 + j, b]) * r  # sigma'^T W r
-            for k in range(NI):
-                scr[RU + k * N2 + j, i] = (g2 * scr[RY + k, i]) * swr  # Gamma2 y (.)^T
-        _project(S, S_W, N2 + 1, scr, RW, G[G_WB, b], i, b)
-        _project(S, SU, NI * N2, scr, RU, G[G_UB, b], i, b)
-        x_d = (S_hat + ks * r) / ph  # (4-28)
-        e_x = xh - x_d  # (4-33)
-        dph = (G[G_PHIMIN, b] - ph) * xh / G[G_TF, b] + (1.0 - ph) * (1.0 - xh) / G[G_TR, b]
-        dS = 0.0
-        gx = 0.0
-        for j in range(N2 + 1):
-            dS += scr[RW + j, i] * (1.0 if j == 0 else scr[RS + j - 1, i])
-        for j in range(N2):
-            duy = 0.0
-            for k in range(NI):
-                duy += scr[RU + k * N2 + j, i] * scr[RY + k, i]
-            for k in range(NI):
-                duy += S[SU + k * N2 + j, b] * scr[RDY + k, i]
-            wd = S[S_W + 1 + j, b] * scr[RD + j, i]
-            dS += wd * duy
-            gx += wd * S[SU + N_IN * N2 + j, b]
-        a0 = (dS + ks * dr) / ph - dph * (S_hat + ks * r) / (ph * ph)
-        den = 1.0 - gx / ph
-        small = (den if den >= 0.0 else -den) < 1e-3
-        den = (-1e-3 if den < 0 else 1e-3) if small else den
-        dxh = (a0 + ph * r - kk * e_x) / den
-        dxd = a0 + (gx / ph) * dxh
-        hw = 0.5 * G[G_WHAT, b]
-        vmin = G[G_VMIN, b]
-        vmax = G[G_VMAX, b]
-        V = (vmax - vmin) * (dxd + hw * xh + ph * r - kk * e_x) / hw + vmin  # (4-41)
-        U[0, b] = V
-        sat = (V - vmin) / (vmax - vmin)  # (4-6), the controller's estimate
-        sat = 0.0 if sat < 0.0 else (1.0 if sat > 1.0 else sat)
-        S[S_XH, b] = sat + (xh - sat) * np.exp(-0.5 * G[G_WHAT, b] * dt)  # exact (4-16)
-        tf = G[G_TF, b]
-        tr = G[G_TR, b]
-        c = xh / tf + (1.0 - xh) / tr  # exact (4-15) with x^ held
-        phs = (G[G_PHIMIN, b] * xh / tf + (1.0 - xh) / tr) / c
-        S[S_PH, b] = phs + (ph - phs) * np.exp(-c * dt)
-        _projected_step(S, S_W, N2 + 1, scr, RW, G[G_WB, b], dt, i, b)
-        _projected_step(S, SU, NI * N2, scr, RU, G[G_UB, b], dt, i, b)
+    a = G[G_ALPHA, b]
+    ks = G[G_KS, b]
+    kk = G[G_K, b]
+    e = ref[0] - Y[0, b]  # (4-8)
+    de = ref[1] - Y[1, b]
+    r = de + a * e  # (4-9)
+    dr = (ref[2] - Y[2, b]) + a * de
+    xh = Sv[S_XH]
+    ph = Sv[S_PH]
+    sv[RY] = 1.0  # y of (4-25) and its rate
+    sv[RY + 1] = Y[0, b]
+    sv[RY + 2] = Y[1, b]
+    sv[RY + 3] = ref[2]
+    sv[RY + 4] = e
+    sv[RY + 5] = r
+    sv[RY + 6] = xh
+    sv[RDY] = 0.0
+    sv[RDY + 1] = Y[1, b]
+    sv[RDY + 2] = Y[2, b]
+    sv[RDY + 3] = ref[3]
+    sv[RDY + 4] = de
+    sv[RDY + 5] = dr
+    sv[RDY + 6] = 0.0  # x^' enters linearly (g below)
+    S_hat = Sv[S_W]  # W^T sigma with sigma_0 = 1 (4-29)
+    g1 = G[G_GAMMA1, b]
+    g2 = G[G_GAMMA2, b]
+    sv[RW] = (g1 * 1.0) * r
+    for j in range(N2):
+        z = 0.0
+        for k in range(NI):
+            z += Sv[SU + k * N2 + j] * sv[RY + k]
+        az = z if z >= 0.0 else -z
+        ez = np.exp(-az)
+        s = 1.0 / (1.0 + ez) if z >= 0.0 else ez / (1.0 + ez)
+        sv[RS + j] = s
+        sv[RD + j] = s * (1.0 - s)
+        S_hat += Sv[S_W + 1 + j] * s
+        sv[RW + 1 + j] = (g1 * s) * r  # Gamma1 sigma r (4-30)
+    for j in range(N2):
+        swr = (sv[RD + j] * Sv[S_W + 1 + j]) * r  # sigma'^T W r
+        for k in range(NI):
+            sv[RU + k * N2 + j] = (g2 * sv[RY + k]) * swr  # Gamma2 y (.)^T
+    _project(Sv, S_W, N2 + 1, sv, RW, G[G_WB, b])
+    _project(Sv, SU, NI * N2, sv, RU, G[G_UB, b])
+    x_d = (S_hat + ks * r) / ph  # (4-28)
+    e_x = xh - x_d  # (4-33)
+    dph = (G[G_PHIMIN, b] - ph) * xh / G[G_TF, b] + (1.0 - ph) * (1.0 - xh) / G[G_TR, b]
+    dS = 0.0
+    gx = 0.0
+    for j in range(N2 + 1):
+        dS += sv[RW + j] * (1.0 if j == 0 else sv[RS + j - 1])
+    for j in range(N2):
+        duy = 0.0
+        for k in range(NI):
+            duy += sv[RU + k * N2 + j] * sv[RY + k]
+        for k in range(NI):
+            duy += Sv[SU + k * N2 + j] * sv[RDY + k]
+        wd = Sv[S_W + 1 + j] * sv[RD + j]
+        dS += wd * duy
+        gx += wd * Sv[SU + N_IN * N2 + j]
+    a0 = (dS + ks * dr) / ph - dph * (S_hat + ks * r) / (ph * ph)
+    den = 1.0 - gx / ph
+    small = (den if den >= 0.0 else -den) < 1e-3
+    den = (-1e-3 if den < 0 else 1e-3) if small else den
+    dxh = (a0 + ph * r - kk * e_x) / den
+    dxd = a0 + (gx / ph) * dxh
+    hw = 0.5 * G[G_WHAT, b]
+    vmin = G[G_VMIN, b]
+    vmax = G[G_VMAX, b]
+    V = (vmax - vmin) * (dxd + hw * xh + ph * r - kk * e_x) / hw + vmin  # (4-41)
+    U[0, b] = V
+    sat = (V - vmin) / (vmax - vmin)  # (4-6), the controller's estimate
+    sat = 0.0 if sat < 0.0 else (1.0 if sat > 1.0 else sat)
+    Sv[S_XH] = sat + (xh - sat) * np.exp(-0.5 * G[G_WHAT, b] * dt)  # exact (4-16)
+    tf = G[G_TF, b]
+    tr = G[G_TR, b]
+    c = xh / tf + (1.0 - xh) / tr  # exact (4-15) with x^ held
+    phs = (G[G_PHIMIN, b] * xh / tf + (1.0 - xh) / tr) / c
+    Sv[S_PH] = phs + (ph - phs) * np.exp(-c * dt)
+    _projected_step(Sv, S_W, N2 + 1, sv, RW, G[G_WB, b], dt)
+    _projected_step(Sv, SU, NI * N2, sv, RU, G[G_UB, b], dt)
 
 
-__inline__ = ("_project", "_projected_step")
+__inline__ = ("_project", "_projected_step", "_subject")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

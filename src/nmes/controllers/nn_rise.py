@@ -30,7 +30,7 @@ from nmes.controllers.base import Measurement, law_step, no_features
 from nmes.controllers.rise import Rise, RiseState, rise_law
 from nmes.engine.layout import rows, stack_rows
 
-__inline__ = ("rise_law", "sigmoid")
+__inline__ = ("rise_law", "sigmoid", "_norm4", "_unit_terms", "_unit_step")
 
 
 class NNRiseState(NamedTuple):
@@ -60,6 +60,35 @@ def sigmoid(z):
     return 1.0 / (1.0 + e) if z >= 0.0 else e / (1.0 + e)
 
 
+def _unit_terms(u0, u1, u2, u3, wj, x1, x2, x3, d1, d2, d3, e2, gamma1, gamma2):
+    """Hidden unit j at t_k (column j of U^, weight w_j): sigma_j, the W rate, sigma'_j
+    w_j e2, |U_j|^2 and the unit's share of tr(U^T rate)."""
+    z = ((u0 + u1 * x1) + u2 * x2) + u3 * x3  # U^T x_d
+    s = sigmoid(z)
+    ds = s * (1.0 - s)  # sigma'
+    utx = (u1 * d1 + u2 * d2) + u3 * d3  # U^T x_d'
+    rw = (gamma1 * (ds * utx)) * e2  # Gamma1 sigma' U^T x_d' e2 (3-57)
+    swe = (ds * wj) * e2  # sigma'^T W e2
+    nu = _norm4(u0, u1, u2, u3)
+    iu = (u1 * ((gamma2 * d1) * swe) + u2 * ((gamma2 * d2) * swe)) + u3 * ((gamma2 * d3) * swe)
+    return s, rw, swe, nu, iu
+
+
+def _norm4(u0, u1, u2, u3):
+    """|U_j|^2 of one unit's column, summed in a fixed order."""
+    return ((u0 * u0 + u1 * u1) + u2 * u2) + u3 * u3
+
+
+def _unit_step(u0, u1, u2, u3, wj, rw, swe, cw, cu, dt, d1, d2, d3, gamma2):
+    """Projected Euler step of unit j's weights (3-57): (w_j, U_j) at t_k+1."""
+    wn = wj + dt * (rw - cw * wj)
+    v0 = u0 + dt * (0.0 - cu * u0)
+    v1 = u1 + dt * ((gamma2 * d1) * swe - cu * u1)
+    v2 = u2 + dt * ((gamma2 * d2) * swe - cu * u2)
+    v3 = u3 + dt * ((gamma2 * d3) * swe - cu * u3)
+    return wn, v0, v1, v2, v3
+
+
 def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     """(3-54)...(3-58) for one joint, subjects [b0, b0 + n).
 
@@ -67,7 +96,14 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     first rows of G and S; then the feedforward f_d^ = W^T sigma(U^T x_d) (3-55) and the
     projected weight updates (3-57) with the weights at t_k (forward Euler), then the
     pull-back onto the balls ||W||^2 <= W_B, ||U||^2 <= U_B of
-    :func:`nmes.controllers.nn.projected_step` (3-46), (3-47). ``scr`` has 3 N2 + 7 rows.
+    :func:`nmes.controllers.nn.projected_step` (3-46), (3-47). ``scr`` has 5 N2 + 7 rows.
+
+    The per-unit terms (:func:`_unit_terms`, :func:`_unit_step`) go to scratch rows and
+    are summed over the units in order afterwards, so a subject's numbers do not depend
+    on how the loops run: over subjects (a batch: one vector lane per subject), or, for
+    a lone subject in columns of one (a single run, the real-time step), over the hidden
+    units (one lane per unit), with the sums in registers: the single run of
+    nn-rise-dual-period, 30 s, measured 50.0-52.6 -> 28.5-28.8 ms, alternating.
     """
     rise_law(b0, n, t, dt, Y, ref, G, S, U, scr)  # U[0] = mu
     N2 = int(G[G_N2, b0])
@@ -82,40 +118,64 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     d1 = ref[1]  # its time derivative [0, dq_d, ddq_d, dddq_d]
     d2 = ref[2]
     d3 = ref[3]
-    SWE = 0
-    R = 2 * N2
-    F = 3 * N2
+    # scratch rows: sigma, W rate, sigma' W e2, |U_j|^2, U inner terms (N2 each), then sums
+    RS, RW, RE, RN, RI = 0, N2, 2 * N2, 3 * N2, 4 * N2
+    F = 5 * N2
     NW, IW, NU, IU, NW2, NU2 = F + 1, F + 2, F + 3, F + 4, F + 5, F + 6
-    for i in range(n):
-        w0 = S[S_W, b0 + i]
-        scr[F, i] = w0
-        scr[NW, i] = w0 * w0
-        scr[IW, i] = 0.0
-        scr[NU, i] = 0.0
-        scr[IU, i] = 0.0
-    for j in range(N2):
+    lone = n == 1 and S.shape[1] == 1 and scr.shape[1] == 1
+    if lone:  # one subject: unit-stride rows, the unit loop vectorises
+        S1 = S.reshape(S.shape[0])
+        s1 = scr.reshape(scr.shape[0])
+        e2 = (ref[1] - Y[1, b0]) + G[G_ALPHA1, b0] * (ref[0] - Y[0, b0])  # (3-2)
+        for j in range(N2):
+            r = _unit_terms(S1[SU + j], S1[SU + N2 + j], S1[SU + 2 * N2 + j],
+                            S1[SU + 3 * N2 + j], S1[S_W + 1 + j], x1, x2, x3, d1, d2, d3,
+                            e2, gamma1, gamma2)
+            s1[RS + j] = r[0]
+            s1[RW + j] = r[1]
+            s1[RE + j] = r[2]
+            s1[RN + j] = r[3]
+            s1[RI + j] = r[4]
+    else:
+        for j in range(N2):
+            for i in range(n):
+                b = b0 + i
+                e2 = (ref[1] - Y[1, b]) + G[G_ALPHA1, b] * (ref[0] - Y[0, b])  # (3-2)
+                r = _unit_terms(S[SU + j, b], S[SU + N2 + j, b], S[SU + 2 * N2 + j, b],
+                                S[SU + 3 * N2 + j, b], S[S_W + 1 + j, b], x1, x2, x3, d1, d2,
+                                d3, e2, gamma1, gamma2)
+                scr[RS + j, i] = r[0]
+                scr[RW + j, i] = r[1]
+                scr[RE + j, i] = r[2]
+                scr[RN + j, i] = r[3]
+                scr[RI + j, i] = r[4]
+    if lone:  # the same sums, in registers
+        w0 = S1[S_W]
+        f, nw, iw, nu, iu = w0, w0 * w0, 0.0, 0.0, 0.0
+        for j in range(N2):
+            wj = S1[S_W + 1 + j]
+            f += wj * s1[RS + j]
+            nw += wj * wj
+            iw += wj * s1[RW + j]
+            nu += s1[RN + j]
+            iu += s1[RI + j]
+        s1[F], s1[NW], s1[IW], s1[NU], s1[IU] = f, nw, iw, nu, iu
+    else:
         for i in range(n):
-            b = b0 + i
-            e2 = (ref[1] - Y[1, b]) + G[G_ALPHA1, b] * (ref[0] - Y[0, b])  # (3-2)
-            u0 = S[SU + j, b]
-            u1 = S[SU + N2 + j, b]
-            u2 = S[SU + 2 * N2 + j, b]
-            u3 = S[SU + 3 * N2 + j, b]
-            z = ((u0 + u1 * x1) + u2 * x2) + u3 * x3  # U^T x_d
-            s = sigmoid(z)
-            ds = s * (1.0 - s)  # sigma'
-            utx = (u1 * d1 + u2 * d2) + u3 * d3  # U^T x_d'
-            wj = S[S_W + 1 + j, b]
-            scr[F, i] += wj * s  # f^ = W^T sigma (3-55)
-            rw = (gamma1 * (ds * utx)) * e2  # Gamma1 sigma' U^T x_d' e2 (3-57)
-            scr[R + j, i] = rw
-            scr[NW, i] += wj * wj
-            scr[IW, i] += wj * rw
-            swe = (ds * wj) * e2  # sigma'^T W e2
-            scr[SWE + j, i] = swe
-            scr[NU, i] += ((u0 * u0 + u1 * u1) + u2 * u2) + u3 * u3
-            scr[IU, i] += (u1 * ((gamma2 * d1) * swe) + u2 * ((gamma2 * d2) * swe)) + u3 * (
-                (gamma2 * d3) * swe)
+            w0 = S[S_W, b0 + i]
+            scr[F, i] = w0
+            scr[NW, i] = w0 * w0
+            scr[IW, i] = 0.0
+            scr[NU, i] = 0.0
+            scr[IU, i] = 0.0
+        for j in range(N2):
+            for i in range(n):
+                wj = S[S_W + 1 + j, b0 + i]
+                scr[F, i] += wj * scr[RS + j, i]  # f^ = W^T sigma (3-55)
+                scr[NW, i] += wj * wj
+                scr[IW, i] += wj * scr[RW + j, i]
+                scr[NU, i] += scr[RN + j, i]
+                scr[IU, i] += scr[RI + j, i]
     for i in range(n):
         b = b0 + i
         n2 = scr[NW, i]
@@ -131,40 +191,66 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
         scr[NW2, i] = w0 * w0
         scr[NU2, i] = 0.0
         U[0, b] = scr[F, i] + U[0, b]  # V = f^ + mu (3-54)
-    for j in range(N2):
-        for i in range(n):
-            b = b0 + i
-            cw = scr[NW, i]
-            cu = scr[NU, i]
-            wj = S[S_W + 1 + j, b]
-            wn = wj + dt * (scr[R + j, i] - cw * wj)
-            S[S_W + 1 + j, b] = wn
-            scr[NW2, i] += wn * wn
-            swe = scr[SWE + j, i]
-            u0 = S[SU + j, b]
-            u1 = S[SU + N2 + j, b]
-            u2 = S[SU + 2 * N2 + j, b]
-            u3 = S[SU + 3 * N2 + j, b]
-            v0 = u0 + dt * (0.0 - cu * u0)
-            v1 = u1 + dt * ((gamma2 * d1) * swe - cu * u1)
-            v2 = u2 + dt * ((gamma2 * d2) * swe - cu * u2)
-            v3 = u3 + dt * ((gamma2 * d3) * swe - cu * u3)
-            S[SU + j, b] = v0
-            S[SU + N2 + j, b] = v1
-            S[SU + 2 * N2 + j, b] = v2
-            S[SU + 3 * N2 + j, b] = v3
-            scr[NU2, i] += ((v0 * v0 + v1 * v1) + v2 * v2) + v3 * v3
+    if lone:
+        cw = s1[NW]
+        cu = s1[NU]
+        for j in range(N2):
+            r = _unit_step(S1[SU + j], S1[SU + N2 + j], S1[SU + 2 * N2 + j],
+                           S1[SU + 3 * N2 + j], S1[S_W + 1 + j], s1[RW + j], s1[RE + j], cw,
+                           cu, dt, d1, d2, d3, gamma2)
+            S1[S_W + 1 + j] = r[0]
+            S1[SU + j] = r[1]
+            S1[SU + N2 + j] = r[2]
+            S1[SU + 2 * N2 + j] = r[3]
+            S1[SU + 3 * N2 + j] = r[4]
+    else:
+        for j in range(N2):
+            for i in range(n):
+                b = b0 + i
+                r = _unit_step(S[SU + j, b], S[SU + N2 + j, b], S[SU + 2 * N2 + j, b],
+                               S[SU + 3 * N2 + j, b], S[S_W + 1 + j, b], scr[RW + j, i],
+                               scr[RE + j, i], scr[NW, i], scr[NU, i], dt, d1, d2, d3, gamma2)
+                S[S_W + 1 + j, b] = r[0]
+                S[SU + j, b] = r[1]
+                S[SU + N2 + j, b] = r[2]
+                S[SU + 2 * N2 + j, b] = r[3]
+                S[SU + 3 * N2 + j, b] = r[4]
+    if lone:  # the norms of the stepped weights, summed over the units in order
+        nw = s1[NW2]
+        nu = 0.0
+        for j in range(N2):
+            wn = S1[S_W + 1 + j]
+            nw += wn * wn
+            nu += _norm4(S1[SU + j], S1[SU + N2 + j], S1[SU + 2 * N2 + j], S1[SU + 3 * N2 + j])
+        s1[NW2] = nw
+        s1[NU2] = nu
+    else:
+        for j in range(N2):
+            for i in range(n):
+                b = b0 + i
+                wn = S[S_W + 1 + j, b]
+                scr[NW2, i] += wn * wn
+                scr[NU2, i] += _norm4(S[SU + j, b], S[SU + N2 + j, b], S[SU + 2 * N2 + j, b],
+                                      S[SU + 3 * N2 + j, b])
     for i in range(n):
         n2 = scr[NW2, i]
         scr[NW2, i] = np.sqrt(W_B / (n2 if n2 > 0.0 else 1.0)) if n2 > W_B else 1.0
         n2 = scr[NU2, i]
         scr[NU2, i] = np.sqrt(U_B / (n2 if n2 > 0.0 else 1.0)) if n2 > U_B else 1.0
-    for j in range(N2 + 1):
-        for i in range(n):
-            S[S_W + j, b0 + i] = S[S_W + j, b0 + i] * scr[NW2, i]
-    for j in range(4 * N2):
-        for i in range(n):
-            S[SU + j, b0 + i] = S[SU + j, b0 + i] * scr[NU2, i]
+    if lone:
+        cw = s1[NW2]
+        cu = s1[NU2]
+        for j in range(N2 + 1):
+            S1[S_W + j] = S1[S_W + j] * cw
+        for j in range(4 * N2):
+            S1[SU + j] = S1[SU + j] * cu
+    else:
+        for j in range(N2 + 1):
+            for i in range(n):
+                S[S_W + j, b0 + i] = S[S_W + j, b0 + i] * scr[NW2, i]
+        for j in range(4 * N2):
+            for i in range(n):
+                S[SU + j, b0 + i] = S[SU + j, b0 + i] * scr[NU2, i]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -191,7 +277,7 @@ class NNRise:
 
     @property
     def scratch_rows(self) -> int:
-        return 3 * self.n_hidden + 7
+        return 5 * self.n_hidden + 7
 
     def feedback(self) -> Rise:
         """The RISE feedback mu of (3-56), (3-58) with this controller's gains."""

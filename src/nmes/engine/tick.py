@@ -372,7 +372,7 @@ def run_ticks(k0, k1, t0_index, cfg, arr, refs, pulses, ss_mask, ext_mask, flx_m
         n = min(BLOCK, B - b0)
         # per-block scratch (the errors of the tick and the controller's scratch)
         E = np.empty((E0.shape[0], BLOCK))
-        scr = np.empty((scr_rows, BLOCK))
+        scr = np.empty((scr_rows, NMAX))  # one column in the single-subject build
         a = arr[:24] + (E, scr, arr[26])
         widx = widx0
         kend = k0 + 1 if sense_only else k1
