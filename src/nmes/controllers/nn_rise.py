@@ -98,12 +98,12 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     pull-back onto the balls ||W||^2 <= W_B, ||U||^2 <= U_B of
     :func:`nmes.controllers.nn.projected_step` (3-46), (3-47). ``scr`` has 5 N2 + 7 rows.
 
-    The per-unit terms (:func:`_unit_terms`, :func:`_unit_step`) go to scratch rows and
-    are summed over the units in order afterwards, so a subject's numbers do not depend
-    on how the loops run: over subjects (a batch: one vector lane per subject), or, for
-    a lone subject in columns of one (a single run, the real-time step), over the hidden
-    units (one lane per unit), with the sums in registers: the single run of
-    nn-rise-dual-period, 30 s, measured 50.0-52.6 -> 28.5-28.8 ms, alternating.
+    The per-unit terms (:func:`_unit_terms`, :func:`_unit_step`) are summed over the
+    units in order either way the loops run, so a subject's numbers do not depend on it:
+    a batch runs one vector lane per subject and adds each unit's terms as it goes; a
+    lone subject in columns of one (a single run, the real-time step) runs one lane per
+    hidden unit into scratch rows, then sums them in registers. Measured, alternating:
+    the single run of nn-rise-dual-period (30 s) 50.0-52.6 -> 28.5-28.8 ms.
     """
     rise_law(b0, n, t, dt, Y, ref, G, S, U, scr)  # U[0] = mu
     N2 = int(G[G_N2, b0])
@@ -118,7 +118,8 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     d1 = ref[1]  # its time derivative [0, dq_d, ddq_d, dddq_d]
     d2 = ref[2]
     d3 = ref[3]
-    # scratch rows: sigma, W rate, sigma' W e2, |U_j|^2, U inner terms (N2 each), then sums
+    # scratch rows: sigma, W rate, sigma' W e2, |U_j|^2, U inner terms (N2 each; a batch
+    # keeps the W rate and sigma' W e2 only, its scratch stays in the cache), then sums
     RS, RW, RE, RN, RI = 0, N2, 2 * N2, 3 * N2, 4 * N2
     F = 5 * N2
     NW, IW, NU, IU, NW2, NU2 = F + 1, F + 2, F + 3, F + 4, F + 5, F + 6
@@ -136,31 +137,18 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
             s1[RE + j] = r[2]
             s1[RN + j] = r[3]
             s1[RI + j] = r[4]
-    else:
-        for j in range(N2):
-            for i in range(n):
-                b = b0 + i
-                e2 = (ref[1] - Y[1, b]) + G[G_ALPHA1, b] * (ref[0] - Y[0, b])  # (3-2)
-                r = _unit_terms(S[SU + j, b], S[SU + N2 + j, b], S[SU + 2 * N2 + j, b],
-                                S[SU + 3 * N2 + j, b], S[S_W + 1 + j, b], x1, x2, x3, d1, d2,
-                                d3, e2, gamma1, gamma2)
-                scr[RS + j, i] = r[0]
-                scr[RW + j, i] = r[1]
-                scr[RE + j, i] = r[2]
-                scr[RN + j, i] = r[3]
-                scr[RI + j, i] = r[4]
-    if lone:  # the same sums, in registers
+        # then the sums over the units, in order, in registers
         w0 = S1[S_W]
         f, nw, iw, nu, iu = w0, w0 * w0, 0.0, 0.0, 0.0
         for j in range(N2):
             wj = S1[S_W + 1 + j]
-            f += wj * s1[RS + j]
+            f += wj * s1[RS + j]  # f^ = W^T sigma (3-55)
             nw += wj * wj
             iw += wj * s1[RW + j]
             nu += s1[RN + j]
             iu += s1[RI + j]
         s1[F], s1[NW], s1[IW], s1[NU], s1[IU] = f, nw, iw, nu, iu
-    else:
+    else:  # a batch: one lane per subject, the sums kept per subject as the units go
         for i in range(n):
             w0 = S[S_W, b0 + i]
             scr[F, i] = w0
@@ -170,12 +158,19 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
             scr[IU, i] = 0.0
         for j in range(N2):
             for i in range(n):
-                wj = S[S_W + 1 + j, b0 + i]
-                scr[F, i] += wj * scr[RS + j, i]  # f^ = W^T sigma (3-55)
+                b = b0 + i
+                e2 = (ref[1] - Y[1, b]) + G[G_ALPHA1, b] * (ref[0] - Y[0, b])  # (3-2)
+                wj = S[S_W + 1 + j, b]
+                r = _unit_terms(S[SU + j, b], S[SU + N2 + j, b], S[SU + 2 * N2 + j, b],
+                                S[SU + 3 * N2 + j, b], wj, x1, x2, x3, d1, d2, d3, e2,
+                                gamma1, gamma2)
+                scr[RW + j, i] = r[1]
+                scr[RE + j, i] = r[2]
+                scr[F, i] += wj * r[0]  # f^ = W^T sigma (3-55)
                 scr[NW, i] += wj * wj
-                scr[IW, i] += wj * scr[RW + j, i]
-                scr[NU, i] += scr[RN + j, i]
-                scr[IU, i] += scr[RI + j, i]
+                scr[IW, i] += wj * r[1]
+                scr[NU, i] += r[3]
+                scr[IU, i] += r[4]
     for i in range(n):
         b = b0 + i
         n2 = scr[NW, i]
@@ -203,19 +198,7 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
             S1[SU + N2 + j] = r[2]
             S1[SU + 2 * N2 + j] = r[3]
             S1[SU + 3 * N2 + j] = r[4]
-    else:
-        for j in range(N2):
-            for i in range(n):
-                b = b0 + i
-                r = _unit_step(S[SU + j, b], S[SU + N2 + j, b], S[SU + 2 * N2 + j, b],
-                               S[SU + 3 * N2 + j, b], S[S_W + 1 + j, b], scr[RW + j, i],
-                               scr[RE + j, i], scr[NW, i], scr[NU, i], dt, d1, d2, d3, gamma2)
-                S[S_W + 1 + j, b] = r[0]
-                S[SU + j, b] = r[1]
-                S[SU + N2 + j, b] = r[2]
-                S[SU + 2 * N2 + j, b] = r[3]
-                S[SU + 3 * N2 + j, b] = r[4]
-    if lone:  # the norms of the stepped weights, summed over the units in order
+        # the norms of the stepped weights, summed over the units in order
         nw = s1[NW2]
         nu = 0.0
         for j in range(N2):
@@ -228,10 +211,16 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
         for j in range(N2):
             for i in range(n):
                 b = b0 + i
-                wn = S[S_W + 1 + j, b]
-                scr[NW2, i] += wn * wn
-                scr[NU2, i] += _norm4(S[SU + j, b], S[SU + N2 + j, b], S[SU + 2 * N2 + j, b],
-                                      S[SU + 3 * N2 + j, b])
+                r = _unit_step(S[SU + j, b], S[SU + N2 + j, b], S[SU + 2 * N2 + j, b],
+                               S[SU + 3 * N2 + j, b], S[S_W + 1 + j, b], scr[RW + j, i],
+                               scr[RE + j, i], scr[NW, i], scr[NU, i], dt, d1, d2, d3, gamma2)
+                S[S_W + 1 + j, b] = r[0]
+                S[SU + j, b] = r[1]
+                S[SU + N2 + j, b] = r[2]
+                S[SU + 2 * N2 + j, b] = r[3]
+                S[SU + 3 * N2 + j, b] = r[4]
+                scr[NW2, i] += r[0] * r[0]
+                scr[NU2, i] += _norm4(r[1], r[2], r[3], r[4])
     for i in range(n):
         n2 = scr[NW2, i]
         scr[NW2, i] = np.sqrt(W_B / (n2 if n2 > 0.0 else 1.0)) if n2 > W_B else 1.0
