@@ -279,6 +279,10 @@ class Session:
     these are the commands themselves: an action supplied from outside, as a
     reinforcement-learning environment does) and go on. The ticks run are the same
     compiled tick as :func:`run`'s, block for block.
+
+    ``threads`` (default True) lets the parallel build use every core for a batch of
+    more than one block, and otherwise lets a second thread compute the next time
+    block's inputs while the current block runs (the same numbers either way).
     """
 
     def __init__(self, trial: Trial, *, trace_every: int = 0, trace_sink=None,
