@@ -1,5 +1,10 @@
 """Speed and scale of the one engine, measured in one run: ``python benchmarks/run.py``.
 
+    probe_ns_before, _after       the machine's speed at the start and the end: ns per leg
+                                  and tick of a 64-leg batch of the same trial on one core
+                                  (this machine: ~104-108 in normal periods, 145-185 in
+                                  slow ones), so that runs in different periods can be told
+                                  apart
     single_trial_rtf              simulated s per wall s, one 30 s knee + RISE trial
                                   (70 ms delay, 1 kHz, 30 Hz pulses, encoder) through
                                   ``simulate()`` (every tick kept, as ``nmes run`` does)
@@ -57,6 +62,22 @@ LOWER_IS_BETTER = {"rise_step_median_us", "nn_rise_step_median_us", "cohort_peak
 
 def built_trial(duration_s=30.0, batch_size=1):
     return build(get_scenario(SCENARIO, [f"sim.duration_s={duration_s}"]), batch=batch_size)
+
+
+def bench_probe(repeats=3, batch=64, duration_s=5.0):
+    """ns per leg and tick of a batch of legs of the trial on one core (the block loop
+    that cohorts run, without the cohort's Python), best of ``repeats``."""
+    from nmes.batch import from_built
+    from nmes.engine import build as engine
+
+    trial = from_built(built_trial(duration_s, batch))
+    engine.run(trial, threads=False)
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        engine.run(trial, threads=False)
+        best = min(best, time.perf_counter() - t0)
+    return best / (batch * trial.T) * 1e9
 
 
 def bench_single(repeats=5):
@@ -344,7 +365,7 @@ def main(argv=None) -> int:
     p.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     args = p.parse_args(argv)
     r = {"quick": args.quick, "cpus": os.cpu_count(),
-         "load_average_before": list(os.getloadavg())}
+         "load_average_before": list(os.getloadavg()), "probe_ns_before": bench_probe()}
     single, _ = bench_single()
     r.update(single)
     r["scenario_rtf"] = bench_scenarios(1 if args.quick else 3)
@@ -356,6 +377,7 @@ def main(argv=None) -> int:
     r.update(bench_baselines(2.0 if args.quick else 3.0, r["single_trial_rtf"]))
     r.update(bench_controller_step(5000 if args.quick else 20000))
     r["load_average_after"] = list(os.getloadavg())
+    r["probe_ns_after"] = bench_probe()
     rows = [
         ("single_trial_rtf", r["single_trial_rtf"], "x real time",
          f"30 s trial in {r['single_trial_ms']:.1f} ms"),
@@ -381,6 +403,8 @@ def main(argv=None) -> int:
     la0, la1 = r["load_average_before"], r["load_average_after"]
     print(f"{r['cpus']} CPUs; load average (1, 5, 15 min) before "
           f"{la0[0]:.2f} {la0[1]:.2f} {la0[2]:.2f}, after {la1[0]:.2f} {la1[1]:.2f} {la1[2]:.2f}")
+    print(f"speed probe (64 legs, one core): {r['probe_ns_before']:.0f} ns per leg and tick "
+          f"before, {r['probe_ns_after']:.0f} after")
     print(f"{'measure':<30} {'value':>12} {'unit':<12} {'target':>8}  notes")
     for name, v, unit, note in rows:
         tgt = TARGETS.get(name)
