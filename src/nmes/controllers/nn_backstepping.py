@@ -60,7 +60,7 @@ class NNBackState(NamedTuple):
 # Gain rows (one each): alpha, ks, k, gamma1, gamma2, W_B, U_B (per member), then
 # w_hat, T_f_hat, T_r_hat, phi_min, V_min, V_max, N2. State rows: x^, phi^, W (N2 + 1),
 # U (7 N2, row i N2 + j is U[i, j]). Scratch: sigma (N2), sigma' (N2), the projected
-# W rate (N2 + 1), the projected U rate (7 N2), y and y' (7 each), per-unit sums (N2).
+# W rate (N2 + 1), the projected U rate (7 N2), y and y' (7 each).
 (G_ALPHA, G_KS, G_K, G_GAMMA1, G_GAMMA2, G_WB, G_UB, G_WHAT, G_TF, G_TR, G_PHIMIN, G_VMIN,
  G_VMAX, G_N2) = range(14)  # fmt: skip
 S_XH, S_PH, S_W = range(3)
@@ -111,13 +111,12 @@ def nn_backstepping_law(b0, n, t, dt, Y, ref, G, S, U, scr):
 
     Each subject runs :func:`_subject` on its own state and scratch columns: views of the
     batch's rows, or, for a lone subject in columns of one, the rows themselves as
-    unit-stride vectors (the same source compiled for both, the same numbers), and the
-    loops over the hidden units run innermost. The single run of
-    nn-backstepping-fatigue-2s (60 s), alternating: 102 -> 86-92 ms (views), 84-92 ->
-    82-84 ms (units innermost; the law alone 860-874 -> 746-768 ns per tick). The sums
-    over the weights keep their order, so they stay chains of dependent additions;
-    eight interleaved partial sums in the projection (other numbers in the last bits)
-    took the law to 647-681 ns and the trial to 78-81 ms, and were left out.
+    unit-stride vectors (the same source compiled for both, the same numbers; the single
+    run of nn-backstepping-fatigue-2s, 60 s, measured 102 -> 86-92 ms). The sums over
+    the weights keep their order, so they stay chains of dependent additions. Measured
+    and left: the loops over the hidden units innermost (84-92 -> 82-84 ms, but the
+    kernel's first compile 12.6 -> 21.9 s), and eight interleaved partial sums in the
+    projection (the trial 78-81 against 82-89 ms; other numbers in the last bits).
     """
     if n == 1 and S.shape[1] == 1 and scr.shape[1] == 1:
         _subject(b0, ref, G, Y, U, S.reshape(S.shape[0]), scr.reshape(scr.shape[0]), dt)
@@ -135,7 +134,6 @@ def _subject(b, ref, G, Y, U, Sv, sv, dt):
     RS, RD, RW, RU = 0, N2, 2 * N2, 3 * N2 + 1
     RY = RU + NI * N2
     RDY = RY + NI
-    RX = RDY + NI  # per-unit sums (N2)
     a = G[G_ALPHA, b]
     ks = G[G_KS, b]
     kk = G[G_K, b]
@@ -163,29 +161,21 @@ def _subject(b, ref, G, Y, U, Sv, sv, dt):
     g1 = G[G_GAMMA1, b]
     g2 = G[G_GAMMA2, b]
     sv[RW] = (g1 * 1.0) * r
-    # The loops over the units run innermost (U is stored input-major, so unit j of
-    # input k is contiguous in j); each unit's sums keep their order over the inputs.
     for j in range(N2):
-        sv[RS + j] = 0.0
-    for k in range(NI):
-        yk = sv[RY + k]
-        for j in range(N2):
-            sv[RS + j] += Sv[SU + k * N2 + j] * yk  # U^T y
-    for j in range(N2):
-        z = sv[RS + j]
+        z = 0.0
+        for k in range(NI):
+            z += Sv[SU + k * N2 + j] * sv[RY + k]
         az = z if z >= 0.0 else -z
         ez = np.exp(-az)
         s = 1.0 / (1.0 + ez) if z >= 0.0 else ez / (1.0 + ez)
         sv[RS + j] = s
         sv[RD + j] = s * (1.0 - s)
+        S_hat += Sv[S_W + 1 + j] * s
         sv[RW + 1 + j] = (g1 * s) * r  # Gamma1 sigma r (4-30)
-        sv[RX + j] = (sv[RD + j] * Sv[S_W + 1 + j]) * r  # sigma'^T W r
     for j in range(N2):
-        S_hat += Sv[S_W + 1 + j] * sv[RS + j]
-    for k in range(NI):
-        gy = g2 * sv[RY + k]
-        for j in range(N2):
-            sv[RU + k * N2 + j] = gy * sv[RX + j]  # Gamma2 y (.)^T
+        swr = (sv[RD + j] * Sv[S_W + 1 + j]) * r  # sigma'^T W r
+        for k in range(NI):
+            sv[RU + k * N2 + j] = (g2 * sv[RY + k]) * swr  # Gamma2 y (.)^T
     _project(Sv, S_W, N2 + 1, sv, RW, G[G_WB, b])
     _project(Sv, SU, NI * N2, sv, RU, G[G_UB, b])
     x_d = (S_hat + ks * r) / ph  # (4-28)
@@ -195,19 +185,14 @@ def _subject(b, ref, G, Y, U, Sv, sv, dt):
     gx = 0.0
     for j in range(N2 + 1):
         dS += sv[RW + j] * (1.0 if j == 0 else sv[RS + j - 1])
-    for j in range(N2):  # d/dt (U^T y) per unit: U^' y, then U y'
-        sv[RX + j] = 0.0
-    for k in range(NI):
-        yk = sv[RY + k]
-        for j in range(N2):
-            sv[RX + j] += sv[RU + k * N2 + j] * yk
-    for k in range(NI):
-        dyk = sv[RDY + k]
-        for j in range(N2):
-            sv[RX + j] += Sv[SU + k * N2 + j] * dyk
     for j in range(N2):
+        duy = 0.0
+        for k in range(NI):
+            duy += sv[RU + k * N2 + j] * sv[RY + k]
+        for k in range(NI):
+            duy += Sv[SU + k * N2 + j] * sv[RDY + k]
         wd = Sv[S_W + 1 + j] * sv[RD + j]
-        dS += wd * sv[RX + j]
+        dS += wd * duy
         gx += wd * Sv[SU + N_IN * N2 + j]
     a0 = (dS + ks * dr) / ph - dph * (S_hat + ks * r) / (ph * ph)
     den = 1.0 - gx / ph
@@ -269,7 +254,7 @@ class NNBackstepping:
 
     @property
     def scratch_rows(self) -> int:
-        return 11 * self.n_hidden + 1 + 2 * (N_IN + 1)
+        return 10 * self.n_hidden + 1 + 2 * (N_IN + 1)
 
     def gains(self, batch: int) -> np.ndarray:
         names = ("alpha", "ks", "k", "gamma1", "gamma2", "W_B", "U_B", "w_hat", "T_f_hat",
