@@ -1,5 +1,6 @@
-"""Every built-in scenario through the one engine: a batch equals its members run alone,
-and both equal the independent reference implementations of tests/oracle.
+"""Every built-in scenario through the one engine: a batch equals its members run alone
+(to the last bit), and both equal the independent reference implementations of
+tests/oracle (1e-9 relative).
 
 Each trial runs 0.6 s with what makes the tick's branches matter turned on: encoder
 noise and a spasticity-like disturbance on the knee, per-member plant parameters, the
@@ -124,15 +125,19 @@ def _check(built):
         for k, v in mine.items():
             if k != "status":
                 _close(v, theirs[k], f"metric {k}")
+    # A member alone runs the single-subject build (controllers may take other loops for
+    # a lone subject, e.g. the NN laws' unit-stride ones); it gives the same bits.
     for b in range(B):
         out, tr = _member_alone(built, b)
         assert out.status[0] == res.status[b]
-        _close(tr[:, :nx], res.x[b], f"member {b} alone: states")
+        np.testing.assert_array_equal(tr[:, :nx], res.x[b], f"member {b} alone: states")
         nq, m = res.q_meas.shape[2], res.u_cmd.shape[2]
-        _close(tr[:, nx + nq: nx + nq + m], res.u_cmd[b], f"member {b} alone: commands")
+        np.testing.assert_array_equal(tr[:, nx + nq: nx + nq + m], res.u_cmd[b],
+                                      f"member {b} alone: commands")
         for k, v in out.rows()[0].items():
             if k != "status":
-                _close(v, res.extras["metrics"][b][k], f"member {b} alone: {k}")
+                np.testing.assert_array_equal(v, res.extras["metrics"][b][k],
+                                              f"member {b} alone: {k}")
     return res
 
 
