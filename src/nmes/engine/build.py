@@ -114,7 +114,8 @@ def kernel(plant_rhs, n_params: int, sense_law, ctrl_law, variant: str, delayed:
     g["plant_rhs"] = jit.inline_law(plant_rhs)
     g["sense_law"] = jit.inline_law(sense_law)
     g["ctrl_law"] = jit.inline_law(ctrl_law)
-    g["param_tuple"] = jit.inline(tick.make_param_tuple(n_params))
+    g["param_tuple"] = jit.inline(tick.lone_params if variant == "one"
+                                  else tick.make_param_tuple(n_params))
     g["rk4_subject"] = jit.rebind(tick.rk4_subject, g)
     g["rk4_block"] = jit.rebind(tick.rk4_delayed if delayed else tick.rk4_plain, g)
     g["prange"] = nb.prange if variant == "parallel" else range
@@ -343,7 +344,11 @@ class Session:
         self._scr_rows = max(int(ctrl.scratch_rows), 1)
         self._empty_tr = np.zeros((1, self._n_rows, B))
         # every array the tick reads and writes, in its argument order (S set below)
-        self._state = [X, P, self.G, None, SS, SP, self.Y, UC, UH, UA, DDQ, np.zeros(B), dbuf,
+        # The single-subject build takes its parameters as a tuple of scalars, not rows:
+        # values the compiler sees as loop-invariant, so what depends on them alone (a
+        # reciprocal, sin a0) is computed once per call instead of in every RK4 stage.
+        Pk = tuple(float(v) for v in P[:, 0]) if _variant(B, threads) == "one" else P
+        self._state = [X, Pk, self.G, None, SS, SP, self.Y, UC, UH, UA, DDQ, np.zeros(B), dbuf,
                        dsamp, limit, da, dw, dp, acc, self.end, alive, self.status, hist, X0,
                        np.zeros((nq, tick.BLOCK)), np.zeros((self._scr_rows, 1))]
         self.k = 0

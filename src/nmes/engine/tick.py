@@ -60,6 +60,12 @@ def param_tuple(P, b):  # replaced by a generated, unrolled version when compile
     return tuple(P[:, b])
 
 
+def lone_params(P, b):
+    """The single-subject build's ``param_tuple``: there P is the subject's tuple already
+    (loop-invariant scalars, see :class:`nmes.engine.build.Session`)."""
+    return P
+
+
 def make_param_tuple(n: int):
     """``param_tuple`` unrolled for ``n`` rows (numba cannot build a tuple in a loop)."""
     src = "def param_tuple(P, b):\n    return (" + ", ".join(

@@ -69,20 +69,16 @@ def exp(x):
     xc = xc if xc < EXP_HI else EXP_HI
     k = np.rint(xc * LOG2E)
     r = (xc - k * LN2_HI) - k * LN2_LO
-    p = E13
-    p = p * r + E12
-    p = p * r + E11
-    p = p * r + E10
-    p = p * r + E9
-    p = p * r + E8
-    p = p * r + E7
-    p = p * r + E6
-    p = p * r + E5
-    p = p * r + E4
-    p = p * r + E3
-    p = p * r + E2
-    p = p * r + E1
-    p = p * r + E0
+    # Estrin's scheme: the same degree-13 polynomial in four levels of FMA instead of
+    # thirteen (the latency of a single trial's RK4 stage is a chain of exps)
+    r2 = r * r
+    r4 = r2 * r2
+    r8 = r4 * r4
+    q0 = (E0 + E1 * r) + (E2 + E3 * r) * r2
+    q1 = (E4 + E5 * r) + (E6 + E7 * r) * r2
+    q2 = (E8 + E9 * r) + (E10 + E11 * r) * r2
+    q3 = E12 + E13 * r
+    p = (q0 + q1 * r4) + (q2 + q3 * r4) * r8
     # 2^k as 2^(k>>1) * 2^(k - k>>1): both factors are normal for k in [-1075, 1024].
     ki = np.int64(k)
     k1 = ki >> 1
@@ -142,9 +138,10 @@ def arctan(x):
     a = x * sign
     big = a > T3P8
     mid = a > 0.66
-    # Reduced argument and offset, chosen with selects (all three are computed).
-    safe = a if big else 1.0
-    xr = -1.0 / safe if big else ((a - 1.0) / (a + 1.0) if mid else a)
+    # Reduced argument -1/a, (a - 1)/(a + 1) or a, and offset, chosen with selects: one
+    # division of the selected numerator and denominator (a / 1 = a exactly).
+    xr = ((-1.0 if big else (a - 1.0 if mid else a))
+          / (a if big else (a + 1.0 if mid else 1.0)))
     y = PIO2 if big else (PIO4 if mid else 0.0)
     extra = MOREBITS if big else (0.5 * MOREBITS if mid else 0.0)
     z = xr * xr
@@ -158,9 +155,13 @@ def tanh(x):
     """tanh x (Cephes tanh.c): rational for |x| <= 0.625, 1 - 2/(e^(2|x|) + 1) beyond."""
     a = x if x >= 0.0 else -x
     e = exp(2.0 * a)
-    big = 1.0 - 2.0 / (e + 1.0)
-    big = big if x >= 0.0 else -big
     z = x * x
-    small = x + x * z * ((TP0 * z + TP1) * z + TP2) / (((z + TQ0) * z + TQ1) * z + TQ2)
-    out = big if a > 0.625 else small
+    large = a > 0.625
+    # one division of the selected numerator and denominator: 2 / (e + 1) for the large
+    # form, the rational term for the small one (the same quotients as two divisions)
+    r = ((2.0 if large else x * z * ((TP0 * z + TP1) * z + TP2))
+         / (e + 1.0 if large else ((z + TQ0) * z + TQ1) * z + TQ2))
+    big = 1.0 - r
+    big = big if x >= 0.0 else -big
+    out = big if large else x + r
     return x if x != x else out

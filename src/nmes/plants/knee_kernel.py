@@ -67,9 +67,11 @@ def fibre_length(q, p):
 
 
 def force_length(q, p):
-    """eta1(q) = exp(-((l/l_opt - 1)/b)^2), (4-3)."""
-    lbar = fibre_length(q, p) / p[L_OPT]
-    return np.exp(-(((lbar - 1.0) / p[BW]) ** 2))
+    """eta1(q) = exp(-((l/l_opt - 1)/b)^2), (4-3), evaluated as exp(-z^2) with
+    z = (l - l_opt) / (l_opt b): the division is by parameters only, so it is computed
+    off the state's chain (once per trial in the single-subject build)."""
+    z = (fibre_length(q, p) - p[L_OPT]) * (1.0 / (p[L_OPT] * p[BW]))
+    return np.exp(-(z * z))
 
 
 def force_velocity(dq, p):
@@ -79,7 +81,7 @@ def force_velocity(dq, p):
     shortens the quadriceps, so v = -l_k q' / v_max. With the published coefficients
     eta2(0) = 1.0, eta2 -> 0 at v = -1 (maximal shortening) and grows for lengthening,
     the physically sound reading of (4-4) (the text calls v non-negative)."""
-    v = -p[L_K] * dq / p[V_MAX_VEL]
+    v = dq * (-p[L_K] / p[V_MAX_VEL])
     return np.maximum(p[C1] * np.arctan(p[C2] * v + p[C3]) + p[C4], p[ETA2_MIN])
 
 
@@ -123,7 +125,7 @@ def acceleration(t, q, dq, act, w, p):
     tau = muscle_torque(q, dq, act, p)
     m_g = -gc * np.sin(q)  # (2-2)
     return (tau + elastic_moment(q, p) + m_g + viscous_moment(dq, p) + stop_moment(q, dq, p)
-            + w) / J
+            + w) * (1.0 / J)  # 1/J depends on t only: off the state's chain
 
 
 def calcium_rate(x, u, p):

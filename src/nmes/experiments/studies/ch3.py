@@ -151,7 +151,7 @@ def _t31_analyze(res):
         "RMS errors of four successive trials are relatively equal (no trajectory learning)",
         "Table 3-1", ok,
         f"SD {sd:.3f} deg (published {T31_SD}; criterion <= {2 * T31_SD:.3f}), trend "
-        f"{slope:+.3f} deg/trial; {fac}",
+        f"{(slope if abs(slope) >= 5e-4 else 0.0):+.3f} deg/trial; {fac}",  # no "-0.000"
         reason=("a virtual leg cannot learn and, with the encoder's quantisation as the only "
                 "trial condition, its trials repeat: the claim holds by construction here; "
                 "the factor rows show how much spread each source of trial variation adds "
