@@ -80,6 +80,16 @@ def _bits_to_float(typingctx, i):
 
 
 @intrinsic
+def _float_to_bits(typingctx, x):
+    sig = nt.int64(nt.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], context.get_value_type(nt.int64))
+
+    return sig, codegen
+
+
+@intrinsic
 def _llvm_sqrt(typingctx, x):
     sig = nt.float64(nt.float64)
 
@@ -144,6 +154,8 @@ def _fast_numpy() -> types.ModuleType:
     """A stand-in for ``numpy`` inside compiled laws: vmath's exp/sin/arctan/tanh/sqrt."""
     gv = dict(vars(vmath))
     gv["bits_to_float"] = _bits_to_float
+    gv["float_to_bits"] = _float_to_bits
+    gv["pow2"] = rebind(vmath.pow2, gv)
     vexp = rebind(vmath.exp, gv)
     gv["exp"] = vexp
     m = types.ModuleType("nmes_engine_np")

@@ -8,8 +8,8 @@ of a batch kernel compiles to AVX-512/AVX2 code. They are accurate to about one 
 the last place (tests compare them with numpy over wide ranges), so the batch engine
 computes the same model as the numpy reference to rounding.
 
-The same source runs under plain Python/numpy for the tests (``bits_to_float`` then
-uses ``numpy.view``); under numba ``bits_to_float`` is an intrinsic bit cast.
+The same source runs under plain Python/numpy for the tests (``bits_to_float`` and
+``float_to_bits`` then use ``numpy.view``); under numba they are intrinsic bit casts.
 """
 
 from __future__ import annotations
@@ -30,6 +30,12 @@ T3P8 = 2.41421356237309504880  # tan(3 pi / 8)
 MOREBITS = 6.123233995736765886130e-17
 PIO2 = 1.5707963267948966
 INF = float("inf")
+# x + SHIFT rounds x (|x| < 2^51) to an integer held in the low bits of the sum's
+# mantissa: float_to_bits(x + SHIFT) - SHIFT_BITS is that integer as int64. AVX2 has no
+# vector conversion between double and int64 (LLVM splits np.int64(x) into four scalar
+# conversions); this takes one add and integer arithmetic, which it has.
+SHIFT = 6755399441055744.0  # 1.5 * 2^52
+SHIFT_BITS = 0x4338000000000000
 
 # 1/k! for the exp polynomial on |r| <= ln2/2 (degree 13: truncation < 5e-18 relative).
 _C = [1.0 / float(np.prod(np.arange(1, k + 1))) for k in range(14)]
@@ -63,11 +69,21 @@ def bits_to_float(i):
     return np.asarray(i, dtype=np.int64).view(np.float64)
 
 
+def float_to_bits(x):
+    """Reinterpret float64 bits as int64 (numpy reference version)."""
+    return np.asarray(x, dtype=np.float64).view(np.int64)
+
+
+def pow2(k):
+    """2^k for an integral float k in [-1022, 1023], exactly."""
+    return bits_to_float((float_to_bits(k + SHIFT) - (SHIFT_BITS - 1023)) << 52)
+
+
 def exp(x):
     """e^x, about 1 ulp (subnormal results to within a few ulp); inf, 0 and NaN as numpy."""
     xc = x if x > EXP_LO else EXP_LO
     xc = xc if xc < EXP_HI else EXP_HI
-    k = np.rint(xc * LOG2E)
+    k = (xc * LOG2E + SHIFT) - SHIFT  # the integer nearest x / ln 2
     r = (xc - k * LN2_HI) - k * LN2_LO
     # Estrin's scheme: the same degree-13 polynomial in four levels of FMA instead of
     # thirteen (the latency of a single trial's RK4 stage is a chain of exps)
@@ -80,11 +96,8 @@ def exp(x):
     q3 = E12 + E13 * r
     p = (q0 + q1 * r4) + (q2 + q3 * r4) * r8
     # 2^k as 2^(k>>1) * 2^(k - k>>1): both factors are normal for k in [-1075, 1024].
-    ki = np.int64(k)
-    k1 = ki >> 1
-    s1 = bits_to_float((k1 + 1023) << 52)
-    s2 = bits_to_float((ki - k1 + 1023) << 52)
-    out = p * s1 * s2
+    k1 = np.floor(0.5 * k)
+    out = p * pow2(k1) * pow2(k - k1)
     out = INF if x > EXP_HI else out
     out = 0.0 if x < EXP_LO else out
     return x if x != x else out
@@ -95,10 +108,8 @@ def sin(x):
     sign = -1.0 if x < 0.0 else 1.0
     a = x * sign
     j = np.floor(a * FOPI)
-    ji = np.int64(j)
-    odd = ji & 1
-    ji = ji + odd
-    j = j + np.float64(odd)
+    j = j + (j - 2.0 * np.floor(0.5 * j))  # j + (j & 1)
+    ji = float_to_bits(j + SHIFT) - SHIFT_BITS
     flip = (ji & 4) != 0
     ji = ji & 3
     sign = -sign if flip else sign
@@ -115,11 +126,8 @@ def cos(x):
     """cos x (Cephes cos.c reduction by pi/4), about 1 ulp for |x| < 1e8."""
     a = x if x >= 0.0 else -x
     j = np.floor(a * FOPI)
-    ji = np.int64(j)
-    odd = ji & 1
-    ji = ji + odd
-    j = j + np.float64(odd)
-    ji = ji & 7
+    j = j + (j - 2.0 * np.floor(0.5 * j))  # j + (j & 1)
+    ji = (float_to_bits(j + SHIFT) - SHIFT_BITS) & 7
     sign = -1.0 if ji > 3 else 1.0
     ji = ji - 4 if ji > 3 else ji
     sign = -sign if ji > 1 else sign
