@@ -391,7 +391,8 @@ class Session:
         _, _, rv, pulses, ssm, ext, flx, nz = blk
         args = (k0, k1, kb, cfg, (*self._state, tr), rv, pulses, ssm, ext, flx, nz,
                 self._widx, trace_every, self._scr_rows)
-        if self._fn.signatures or self.trial.batch == 1:
+        # (batch first: numba's ``signatures`` costs about 0.1 ms a call)
+        if self.trial.batch == 1 or self._fn.signatures:
             self._fn(*args)
         else:  # the first call compiles (or loads) the batch build
             with jit.batch_vectoriser():

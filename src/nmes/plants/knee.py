@@ -28,23 +28,31 @@ from nmes.plants import knee_kernel as kk
 from nmes.plants import muscle as mus
 from nmes.plants.knee_kernel import G
 
-# Packed parameters of the plants most recently evaluated with numpy (the hardware
-# emulator calls derivative() 4000 times a second): a bounded cache, least recent out.
+# Packed parameters and rest angles of the plants most recently used (the hardware
+# emulator calls derivative() 4000 times a second; every simulate() starts from the
+# rest angle, a 60-step bisection): bounded caches, least recent out. A plant is
+# immutable, so its entry stays valid while it lives (the entry holds it: its id is
+# not reused meanwhile).
 _PACKED: OrderedDict = OrderedDict()
-_PACKED_MAX = 8
+_REST: OrderedDict = OrderedDict()
+_CACHE_MAX = 8
+
+
+def _cached(store: OrderedDict, plant, batch: int, compute) -> np.ndarray:
+    key = (id(plant), batch)
+    hit = store.get(key)
+    if hit is not None and hit[0] is plant:
+        store.move_to_end(key)
+        return hit[1]
+    val = compute(batch)
+    store[key] = (plant, val)
+    while len(store) > _CACHE_MAX:
+        store.popitem(last=False)
+    return val
 
 
 def _packed_cached(plant, batch: int) -> np.ndarray:
-    key = (id(plant), batch)
-    hit = _PACKED.get(key)
-    if hit is not None and hit[0] is plant:
-        _PACKED.move_to_end(key)
-        return hit[1]
-    P = plant.packed(batch)
-    _PACKED[key] = (plant, P)
-    while len(_PACKED) > _PACKED_MAX:
-        _PACKED.popitem(last=False)
-    return P
+    return _cached(_PACKED, plant, batch, plant.packed)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -197,6 +205,9 @@ class KneePlant:
         Found by bisection on [stop_flexion, stop_extension]; M_e + M_g decreases
         through zero there for every physically meaningful parameter set.
         """
+        return _cached(_REST, self, batch, self._rest_angle).copy()
+
+    def _rest_angle(self, batch: int) -> np.ndarray:
         p = self.params
         lo = np.full(batch, -0.5) + 0.0 * np.asarray(p.m)
         hi = np.full(batch, 1.4) + 0.0 * np.asarray(p.m)
