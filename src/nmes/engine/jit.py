@@ -69,24 +69,21 @@ def _prefer_full_vectors() -> str | None:
 VECTOR_FEATURES = _prefer_full_vectors()
 
 
-@intrinsic
-def _bits_to_float(typingctx, i):
-    sig = nt.float64(nt.int64)
+def _bitcast(src, dst):
+    """An intrinsic reinterpreting a ``src`` value's bits as ``dst`` (same width)."""
 
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], context.get_value_type(nt.float64))
+    @intrinsic
+    def cast(typingctx, x):
+        def codegen(context, builder, signature, args):
+            return builder.bitcast(args[0], context.get_value_type(dst))
 
-    return sig, codegen
+        return dst(src), codegen
+
+    return cast
 
 
-@intrinsic
-def _float_to_bits(typingctx, x):
-    sig = nt.int64(nt.float64)
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], context.get_value_type(nt.int64))
-
-    return sig, codegen
+_bits_to_float = _bitcast(nt.int64, nt.float64)
+_float_to_bits = _bitcast(nt.float64, nt.int64)
 
 
 @intrinsic
