@@ -85,10 +85,12 @@ def _project(Sv, s0, size, sv, r0, bound):
         sv[ju] = sv[ju] - corr * Sv[np.uint64(s0 + j)]
 
 
-def _projected_step(Sv, s0, size, sv, r0, bound, dt):
-    """:func:`nmes.controllers.nn.projected_step` of theta = Sv[s0: s0 + size] with the
-    rate in sv[r0:]: projected Euler step, then the pull-back onto the ball."""
-    _project(Sv, s0, size, sv, r0, bound)
+def _step_onto_ball(Sv, s0, size, sv, r0, bound, dt):
+    """The rest of :func:`nmes.controllers.nn.projected_step` of theta = Sv[s0: s0 + size]
+    once its rate in sv[r0:] has been projected (:func:`_project`; the law projects the
+    rates first, for x_d'): the Euler step, then the pull-back onto the ball. Projecting
+    again here would change nothing: proj is idempotent (theta^T proj(rate) = 0 where
+    the bound is active)."""
     n2 = 0.0
     for j in range(size):
         ju = np.uint64(s0 + j)
@@ -213,11 +215,11 @@ def _subject(b, ref, G, Y, U, Sv, sv, dt):
     c = xh / tf + (1.0 - xh) / tr  # exact (4-15) with x^ held
     phs = (G[G_PHIMIN, b] * xh / tf + (1.0 - xh) / tr) / c
     Sv[S_PH] = phs + (ph - phs) * np.exp(-c * dt)
-    _projected_step(Sv, S_W, N2 + 1, sv, RW, G[G_WB, b], dt)
-    _projected_step(Sv, SU, NI * N2, sv, RU, G[G_UB, b], dt)
+    _step_onto_ball(Sv, S_W, N2 + 1, sv, RW, G[G_WB, b], dt)
+    _step_onto_ball(Sv, SU, NI * N2, sv, RU, G[G_UB, b], dt)
 
 
-__inline__ = ("_project", "_projected_step", "_subject")
+__inline__ = ("_project", "_step_onto_ball", "_subject")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
