@@ -174,3 +174,29 @@ def test_conformance():
     assert check_controller(NNRise(ks=5.0, beta=1.0, alpha1=2.0, alpha2=2.0, dt=1e-3))
     assert check_controller(NNBackstepping(dt=1e-3))
     assert NNBackstepping(dt=1e-3).needs_acceleration
+
+
+@pytest.mark.parametrize("bounds", [(1e6, 1e6), (0.3, 1.5)])  # projection idle / active
+def test_nn_backstepping_carried_norms_equal_a_fresh_sum(bounds):
+    """The step leaves ||W||^2, ||U||^2 in the state for the next sample's projection;
+    stepping on from them gives the same bits as summing them afresh (norms NaN)."""
+    W_B, U_B = bounds
+    c = NNBackstepping(n_hidden=10, W_B=W_B, U_B=U_B, gamma1=50.0, gamma2=5.0, dt=1e-3)
+    rng = np.random.default_rng(3)
+    y = Measurement(np.array([[0.4]]), np.array([[0.3]]), np.array([[-0.2]]))
+    ref = np.array([[0.9], [0.5], [0.1], [0.0], [0.0]])
+    s = c.init(1, 0.0, y, ref)
+    assert np.all(np.isnan(s.norms))
+    for k in range(50):
+        y = Measurement(np.array([[0.4 + 0.01 * rng.standard_normal()]]), np.array([[0.3]]),
+                        np.array([[-0.2]]))
+        u, s_next = c.step(s, k * c.dt, c.dt, y, ref)
+        u_fresh, s_fresh = c.step(s._replace(norms=np.full((1, 2), np.nan)), k * c.dt, c.dt, y,
+                                  ref)
+        np.testing.assert_array_equal(u, u_fresh)
+        for a, b in zip(s_next, s_fresh, strict=True):
+            np.testing.assert_array_equal(a, b)
+        s = s_next
+    np.testing.assert_allclose(s.norms[0], [np.sum(s.W ** 2), np.sum(s.U ** 2)], rtol=1e-13)
+    if U_B < 1e6:  # the active case: the weights sit on the ball's surface
+        assert np.sum(s.U ** 2) == pytest.approx(U_B, rel=1e-9)

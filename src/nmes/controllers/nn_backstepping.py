@@ -50,39 +50,55 @@ from nmes.engine.layout import rows, stack_rows
 N_IN = 6  # y has 7 entries with the leading 1
 
 
+NORMS_UNKNOWN = np.full((1, 2), np.nan)
+
+
 class NNBackState(NamedTuple):
     x_hat: np.ndarray  # (B, 1) estimated activation, in [0, 1]
     phi_hat: np.ndarray  # (B, 1) estimated fatigue, in [phi_min, 1]
     W: np.ndarray  # (B, N2+1, 1)
     U: np.ndarray  # (B, 7, N2)
+    #: (B, 2) ||W||_F^2 and ||U||_F^2 as the last step summed them, so that the next
+    #: sample's projection does not sum them again; NaN: sum afresh (set it so when W or
+    #: U is replaced)
+    norms: np.ndarray = NORMS_UNKNOWN
 
 
 # Gain rows (one each): alpha, ks, k, gamma1, gamma2, W_B, U_B (per member), then
 # w_hat, T_f_hat, T_r_hat, phi_min, V_min, V_max, N2. State rows: x^, phi^, W (N2 + 1),
-# U (7 N2, row i N2 + j is U[i, j]). Scratch: sigma (N2), sigma' (N2), the projected
-# W rate (N2 + 1), the projected U rate (7 N2), y and y' (7 each).
+# U (7 N2, row i N2 + j is U[i, j]), ||W||^2, ||U||^2. Scratch: sigma (N2), sigma' (N2),
+# the projected W rate (N2 + 1), the projected U rate (7 N2), y and y' (7 each).
 (G_ALPHA, G_KS, G_K, G_GAMMA1, G_GAMMA2, G_WB, G_UB, G_WHAT, G_TF, G_TR, G_PHIMIN, G_VMIN,
  G_VMAX, G_N2) = range(14)  # fmt: skip
 S_XH, S_PH, S_W = range(3)
 
 
-def _project(Sv, s0, size, sv, r0, bound):
-    """proj of the rate in sv[r0: r0 + size] for theta = Sv[s0: s0 + size], in place:
-    the operator of :func:`nmes.controllers.nn.projection` (3-46), (3-47). ``Sv``, ``sv``
-    are one subject's state and scratch columns."""
-    # Unsigned indices: numba then emits no negative-index wrap-around test per access,
-    # and these loops over the 70-odd weights compile tighter (NN backstepping's law:
-    # 1.2 us -> 0.8 us per tick, measured).
+def _norm2(Sv, s0, size):
+    """||theta||^2 of theta = Sv[s0: s0 + size], summed in order."""
     n2 = 0.0
-    inner = 0.0
     for j in range(size):
         th = Sv[np.uint64(s0 + j)]
         n2 += th * th
-        inner += th * sv[np.uint64(r0 + j)]
-    corr = inner / (n2 if n2 > 0.0 else 1.0) if (n2 >= bound and inner > 0.0) else 0.0
-    for j in range(size):
-        ju = np.uint64(r0 + j)
-        sv[ju] = sv[ju] - corr * Sv[np.uint64(s0 + j)]
+    return n2
+
+
+def _project(Sv, s0, size, sv, r0, bound, n2):
+    """proj of the rate in sv[r0: r0 + size] for theta = Sv[s0: s0 + size] with
+    ||theta||^2 = n2, in place: the operator of :func:`nmes.controllers.nn.projection`
+    (3-46), (3-47). ``Sv``, ``sv`` are one subject's state and scratch columns. Inside
+    the ball (n2 < bound) the rate is left as it is, and theta^T rate is not summed."""
+    # Unsigned indices: numba then emits no negative-index wrap-around test per access,
+    # and these loops over the 70-odd weights compile tighter (NN backstepping's law:
+    # 1.2 us -> 0.8 us per tick, measured).
+    if n2 >= bound:
+        inner = 0.0
+        for j in range(size):
+            inner += Sv[np.uint64(s0 + j)] * sv[np.uint64(r0 + j)]
+        if inner > 0.0:
+            corr = inner / (n2 if n2 > 0.0 else 1.0)
+            for j in range(size):
+                ju = np.uint64(r0 + j)
+                sv[ju] = sv[ju] - corr * Sv[np.uint64(s0 + j)]
 
 
 def _step_onto_ball(Sv, s0, size, sv, r0, bound, dt):
@@ -90,17 +106,23 @@ def _step_onto_ball(Sv, s0, size, sv, r0, bound, dt):
     once its rate in sv[r0:] has been projected (:func:`_project`; the law projects the
     rates first, for x_d'): the Euler step, then the pull-back onto the ball. Projecting
     again here would change nothing: proj is idempotent (theta^T proj(rate) = 0 where
-    the bound is active)."""
+    the bound is active). Returns ||theta||^2 of the new theta, summed in the order
+    :func:`_norm2` sums, so that the next sample need not sum it again (the same bits)."""
     n2 = 0.0
     for j in range(size):
         ju = np.uint64(s0 + j)
         v = Sv[ju] + dt * sv[np.uint64(r0 + j)]
         Sv[ju] = v
         n2 += v * v
-    sc = np.sqrt(bound / (n2 if n2 > 0.0 else 1.0)) if n2 > bound else 1.0
-    for j in range(size):
-        ju = np.uint64(s0 + j)
-        Sv[ju] = Sv[ju] * sc
+    if n2 > bound:
+        sc = np.sqrt(bound / (n2 if n2 > 0.0 else 1.0))
+        n2 = 0.0
+        for j in range(size):
+            ju = np.uint64(s0 + j)
+            v = Sv[ju] * sc
+            Sv[ju] = v
+            n2 += v * v
+    return n2
 
 
 def nn_backstepping_law(b0, n, t, dt, Y, ref, G, S, U, scr):
@@ -178,8 +200,11 @@ def _subject(b, ref, G, Y, U, Sv, sv, dt):
         swr = (sv[RD + j] * Sv[S_W + 1 + j]) * r  # sigma'^T W r
         for k in range(NI):
             sv[RU + k * N2 + j] = (g2 * sv[RY + k]) * swr  # Gamma2 y (.)^T
-    _project(Sv, S_W, N2 + 1, sv, RW, G[G_WB, b])
-    _project(Sv, SU, NI * N2, sv, RU, G[G_UB, b])
+    SN = SU + NI * N2  # ||W||^2, ||U||^2 as the last step left them
+    nw = Sv[SN] if Sv[SN] >= 0.0 else _norm2(Sv, S_W, N2 + 1)
+    nu = Sv[SN + 1] if Sv[SN + 1] >= 0.0 else _norm2(Sv, SU, NI * N2)
+    _project(Sv, S_W, N2 + 1, sv, RW, G[G_WB, b], nw)
+    _project(Sv, SU, NI * N2, sv, RU, G[G_UB, b], nu)
     x_d = (S_hat + ks * r) / ph  # (4-28)
     e_x = xh - x_d  # (4-33)
     dph = (G[G_PHIMIN, b] - ph) * xh / G[G_TF, b] + (1.0 - ph) * (1.0 - xh) / G[G_TR, b]
@@ -215,11 +240,11 @@ def _subject(b, ref, G, Y, U, Sv, sv, dt):
     c = xh / tf + (1.0 - xh) / tr  # exact (4-15) with x^ held
     phs = (G[G_PHIMIN, b] * xh / tf + (1.0 - xh) / tr) / c
     Sv[S_PH] = phs + (ph - phs) * np.exp(-c * dt)
-    _step_onto_ball(Sv, S_W, N2 + 1, sv, RW, G[G_WB, b], dt)
-    _step_onto_ball(Sv, SU, NI * N2, sv, RU, G[G_UB, b], dt)
+    Sv[SN] = _step_onto_ball(Sv, S_W, N2 + 1, sv, RW, G[G_WB, b], dt)
+    Sv[SN + 1] = _step_onto_ball(Sv, SU, NI * N2, sv, RU, G[G_UB, b], dt)
 
 
-__inline__ = ("_project", "_step_onto_ball", "_subject")
+__inline__ = ("_norm2", "_project", "_step_onto_ball", "_subject")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -279,6 +304,7 @@ class NNBackstepping:
             phi_hat=np.full((batch, 1), float(self.phi0)),
             W=np.broadcast_to(W0, (batch,) + W0.shape).copy(),
             U=np.broadcast_to(U0, (batch,) + U0.shape).copy(),
+            norms=np.full((batch, 2), np.nan),  # summed by the first sample
         )
 
     def step(self, state: NNBackState, t: float, dt: float, y: Measurement, ref: np.ndarray):
