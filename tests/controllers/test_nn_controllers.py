@@ -200,3 +200,20 @@ def test_nn_backstepping_carried_norms_equal_a_fresh_sum(bounds):
     np.testing.assert_allclose(s.norms[0], [np.sum(s.W ** 2), np.sum(s.U ** 2)], rtol=1e-13)
     if U_B < 1e6:  # the active case: the weights sit on the ball's surface
         assert np.sum(s.U ** 2) == pytest.approx(U_B, rel=1e-9)
+
+
+def test_nn_backstepping_default_norms_are_shared_read_only():
+    """A state built without norms (as the hand-worked step above builds it) steps like one
+    whose norms are unknown, and the shared default cannot be written through it."""
+    c = NNBackstepping(n_hidden=2, dt=1e-3)
+    y = Measurement(np.array([[0.4]]), np.array([[0.3]]), np.array([[-0.2]]))
+    ref = np.array([[0.9], [0.5], [0.1], [0.0], [0.0]])
+    s = c.init(1, 0.0, y, ref)
+    bare = NNBackState(x_hat=s.x_hat, phi_hat=s.phi_hat, W=s.W, U=s.U)
+    with pytest.raises(ValueError):
+        bare.norms[:] = 1.0
+    u1, s1 = c.step(s, 0.0, c.dt, y, ref)
+    u2, s2 = c.step(bare, 0.0, c.dt, y, ref)
+    np.testing.assert_array_equal(u1, u2)
+    np.testing.assert_array_equal(s1.norms, s2.norms)
+    assert np.all(np.isfinite(s2.norms))

@@ -51,6 +51,7 @@ N_IN = 6  # y has 7 entries with the leading 1
 
 
 NORMS_UNKNOWN = np.full((1, 2), np.nan)
+NORMS_UNKNOWN.setflags(write=False)  # a shared default: nobody may fill it in
 
 
 class NNBackState(NamedTuple):
