@@ -217,3 +217,18 @@ def test_nn_backstepping_default_norms_are_shared_read_only():
     np.testing.assert_array_equal(u1, u2)
     np.testing.assert_array_equal(s1.norms, s2.norms)
     assert np.all(np.isfinite(s2.norms))
+
+
+@pytest.mark.parametrize("size", range(0, 12))
+def test_nn_backstepping_norm_sums_four_partial_sums(size):
+    """||theta||^2 is summed as four partial sums over j mod 4, added (p0 + p1) + (p2 + p3):
+    exactly that order (written out here), and equal to the plain sum to rounding."""
+    from nmes.controllers.nn_backstepping import _norm2
+
+    rng = np.random.default_rng(size)
+    theta = rng.standard_normal(size + 3)
+    p = [0.0, 0.0, 0.0, 0.0]
+    for j in range(size):
+        p[j % 4] += theta[2 + j] * theta[2 + j]
+    assert _norm2(theta, 2, size) == (p[0] + p[1]) + (p[2] + p[3])
+    assert _norm2(theta, 2, size) == pytest.approx(np.sum(theta[2:2 + size] ** 2), rel=1e-14)

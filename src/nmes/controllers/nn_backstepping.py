@@ -75,12 +75,36 @@ S_XH, S_PH, S_W = range(3)
 
 
 def _norm2(Sv, s0, size):
-    """||theta||^2 of theta = Sv[s0: s0 + size], summed in order."""
-    n2 = 0.0
-    for j in range(size):
-        th = Sv[np.uint64(s0 + j)]
-        n2 += th * th
-    return n2
+    """||theta||^2 of theta = Sv[s0: s0 + size] as four partial sums over j mod 4, added
+    (p0 + p1) + (p2 + p3). Four chains of 18 dependent additions instead of one of 70
+    for U: nn-backstepping-fatigue-6s 60.7-65.8 -> 56.2-56.5 ms (alternating runs). The
+    order differs from a plain sum only in the last bits, and matters only where a bound
+    acts (the decision n2 >= bound, the projection's scale)."""
+    p0 = 0.0
+    p1 = 0.0
+    p2 = 0.0
+    p3 = 0.0
+    j = 0
+    while j + 4 <= size:
+        a = Sv[np.uint64(s0 + j)]
+        b = Sv[np.uint64(s0 + j + 1)]
+        c = Sv[np.uint64(s0 + j + 2)]
+        d = Sv[np.uint64(s0 + j + 3)]
+        p0 += a * a
+        p1 += b * b
+        p2 += c * c
+        p3 += d * d
+        j += 4
+    if j < size:
+        a = Sv[np.uint64(s0 + j)]
+        p0 += a * a
+    if j + 1 < size:
+        b = Sv[np.uint64(s0 + j + 1)]
+        p1 += b * b
+    if j + 2 < size:
+        c = Sv[np.uint64(s0 + j + 2)]
+        p2 += c * c
+    return (p0 + p1) + (p2 + p3)
 
 
 def _project(Sv, s0, size, sv, r0, bound, n2):
@@ -107,22 +131,18 @@ def _step_onto_ball(Sv, s0, size, sv, r0, bound, dt):
     once its rate in sv[r0:] has been projected (:func:`_project`; the law projects the
     rates first, for x_d'): the Euler step, then the pull-back onto the ball. Projecting
     again here would change nothing: proj is idempotent (theta^T proj(rate) = 0 where
-    the bound is active). Returns ||theta||^2 of the new theta, summed in the order
-    :func:`_norm2` sums, so that the next sample need not sum it again (the same bits)."""
-    n2 = 0.0
+    the bound is active). Returns ||theta||^2 of the new theta (:func:`_norm2`), so that
+    the next sample need not sum it again (the same bits as summing afresh)."""
     for j in range(size):
         ju = np.uint64(s0 + j)
-        v = Sv[ju] + dt * sv[np.uint64(r0 + j)]
-        Sv[ju] = v
-        n2 += v * v
+        Sv[ju] = Sv[ju] + dt * sv[np.uint64(r0 + j)]
+    n2 = _norm2(Sv, s0, size)
     if n2 > bound:
         sc = np.sqrt(bound / (n2 if n2 > 0.0 else 1.0))
-        n2 = 0.0
         for j in range(size):
             ju = np.uint64(s0 + j)
-            v = Sv[ju] * sc
-            Sv[ju] = v
-            n2 += v * v
+            Sv[ju] = Sv[ju] * sc
+        n2 = _norm2(Sv, s0, size)
     return n2
 
 
@@ -137,11 +157,14 @@ def nn_backstepping_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     Each subject runs :func:`_subject` on its own state and scratch columns: views of the
     batch's rows, or, for a lone subject in columns of one, the rows themselves as
     unit-stride vectors (the same source compiled for both, the same numbers; the single
-    run of nn-backstepping-fatigue-2s, 60 s, measured 102 -> 86-92 ms). The sums over
-    the weights keep their order, so they stay chains of dependent additions. Measured
-    and left: the loops over the hidden units innermost (84-92 -> 82-84 ms, but the
-    kernel's first compile 12.6 -> 21.9 s), and eight interleaved partial sums in the
-    projection (the trial 78-81 against 82-89 ms; other numbers in the last bits).
+    run of nn-backstepping-fatigue-2s, 60 s, measured 102 -> 86-92 ms). The sums that
+    form the command keep their order (they stay chains of dependent additions); the
+    weight norms are summed in four partial sums (:func:`_norm2`). Measured and left:
+    every loop over the hidden units innermost (84-92 -> 82-84 ms, but the kernel's
+    first compile 12.6 -> 21.9 s; now only U^T y is, 12.3 -> 12.8 s), the same for the
+    rate terms of x_d' and for Gamma2 y (sigma'^T W r)^T (no gain, 59.6-63.1 against
+    59.8-60.3 ms), and eight interleaved partial sums in the projection (the trial
+    78-81 against 82-89 ms; other numbers in the last bits).
     """
     if n == 1 and S.shape[1] == 1 and scr.shape[1] == 1:
         _subject(b0, ref, G, Y, U, S.reshape(S.shape[0]), scr.reshape(scr.shape[0]), dt)
@@ -186,15 +209,24 @@ def _subject(b, ref, G, Y, U, Sv, sv, dt):
     g1 = G[G_GAMMA1, b]
     g2 = G[G_GAMMA2, b]
     sv[RW] = (g1 * 1.0) * r
+    # U^T y, then the sigmoids, then W^T sigma, each a loop of its own: the sigmoids'
+    # exps are independent and vectorise over the hidden units (the default scenarios
+    # 65.4 -> 60.3 ms per 60 s, the same bits; fused, each unit's exp waited on its sum)
     for j in range(N2):
-        z = 0.0
-        for k in range(NI):
-            z += Sv[SU + k * N2 + j] * sv[RY + k]
+        sv[RS + j] = 0.0
+    for k in range(NI):
+        yk = sv[RY + k]
+        for j in range(N2):
+            sv[RS + j] += Sv[SU + k * N2 + j] * yk
+    for j in range(N2):
+        z = sv[RS + j]
         az = z if z >= 0.0 else -z
         ez = np.exp(-az)
         s = 1.0 / (1.0 + ez) if z >= 0.0 else ez / (1.0 + ez)
         sv[RS + j] = s
         sv[RD + j] = s * (1.0 - s)
+    for j in range(N2):
+        s = sv[RS + j]
         S_hat += Sv[S_W + 1 + j] * s
         sv[RW + 1 + j] = (g1 * s) * r  # Gamma1 sigma r (4-30)
     for j in range(N2):
