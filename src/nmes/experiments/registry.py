@@ -24,7 +24,7 @@ import dataclasses
 import functools
 import re
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -450,7 +450,7 @@ def random_elements(sc: Scenario) -> list[str]:
 class BuildContext:
     batch: int
     seed: int
-    rngs: list  # one numpy Generator per subject (SeedSequence children)
+    rngs: Sequence  # one numpy Generator per subject (SeedSequence children), made on use
     dt: float
     plant: Any = None
     reference: Any = None
@@ -504,14 +504,14 @@ class Built:
 
 def build(scenario: Scenario, *, batch: int = 1, seed: int = 0, plant=None) -> Built:
     """Instantiate a scenario's components. ``plant`` overrides the scenario's (cohorts)."""
-    from nmes.sim.loop import subject_rngs
+    from nmes.sim.loop import LazySubjectRngs
 
     _load_catalogs()
     sim = scenario.sim
     # Separate streams for the build (disturbance draws) and the run (sensor noise).
     build_seed = int(np.random.SeedSequence([seed, 1]).generate_state(1)[0])
-    ctx = BuildContext(batch=batch, seed=seed, rngs=subject_rngs(build_seed, batch), dt=sim.dt_s,
-                       scenario=scenario)
+    ctx = BuildContext(batch=batch, seed=seed, rngs=LazySubjectRngs(build_seed, batch),
+                       dt=sim.dt_s, scenario=scenario)
 
     def make(section, ctx):
         cfg = getattr(scenario, section)

@@ -100,6 +100,16 @@ def _sigma(cv: float) -> float:
     return float(np.sqrt(np.log1p(cv * cv)))
 
 
+def _clip(x, lo: float, hi: float) -> float:
+    """``float(np.clip(x, lo, hi))`` for a finite scalar, without numpy's per-call cost."""
+    return float(min(max(x, lo), hi))
+
+
+# the lognormal sigmas, computed once (a subject draws 18 factors)
+_SIGMAS = {k: _sigma(v[2]) for k, v in DISTRIBUTIONS.items()}
+_SIGMA_LEG_F_MAX = _sigma(LEG_SD["F_max"])
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Cohort:
     """Legs of subjects ``first .. first + n - 1`` as structure-of-arrays, shape (2n,).
@@ -198,11 +208,11 @@ def _draw_subject(rng, kn, mu, delay0, rows) -> None:
     zl = rng.standard_normal((2, 8))  # leg layer, left then right
 
     def ln(key, zz):
-        return np.exp(_sigma(DISTRIBUTIONS[key][2]) * zz)
+        return np.exp(_SIGMAS[key] * zz)
 
     M = 72.0 * ln("body_mass_kg", z[0])
-    M = float(np.clip(M, 45.0, 130.0))
-    H = float(np.clip(HEIGHT_REF_M + DISTRIBUTIONS["height_m"][2] * z[1], 1.50, 1.95))
+    M = _clip(M, 45.0, 130.0)
+    H = _clip(HEIGHT_REF_M + DISTRIBUTIONS["height_m"][2] * z[1], 1.50, 1.95)
     strength = ln("F_max", z[2])
     vmin_excess = max(float(mu.V_min) - V_FLOOR, 0.0) * ln("V_min", z[3])
     span = (float(mu.V_max) - float(mu.V_min)) * ln("V_max", z[4])
@@ -215,8 +225,7 @@ def _draw_subject(rng, kn, mu, delay0, rows) -> None:
         "B2": float(kn.B2) * ln("B2", z[10]),
         "B3": float(kn.B3) * ln("B3", z[11]),
         "w": float(mu.w) * ln("w", z[12]),
-        "phi_min": float(np.clip(float(mu.phi_min) + DISTRIBUTIONS["phi_min"][2] * z[13],
-                                 0.05, 0.5)),
+        "phi_min": _clip(float(mu.phi_min) + DISTRIBUTIONS["phi_min"][2] * z[13], 0.05, 0.5),
         "T_f": float(mu.T_f) * ln("T_f", z[14]),
         "T_r": float(mu.T_r) * ln("T_r", z[15]),
     }
@@ -230,11 +239,11 @@ def _draw_subject(rng, kn, mu, delay0, rows) -> None:
         rows["I_com"].append(float(kn.I_com) * (m / float(kn.m)) * scale_h**2)
         for k, v in subj.items():
             rows[k].append(v)
-        rows["F_max"].append(float(mu.F_max) * strength * np.exp(_sigma(LEG_SD["F_max"]) * zz[2]))
-        vm = float(np.clip(V_FLOOR + vmin_excess + LEG_SD["V_min"] * zz[3], V_FLOOR, V_MIN_MAX))
+        rows["F_max"].append(float(mu.F_max) * strength * np.exp(_SIGMA_LEG_F_MAX * zz[2]))
+        vm = _clip(V_FLOOR + vmin_excess + LEG_SD["V_min"] * zz[3], V_FLOOR, V_MIN_MAX)
         rows["V_min"].append(vm)
         rows["V_max"].append(vm + span)
-        rows["delay_s"].append(float(np.clip(delay + LEG_SD["delay_s"] * zz[4], 0.02, 0.15)))
+        rows["delay_s"].append(_clip(delay + LEG_SD["delay_s"] * zz[4], 0.02, 0.15))
         rows["spasticity_rms_nm"].append(
             SPASTICITY_MEDIAN_NM * ln("spasticity_rms_nm", zz[5]))
         rows["body_mass_kg"].append(M)

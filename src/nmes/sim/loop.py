@@ -15,6 +15,8 @@ over the sample too.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from nmes.engine import build as engine
@@ -29,6 +31,29 @@ LIMIT_POLICIES = engine.LIMIT_POLICIES
 def subject_rngs(seed: int, batch: int) -> list[np.random.Generator]:
     """One independent generator per subject (SeedSequence children), replayable alone."""
     return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(batch)]
+
+
+class LazySubjectRngs(Sequence):
+    """:func:`subject_rngs`, made on first use: a build whose components draw nothing
+    (most scenarios) does not pay for them (2,000 generators take about 25 ms, a
+    cohort chunk builds twice)."""
+
+    def __init__(self, seed: int, batch: int):
+        self._seed, self._batch, self._rngs = seed, batch, None
+
+    def _all(self) -> list[np.random.Generator]:
+        if self._rngs is None:
+            self._rngs = subject_rngs(self._seed, self._batch)
+        return self._rngs
+
+    def __len__(self) -> int:
+        return self._batch
+
+    def __getitem__(self, i):
+        return self._all()[i]
+
+    def __iter__(self):
+        return iter(self._all())
 
 
 def make_trial(plant, controller, reference, *, dt: float, duration_s: float,
