@@ -114,3 +114,36 @@ def test_prefetch_works_in_a_forked_child():
             p.kill()
     assert p.exitcode == 0
     np.testing.assert_array_equal(got, want)
+
+
+def test_padded_batch_widths():
+    """Row strides within 128 bytes of a multiple of 4 KiB are widened (4K aliasing)."""
+    from nmes.engine.build import padded_batch
+
+    for B, want in ((1, 1), (3, 3), (64, 64), (496, 496), (497, 544), (512, 544), (520, 544),
+                    (527, 544), (528, 528), (1000, 1000), (1024, 1056), (1040, 1040),
+                    (2000, 2000), (2047, 2080), (2048, 2080), (2100, 2100)):
+        assert padded_batch(B) == want, B
+        r = (8 * padded_batch(B)) % 4096
+        assert B <= 64 or min(r, 4096 - r) >= 128
+
+
+def test_dummy_columns_change_no_subject(monkeypatch):
+    """A batch whose arrays get dummy columns (520 subjects: 544 columns) gives every
+    subject the numbers it gets without them: states, metrics, statuses and traces."""
+    from nmes.engine import build as engine
+
+    trial = _trial(batch=520)
+    padded, plain = [], []
+    s = Session(trial, trace_every=5, trace_sink=lambda k, t, r, tr: padded.append(tr.copy()))
+    assert s._Bp == 544 and s.X.shape == (4, 520) and s.G.shape[1] == 520
+    a = s.advance().result()
+    monkeypatch.setattr(engine, "padded_batch", lambda B: B)
+    b = run(trial, trace_every=5, trace_sink=lambda k, t, r, tr: plain.append(tr.copy()))
+    np.testing.assert_array_equal(a.x_final, b.x_final)
+    np.testing.assert_array_equal(a.end_index, b.end_index)
+    assert a.status == b.status
+    for k, v in b.metrics.items():
+        assert v.shape == (520,)
+        np.testing.assert_array_equal(a.metrics[k], v, err_msg=k)
+    np.testing.assert_array_equal(np.concatenate(padded), np.concatenate(plain))

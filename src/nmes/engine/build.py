@@ -175,6 +175,37 @@ def plant_step(plant, *, compiled: bool = True):
     return step
 
 
+def padded_batch(batch: int) -> int:
+    """The columns of the engine's ``(rows, B)`` arrays for a batch of ``batch``: B, or,
+    where the row stride (8 B bytes) lies within 128 bytes of a multiple of 4 KiB, B
+    raised by at most 48 subjects to a stride 256 bytes past one (B % 512 = 32). A store
+    to row r and a load from row r' of a nearby subject then no longer share address
+    bits 0-11, which the CPU takes for a dependency (4K aliasing). Measured per leg and
+    tick on 2 cores (AMD EPYC, knee + RISE, 5 s): 512 / 1,024 / 1,536 / 2,048 subjects
+    74.7-78.1 ns, 520 (64 bytes past) 73.5 ns, 1,040 (128) 69.4 ns, 1,000 / 2,000 /
+    2,080 (192-384 bytes from one) 66.7-67.6 ns. The extra columns are dummies (copies
+    of the last subject) whose results are dropped; docs/scale.md has the figures
+    with the padding."""
+    if batch <= tick.BLOCK:
+        return batch
+    r = batch % 512
+    if r < 16:
+        return batch - r + 32
+    if r > 496:
+        return batch - r + 544
+    return batch
+
+
+def _pad(a, width: int) -> np.ndarray:
+    """``a`` (..., B) widened to (..., width) with copies of its last column, C-contiguous."""
+    a = np.asarray(a)
+    extra = width - a.shape[-1]
+    if extra == 0:
+        return a
+    return np.ascontiguousarray(np.concatenate([a, np.repeat(a[..., -1:], extra, axis=-1)],
+                                               axis=-1))
+
+
 def _variant(batch: int, threads: bool) -> str:
     if batch == 1:
         return "one"
@@ -292,6 +323,7 @@ class Session:
         self.trial = trial
         plant, ctrl, sensor, stim = trial.plant, trial.controller, trial.sensor, trial.stimulation
         B, h = trial.batch, trial.integration_step_s
+        self._Bp = Bp = padded_batch(B)  # the kernel's columns (B and dummies)
         self.nq, self.m = nq, m = plant.n_q, plant.n_u
         self.nx = nx = len(plant.state_names)
         if trace_every < 0:
@@ -301,55 +333,64 @@ class Session:
         if trace_every and time_block % trace_every:
             time_block = max(trace_every, (time_block // trace_every) * trace_every)
         self.trace_every, self.trace_sink, self.time_block = trace_every, trace_sink, time_block
-        P = np.ascontiguousarray(plant.packed(B), dtype=float)
-        self._fn = kernel(plant.engine_rhs, P.shape[0], sensor.law, ctrl.law,
-                          _variant(B, threads), plant.state_delay_s > 0)
-        X = np.zeros((4, B))
-        X[:nx] = np.asarray(trial.x0, dtype=float).T
+        P = _pad(np.ascontiguousarray(plant.packed(B), dtype=float), Bp)
+        self._variant = _variant(B, threads)
+        self._fn = kernel(plant.engine_rhs, P.shape[0], sensor.law, ctrl.law, self._variant,
+                          plant.state_delay_s > 0)
+        X = np.zeros((4, Bp))
+        X[:nx] = _pad(np.asarray(trial.x0, dtype=float).T, Bp)
         X0 = X.copy()
         self._T_hist = T_hist = (int(round(plant.state_delay_s / h))
                                  if plant.state_delay_s > 0 else 0)
-        hist = np.zeros((T_hist + 2 if T_hist else 1, 4, B))
+        hist = np.zeros((T_hist + 2 if T_hist else 1, 4, Bp))
         hist[0] = X0
-        dsamp = np.ascontiguousarray(trial.input_delay_samples, dtype=np.int64).reshape(B)
+        dsamp = _pad(np.ascontiguousarray(trial.input_delay_samples, dtype=np.int64).reshape(B),
+                     Bp)
         self._L = int(dsamp.max()) + 1
-        dbuf = np.zeros((self._L, m, B))
+        dbuf = np.zeros((self._L, m, Bp))
         limit = np.full(m, np.inf) if trial.input_limit is None else np.ascontiguousarray(
             np.broadcast_to(np.asarray(trial.input_limit, dtype=float), (m,)))
         self._limit_mode = (tick.LIMIT_NONE if trial.input_limit is None else
                             tick.LIMIT_ABORT if trial.limit_policy == "abort"
                             else tick.LIMIT_SATURATE)
-        da, dw, dp = (np.ascontiguousarray(a, dtype=float)
+        da, dw, dp = (_pad(np.ascontiguousarray(a, dtype=float), Bp)
                       for a in _disturbance_rows(trial.disturbance, B))
         self._stim = (float(stim.lower), float(stim.upper)) if stim is not None else None
         self._noise = _Noise(trial.noise_seeds, nq) if (trial.noise_seeds is not None
                                                          and sensor.needs_noise) else None
-        acc = np.zeros((tick.N_ACC * nq, B))
+        acc = np.zeros((tick.N_ACC * nq, Bp))
         for j in range(nq):
             for r in tick.MAX_ROWS:
                 acc[j * tick.N_ACC + r] = -np.inf
-        self.end = np.full(B, trial.T, dtype=np.int64)
-        alive = np.ones(B, dtype=np.bool_)
-        self.status = np.zeros(B, dtype=np.int8)
-        SS = flatten(sensor.init(B, np.asarray(trial.x0, float)[:, :nq]), B)
+        end = np.full(Bp, trial.T, dtype=np.int64)
+        alive = np.ones(Bp, dtype=np.bool_)
+        status = np.zeros(Bp, dtype=np.int8)
+        SS = _pad(flatten(sensor.init(B, np.asarray(trial.x0, float)[:, :nq]), B), Bp)
         SP = np.ascontiguousarray(sensor.params_row(), dtype=float)
-        #: measurement rows (q, q', q'') of the last sensed tick, ``(3 nq, B)``
-        self.Y = np.zeros((3 * nq, B))
-        UC, UH, UA = np.zeros((m, B)), np.zeros((m, B)), np.zeros((m, B))
-        DDQ = np.full((nq, B), np.nan)
+        Y = np.zeros((3 * nq, Bp))
+        UC, UH, UA = np.zeros((m, Bp)), np.zeros((m, Bp)), np.zeros((m, Bp))
+        DDQ = np.full((nq, Bp), np.nan)
+        G = _pad(np.array(ctrl.gains(B), dtype=float, order="C"), Bp)  # a copy: writable
+        # The public arrays are views of the subjects' columns (the kernel's arrays may
+        # have dummy columns past them, see padded_batch).
+        #: plant states ``(4, B)``, the accumulated metrics, the commands and applied
+        #: inputs ``(m, B)``, the measurement rows (q, q', q'') of the last sensed tick
+        #: ``(3 nq, B)``, the end tick and status per subject
+        self.X, self.acc, self.UC, self.UA, self.Y = (X[:, :B], acc[:, :B], UC[:, :B],
+                                                      UA[:, :B], Y[:, :B])
+        self.end, self.status = end[:B], status[:B]
         #: the controller's gain rows ``(rows, B)``, read by every tick (writable)
-        self.G = np.array(ctrl.gains(B), dtype=float, order="C")  # a copy: always writable
-        self.X, self.acc, self.UC, self.UA = X, acc, UC, UA
+        self.G = G[:, :B]
         self._n_rows = nx + nq + 2 * m
         self._scr_rows = max(int(ctrl.scratch_rows), 1)
-        self._empty_tr = np.zeros((1, self._n_rows, B))
+        self._empty_tr = np.zeros((1, self._n_rows, Bp))
         # every array the tick reads and writes, in its argument order (S set below)
         # The single-subject build takes its parameters as a tuple of scalars, not rows:
         # values the compiler sees as loop-invariant, so what depends on them alone (a
         # reciprocal, sin a0) is computed once per call instead of in every RK4 stage.
         Pk = tuple(float(v) for v in P[:, 0]) if _variant(B, threads) == "one" else P
-        self._state = [X, Pk, self.G, None, SS, SP, self.Y, UC, UH, UA, DDQ, np.zeros(B), dbuf,
-                       dsamp, limit, da, dw, dp, acc, self.end, alive, self.status, hist, X0,
+        self._state = [X, Pk, G, None, SS, SP, Y, UC, UH, UA, DDQ, np.zeros(Bp), dbuf,
+                       dsamp, limit, da, dw, dp, acc, end, alive, status, hist, X0,
                        np.zeros((nq, tick.BLOCK)), np.zeros((self._scr_rows, 1))]
         self.k = 0
         self._widx = 0
@@ -360,10 +401,10 @@ class Session:
         # Tick 0 is sensed before the controller's init (RISE keeps e2(0), NN draws weights).
         T0 = min(time_block, trial.T)
         blk = self._block_inputs(0, T0)
-        self._state[3] = np.zeros((1, B))
+        self._state[3] = np.zeros((1, Bp))
         self._call(0, 1, 0, True, blk, self._empty_tr, 0)
         y0 = Measurement.from_rows(self.Y, nq)
-        self._state[3] = flatten(ctrl.init(B, 0.0, y0, blk[1][0]), B)
+        self._state[3] = _pad(flatten(ctrl.init(B, 0.0, y0, blk[1][0]), B), Bp)
         self._blk = (0, T0, blk)
 
     def _block_inputs(self, k0, k1):
@@ -374,8 +415,8 @@ class Session:
             raise ConfigError("reference", f"has {refs.shape[2]} joints, the plant has {nq}")
         feats = ctrl.features(refs)
         rv = np.ascontiguousarray(np.concatenate([refs.reshape(len(t), -1), feats], axis=1))
-        nz = (self._noise.block(k1 - k0) if self._noise is not None
-              else np.zeros((1, nq, trial.batch)))
+        nz = (_pad(self._noise.block(k1 - k0), self._Bp) if self._noise is not None
+              else np.zeros((1, nq, self._Bp)))
         return (t, refs, rv, _pulses(trial.stimulation, k0, k1, trial.dt), t >= trial.settle_s,
                 np.ascontiguousarray(refs[:, 1, :] > 0), np.ascontiguousarray(refs[:, 1, :] < 0),
                 nz)
@@ -387,7 +428,8 @@ class Session:
         cfg = (float(trial.dt), float(trial.integration_step_s), int(trial.nsub), int(self.nq),
                int(self.m), int(self.nx), self._stim is not None, lower, upper,
                int(self._limit_mode), int(self._T_hist), bool(ctrl.needs_acceleration),
-               self._noise is not None, sense_only)
+               self._noise is not None, sense_only,
+               nb.get_num_threads() if self._variant == "parallel" else 1)
         _, _, rv, pulses, ssm, ext, flx, nz = blk
         args = (k0, k1, kb, cfg, (*self._state, tr), rv, pulses, ssm, ext, flx, nz,
                 self._widx, trace_every, self._scr_rows)
@@ -420,11 +462,11 @@ class Session:
                     self._block_inputs, kb1, min(kb1 + self.time_block, T))
             k0, k1 = self.k, min(k_stop, kb1)
             n_dec = (k1 - k0 + ev - 1) // ev if ev else 0
-            tr = np.empty((n_dec, self._n_rows, self.trial.batch)) if n_dec else self._empty_tr
+            tr = np.empty((n_dec, self._n_rows, self._Bp)) if n_dec else self._empty_tr
             self._call(k0, k1, kb, False, blk, tr, ev)
             if n_dec and self.trace_sink is not None:
                 sel = np.arange(k0 - kb, k1 - kb, ev)
-                self.trace_sink(kb + sel, blk[0][sel], blk[1][sel], tr)
+                self.trace_sink(kb + sel, blk[0][sel], blk[1][sel], tr[:, :, :self.trial.batch])
             self._widx = (self._widx + (k1 - k0)) % self._L
             self.k = k1
             if progress is not None and (k1 == kb1 or k1 == k_stop):

@@ -47,6 +47,7 @@ N_ACC = 13
 MAX_ROWS = (A_MAXE_SS, A_MAXU_SS, A_MAXABS_U)  # start at -inf
 BLOCK = 64  # subjects per block: a block's state and scratch stay in the L1/L2 caches
 NMAX = BLOCK  # most subjects a block handles (1 in the single-subject build)
+UNIT = 16  # blocks hold whole units of subjects: 4 AVX2 vectors, LLVM's unrolled step
 
 
 __inline__ = ("accumulate", "_state_at")  # rk4_subject: bound per build
@@ -371,11 +372,23 @@ def run_ticks(k0, k1, t0_index, cfg, arr, refs, pulses, ss_mask, ext_mask, flx_m
     nsub = cfg[2]
     sense_only = cfg[13]
     L = arr[12].shape[0]
+    # Blocks of at most BLOCK subjects, as many as a multiple of the threads (cfg[14]),
+    # of whole UNITs spread evenly: the prange hands each thread an equal run of blocks,
+    # so the threads' shares differ by at most a unit. (Full blocks and a short last one
+    # split 544 columns 320 / 224 on 2 threads; blocks of whole quads only, not units,
+    # left LLVM's remainder loops running: 2,000 subjects 66.7 -> 71.4 ns per leg-tick.)
+    # With the padding of nmes.engine.build.padded_batch, measured on 2 cores, knee +
+    # RISE, alternating: 1,024 legs 80.2-82.4 -> 73.6-74.0 ns, 2,048 81.5-82.2 ->
+    # 71.0-73.2 ns, 1,000 and 2,000 unchanged within the noise.
+    nthr = cfg[14]
     nblocks = (B + BLOCK - 1) // BLOCK
+    nblocks = ((nblocks + nthr - 1) // nthr) * nthr
+    nunit = (B + UNIT - 1) // UNIT
+    nblocks = min(nblocks, nunit)
     E0 = arr[24]
     for blk in prange(nblocks):
-        b0 = blk * BLOCK
-        n = min(BLOCK, B - b0)
+        b0 = UNIT * ((blk * nunit) // nblocks)
+        n = min(UNIT * (((blk + 1) * nunit) // nblocks), B) - b0
         # per-block scratch (the errors of the tick and the controller's scratch)
         E = np.empty((E0.shape[0], BLOCK))
         scr = np.empty((scr_rows, NMAX))  # one column in the single-subject build
