@@ -33,3 +33,16 @@ def test_packed_cache_is_bounded():
         plant = dataclasses.replace(base, params=KneeParams(m=4.0 + 0.001 * i))
         knee._packed_cached(plant, 2)
     assert len(knee._PACKED) <= knee._CACHE_MAX
+
+
+def test_packed_is_a_copy_of_the_plants_own_packing():
+    """``packed`` serves the cache (packing costs about 0.25 ms a simulate()): its values
+    are the packing of this plant, and writing into what it returns changes nothing."""
+    from nmes.plants import knee_kernel as kk
+
+    p, q = KneePlant(), KneePlant(params=KneeParams(m=5.0))
+    a = p.packed(2)
+    np.testing.assert_array_equal(a, kk.pack(p.params, p.muscle, 2))
+    np.testing.assert_array_equal(q.packed(2), kk.pack(q.params, q.muscle, 2))
+    a[:] = 99.0
+    np.testing.assert_array_equal(p.packed(2), kk.pack(p.params, p.muscle, 2))

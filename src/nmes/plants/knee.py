@@ -52,7 +52,8 @@ def _cached(store: OrderedDict, plant, batch: int, compute) -> np.ndarray:
 
 
 def _packed_cached(plant, batch: int) -> np.ndarray:
-    return _cached(_PACKED, plant, batch, plant.packed)
+    return _cached(_PACKED, plant, batch,
+                   lambda b: kk.pack(plant.params, plant.muscle, b))
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -180,8 +181,9 @@ class KneePlant:
         return full * act
 
     def packed(self, batch: int) -> np.ndarray:
-        """Parameters packed for :mod:`nmes.plants.knee_kernel`, ``(N_PARAMS, B)``."""
-        return kk.pack(self.params, self.muscle, batch)
+        """Parameters packed for :mod:`nmes.plants.knee_kernel`, ``(N_PARAMS, B)``: a copy
+        of this plant's cached packing (packing takes about 0.25 ms, every simulate())."""
+        return _packed_cached(self, batch).copy()
 
     @property
     def engine_rhs(self):
