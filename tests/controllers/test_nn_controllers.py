@@ -232,3 +232,26 @@ def test_nn_backstepping_norm_sums_four_partial_sums(size):
         p[j % 4] += theta[2 + j] * theta[2 + j]
     assert _norm2(theta, 2, size) == (p[0] + p[1]) + (p[2] + p[3])
     assert _norm2(theta, 2, size) == pytest.approx(np.sum(theta[2:2 + size] ** 2), rel=1e-14)
+
+
+def test_nn_rise_gains_per_member_equal_each_member_alone():
+    """A batch of NN+RISE settings (Gamma1, Gamma2 and the W bound per member, one bound
+    tight enough to act; a U bound that acts for all) gives each member the commands it
+    gets alone: the batch law reads every gain of its own member, not of the first
+    member of its block."""
+    import dataclasses
+
+    from nmes.experiments.registry import build, get_scenario
+
+    sc = get_scenario("nn-rise-dual-period", ["sim.duration_s=0.6"])
+    g1, g2, wb = np.array([5.0, 1.0, 20.0]), np.array([0.05, 0.5, 0.01]), np.array([5e4, 1.0, 1e3])
+    b3 = build(sc, batch=3)
+    r3 = dataclasses.replace(b3, controller=dataclasses.replace(
+        b3.controller, gamma1=g1, gamma2=g2, W_B=wb, U_B=20.0)).simulate()
+    assert np.ptp(r3.u_cmd[:, :, 0], axis=0).max() > 0.1  # the settings do differ (V)
+    for i in range(3):
+        b1 = build(sc, batch=1)
+        c1 = dataclasses.replace(b1.controller, gamma1=float(g1[i]), gamma2=float(g2[i]),
+                                 W_B=float(wb[i]), U_B=20.0)
+        r1 = dataclasses.replace(b1, controller=c1).simulate()
+        np.testing.assert_array_equal(r3.u_cmd[i], r1.u_cmd[0])

@@ -106,11 +106,7 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     the single run of nn-rise-dual-period (30 s) 50.0-52.6 -> 28.5-28.8 ms.
     """
     rise_law(b0, n, t, dt, Y, ref, G, S, U, scr)  # U[0] = mu
-    N2 = int(G[G_N2, b0])
-    gamma1 = G[G_GAMMA1, b0]
-    gamma2 = G[G_GAMMA2, b0]
-    W_B = G[G_WB, b0]
-    U_B = G[G_UB, b0]
+    N2 = int(G[G_N2, b0])  # the network's size is one for the batch; gains are per member
     SU = S_W + N2 + 1  # first row of U
     x1 = ref[0]  # x_d = [1, q_d, dq_d, ddq_d] (3-55)
     x2 = ref[1]
@@ -128,6 +124,8 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
         S1 = S.reshape(S.shape[0])
         s1 = scr.reshape(scr.shape[0])
         e2 = (ref[1] - Y[1, b0]) + G[G_ALPHA1, b0] * (ref[0] - Y[0, b0])  # (3-2)
+        gamma1 = G[G_GAMMA1, b0]
+        gamma2 = G[G_GAMMA2, b0]
         for j in range(N2):
             r = _unit_terms(S1[SU + j], S1[SU + N2 + j], S1[SU + 2 * N2 + j],
                             S1[SU + 3 * N2 + j], S1[S_W + 1 + j], x1, x2, x3, d1, d2, d3,
@@ -163,7 +161,7 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
                 wj = S[S_W + 1 + j, b]
                 r = _unit_terms(S[SU + j, b], S[SU + N2 + j, b], S[SU + 2 * N2 + j, b],
                                 S[SU + 3 * N2 + j, b], wj, x1, x2, x3, d1, d2, d3, e2,
-                                gamma1, gamma2)
+                                G[G_GAMMA1, b], G[G_GAMMA2, b])
                 scr[RW + j, i] = r[1]
                 scr[RE + j, i] = r[2]
                 scr[F, i] += wj * r[0]  # f^ = W^T sigma (3-55)
@@ -175,10 +173,10 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
         b = b0 + i
         n2 = scr[NW, i]
         inner = scr[IW, i]
-        cw = inner / (n2 if n2 > 0.0 else 1.0) if (n2 >= W_B and inner > 0.0) else 0.0
+        cw = inner / (n2 if n2 > 0.0 else 1.0) if (n2 >= G[G_WB, b] and inner > 0.0) else 0.0
         n2 = scr[NU, i]
         inner = scr[IU, i]
-        cu = inner / (n2 if n2 > 0.0 else 1.0) if (n2 >= U_B and inner > 0.0) else 0.0
+        cu = inner / (n2 if n2 > 0.0 else 1.0) if (n2 >= G[G_UB, b] and inner > 0.0) else 0.0
         scr[NW, i] = cw
         scr[NU, i] = cu
         w0 = S[S_W, b] + dt * (0.0 - cw * S[S_W, b])
@@ -192,7 +190,7 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
         for j in range(N2):
             r = _unit_step(S1[SU + j], S1[SU + N2 + j], S1[SU + 2 * N2 + j],
                            S1[SU + 3 * N2 + j], S1[S_W + 1 + j], s1[RW + j], s1[RE + j], cw,
-                           cu, dt, d1, d2, d3, gamma2)
+                           cu, dt, d1, d2, d3, G[G_GAMMA2, b0])
             S1[S_W + 1 + j] = r[0]
             S1[SU + j] = r[1]
             S1[SU + N2 + j] = r[2]
@@ -213,7 +211,8 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
                 b = b0 + i
                 r = _unit_step(S[SU + j, b], S[SU + N2 + j, b], S[SU + 2 * N2 + j, b],
                                S[SU + 3 * N2 + j, b], S[S_W + 1 + j, b], scr[RW + j, i],
-                               scr[RE + j, i], scr[NW, i], scr[NU, i], dt, d1, d2, d3, gamma2)
+                               scr[RE + j, i], scr[NW, i], scr[NU, i], dt, d1, d2, d3,
+                               G[G_GAMMA2, b])
                 S[S_W + 1 + j, b] = r[0]
                 S[SU + j, b] = r[1]
                 S[SU + N2 + j, b] = r[2]
@@ -222,6 +221,8 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
                 scr[NW2, i] += r[0] * r[0]
                 scr[NU2, i] += _norm4(r[1], r[2], r[3], r[4])
     for i in range(n):
+        W_B = G[G_WB, b0 + i]
+        U_B = G[G_UB, b0 + i]
         n2 = scr[NW2, i]
         scr[NW2, i] = np.sqrt(W_B / (n2 if n2 > 0.0 else 1.0)) if n2 > W_B else 1.0
         n2 = scr[NU2, i]
@@ -251,11 +252,13 @@ class NNRise:
     alpha1: float | np.ndarray  # 1/s, (3-2)
     alpha2: float | np.ndarray  # 1/s, (3-3)
     dt: float  # s
-    gamma1: float = 5.0  # Gamma1 = gamma1 I_(N2+1), (3-57) [tuned on the default knee]
-    gamma2: float = 0.05  # Gamma2 = gamma2 I_4, (3-57) [tuned]
+    # The gains and bounds may be (B,) / (B, 1) arrays, one per batch member, like the
+    # RISE gains (the network's size is one for the batch).
+    gamma1: float | np.ndarray = 5.0  # Gamma1 = gamma1 I_(N2+1), (3-57) [tuned on the default knee]
+    gamma2: float | np.ndarray = 0.05  # Gamma2 = gamma2 I_4, (3-57) [tuned]
     n_hidden: int = 25  # N2, as in the experiments of ch. 3.4.4 [seed]
-    W_B: float = 5.0e4  # bound of ||W||_F^2 (3-47), V^2 [guess]
-    U_B: float = 100.0  # bound of ||U||_F^2 (3-46) [guess]
+    W_B: float | np.ndarray = 5.0e4  # bound of ||W||_F^2 (3-47), V^2 [guess]
+    U_B: float | np.ndarray = 100.0  # bound of ||U||_F^2 (3-46) [guess]
     init_scale: float = 1.0  # U^(0) uniform in [-scale, scale]; W^(0) = 0 [guess]
     init_seed: int = 0
     n_out: int = 1
@@ -279,7 +282,8 @@ class NNRise:
 
     def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> NNRiseState:
         U0, W0 = nn.initial_weights(3, self.n_hidden, 1, seed=self.init_seed,
-                                    scale=self.init_scale, U_B=self.U_B, W_B=self.W_B)
+                                    scale=self.init_scale, U_B=float(np.min(self.U_B)),
+                                    W_B=float(np.min(self.W_B)))
         return NNRiseState(
             rise=self.feedback().init(batch, t0, y0, ref0),
             W=np.broadcast_to(W0, (batch,) + W0.shape).copy(),
