@@ -153,6 +153,7 @@ def _fast_numpy() -> types.ModuleType:
     gv["bits_to_float"] = _bits_to_float
     gv["float_to_bits"] = _float_to_bits
     gv["pow2"] = rebind(vmath.pow2, gv)
+    gv["_octant"] = rebind(vmath._octant, gv)
     vexp = rebind(vmath.exp, gv)
     gv["exp"] = vexp
     m = types.ModuleType("nmes_engine_np")

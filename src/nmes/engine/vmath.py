@@ -103,39 +103,38 @@ def exp(x):
     return x if x != x else out
 
 
-def sin(x):
-    """sin x (Cephes sin.c reduction by pi/4), about 1 ulp for |x| < 1e8."""
-    sign = -1.0 if x < 0.0 else 1.0
-    a = x * sign
+def _octant(a):
+    """The reduction of Cephes sin.c / cos.c for a >= 0: (j, sin z, cos z), where j is
+    the even octant count nearest a / (pi/4) from above (int64) and z = a - j pi/4 in
+    [-pi/4, pi/4] (pi/4 in three parts); :func:`sin` and :func:`cos` pick and sign."""
     j = np.floor(a * FOPI)
     j = j + (j - 2.0 * np.floor(0.5 * j))  # j + (j & 1)
     ji = float_to_bits(j + SHIFT) - SHIFT_BITS
-    flip = (ji & 4) != 0
-    ji = ji & 3
-    sign = -sign if flip else sign
     z = ((a - j * DP1) - j * DP2) - j * DP3
     zz = z * z
     ps = z + z * zz * (((((S0 * zz + S1) * zz + S2) * zz + S3) * zz + S4) * zz + S5)
     pc = 1.0 - 0.5 * zz + zz * zz * (((((C0 * zz + C1) * zz + C2) * zz + C3) * zz + C4)
                                     * zz + C5)
+    return ji, ps, pc
+
+
+def sin(x):
+    """sin x (Cephes sin.c reduction by pi/4), about 1 ulp for |x| < 1e8."""
+    sign = -1.0 if x < 0.0 else 1.0
+    ji, ps, pc = _octant(x * sign)
+    sign = -sign if (ji & 4) != 0 else sign
+    ji = ji & 3
     y = pc if (ji == 1 or ji == 2) else ps
     return sign * y
 
 
 def cos(x):
     """cos x (Cephes cos.c reduction by pi/4), about 1 ulp for |x| < 1e8."""
-    a = x if x >= 0.0 else -x
-    j = np.floor(a * FOPI)
-    j = j + (j - 2.0 * np.floor(0.5 * j))  # j + (j & 1)
-    ji = (float_to_bits(j + SHIFT) - SHIFT_BITS) & 7
+    ji, ps, pc = _octant(x if x >= 0.0 else -x)
+    ji = ji & 7
     sign = -1.0 if ji > 3 else 1.0
     ji = ji - 4 if ji > 3 else ji
     sign = -sign if ji > 1 else sign
-    z = ((a - j * DP1) - j * DP2) - j * DP3
-    zz = z * z
-    ps = z + z * zz * (((((S0 * zz + S1) * zz + S2) * zz + S3) * zz + S4) * zz + S5)
-    pc = 1.0 - 0.5 * zz + zz * zz * (((((C0 * zz + C1) * zz + C2) * zz + C3) * zz + C4)
-                                    * zz + C5)
     y = ps if (ji == 1 or ji == 2) else pc
     return sign * y
 
