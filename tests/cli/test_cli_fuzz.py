@@ -59,7 +59,8 @@ NUMBER_TEXT = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True).map(repr),
     st.integers(min_value=-10**20, max_value=10**20).map(str),
     st.sampled_from(["0", "-1", "1e-12", "1e12", "0.0705", "0.07", "86400", "1e6", "nan",
-                     "inf", "true", "false", '"20"', "[-1]", "[]", "[1, 2]", "[500, 500]"]),
+                     "inf", "true", "false", '"20"', "[-1]", "[]", "[1, 2]", "[500, 500]",
+                     "[[1, 0], [0, 1]]", "[[1, 2], [3]]", "[[1, 0, 0], [0, 1, 0], [0, 0, 1]]"]),
 )
 VALUE_TEXT = st.one_of(NUMBER_TEXT, HOSTILE_TEXT,
                        st.text(max_size=30).filter(lambda s: "\x00" not in s))
@@ -67,7 +68,8 @@ VALUE_TEXT = st.one_of(NUMBER_TEXT, HOSTILE_TEXT,
 KEYS = [
     "sim.duration_s", "sim.dt_s", "sim.integration_step_s", "sim.input_delay_s",
     "sim.settle_s", "sim.input_limit", "sim.limit_policy", "controller.ks", "controller.beta",
-    "controller.alpha1", "controller.kind", "controller.kp", "plant.load_mass", "plant.m",
+    "controller.alpha1", "controller.kind", "controller.kp", "controller.B", "controller.k_b",
+    "controller.delay_s", "plant.load_mass", "plant.m",
     "plant.kind", "plant.calcium", "plant.fatigue", "reference.kind", "reference.joints",
     "reference.amplitudes_deg", "reference.offset_deg", "reference.periods_s",
     "reference.start", "sensor.kind", "sensor.noise_deg", "disturbance.kind",

@@ -325,6 +325,13 @@ REFUSED = [
     (["run", "rise-dual-period", "--set", "sim.input_delay_s=0.0705"], "multiple of dt_s"),
     (["run", "rise-dual-period", "--set", "controller.ks=true"], "controller.ks"),
     (["run", "rise-dual-period", "--set", 'controller.ks="20"'], "controller.ks"),
+    # a B of the wrong size or ragged (internal errors from numpy before)
+    (["run", "robot-pd-comp-100ms", "--set", "controller.B=[[1,0,0],[0,1,0],[0,0,1]]"],
+     "controller.B: must be a number, a 2 x 2 matrix"),
+    (["run", "robot-pd-comp-100ms", "--set", "controller.B=[[1,2],[3]]"],
+     "controller.B: must be a number, a 2 x 2 matrix"),
+    (["run", "knee-pd-comp-2s", "--set", "controller.B=[[1,0],[0,1]]"],
+     "controller.B: must be a number, a 1 x 1 matrix"),
     # 7. paths and names
     (["run", "rise-dual-period", "--set", "name=../../evil"], "scenario.name"),
     (["run", "missing.toml"], "file not found: missing.toml"),

@@ -373,3 +373,24 @@ def test_history_ring_equals_the_shift_register_over_many_windows(kind):
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
     if kind == "pd":  # the limits and the compensation were both exercised
         assert np.abs(got).max() > 2.0 and np.abs(got[:, 3] - got[:, 0]).max() > 1e-2
+
+
+@pytest.mark.parametrize("B, n, says", [
+    (np.eye(3), 2, "got shape (3, 3)"),
+    (np.ones(2), 2, "got shape (2,)"),
+    ([[1.0, 2.0], [3.0]], 2, "got rows of unequal length"),
+    (np.eye(2), 1, "a 1 x 1 matrix (the plant has 1 input)"),
+    (np.full((2, 2), np.nan), 2, "must be finite"),
+])
+def test_pd_compensated_refuses_a_B_of_the_wrong_shape(B, n, says):
+    from nmes.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"^controller\.B: ") as err:
+        PDCompensated(k_b=1.0, alpha=1.0, B=B, delay_s=0.01, dt=1e-3, n_out=n)
+    assert says in str(err.value)
+
+
+@pytest.mark.parametrize("B", [2.0, np.eye(2), np.stack([np.eye(2)] * 3)])
+def test_pd_compensated_takes_a_number_a_matrix_or_one_per_member(B):
+    c = PDCompensated(k_b=1.0, alpha=1.0, B=B, delay_s=0.01, dt=1e-3, n_out=2)
+    assert c.gains(3).shape[1] == 3

@@ -59,6 +59,21 @@ def _check_form(form: str) -> None:
                           f"(got {form!r})")
 
 
+def check_B(B, n: int) -> None:
+    """B of (5-37): a number, an (n, n) matrix or one (n, n) matrix per member, finite."""
+    try:
+        a = np.asarray(B, dtype=float)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or not (a.ndim == 0 or a.shape[-2:] == (n, n) and a.ndim in (2, 3)):
+        got = "rows of unequal length" if a is None else f"shape {a.shape}"
+        raise ConfigError("controller.B", f"must be a number, a {n} x {n} matrix (the plant "
+                          f"has {n} input{'s' if n > 1 else ''}) or one per member (B, {n}, "
+                          f"{n}); got {got}")
+    if not np.all(np.isfinite(a)):
+        raise ConfigError("controller.B", "must be finite")
+
+
 def own_loop_gain(k, inv_inertia: np.ndarray, dt: float) -> float:
     """lambda_max(diag(k) X dt) over the batch, X = B or M^-1 (n, n) or (B, n, n).
 
@@ -452,6 +467,7 @@ class PDCompensated:
 
     def __post_init__(self):
         _check_form(self.discretisation)
+        check_B(self.B, self.n_out)
 
     def own_loop_gain(self) -> float:
         """lambda_max(k_b B dt): the explicit form's own loop is stable iff it is < 1."""

@@ -15,7 +15,7 @@ from pydantic import Field, create_model
 from nmes.controllers.baseline import PD, PID
 from nmes.controllers.nn_backstepping import NNBackstepping
 from nmes.controllers.nn_rise import NNRise
-from nmes.controllers.predictor import PDCompensated, PIDCompensated
+from nmes.controllers.predictor import PDCompensated, PIDCompensated, check_B
 from nmes.controllers.rise_dcal import RiseDcal
 from nmes.experiments.registry import Strict, dataclass_fields, register_component
 from nmes.plants.base import RigidBodyPlant
@@ -130,6 +130,7 @@ def _pd_comp(cfg: PDCompConfig, ctx):
             raise ValueError("controller.B: this plant has no known inverse inertia; give B")
         B = ctx.plant.inverse_inertia(np.zeros((1, ctx.plant.n_q)))[0] * cfg.B_scale
     else:
+        check_B(cfg.B, ctx.plant.n_u)  # (a ragged list would fail in numpy's words)
         B = _arr(cfg.B) * cfg.B_scale
     stim = getattr(ctx.scenario, "stimulation", None)
     limits = {} if stim is None else dict(u_min=stim.lower, u_max=stim.upper)
