@@ -273,6 +273,30 @@ def _os_error(exc: OSError) -> str:
     return f"cannot write or read {where}{exc.strerror or _one_line(exc)}"
 
 
+class _OneLineWarnings:
+    """Warnings raised inside the library (an unstable explicit sum, numpy's overflow on
+    a trial that is aborting) reach the user as one ``nmes: warning:`` line each, as the
+    command's own do, not as Python's two lines with a source path. Python's filters
+    still decide which are shown (each once per place, by default)."""
+
+    def __enter__(self):
+        import warnings
+
+        self._old = warnings.showwarning
+        warnings.showwarning = self._show
+        return self
+
+    @staticmethod
+    def _show(message, category, filename, lineno, file=None, line=None):
+        warn(_one_line(message) if isinstance(message, Warning)
+             else " ".join(str(message).split()))
+
+    def __exit__(self, *exc):
+        import warnings
+
+        warnings.showwarning = self._old
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one command; returns the exit status (errors are one line on stderr)."""
     from nmes.io.provenance import invocation
@@ -280,7 +304,7 @@ def main(argv: list[str] | None = None) -> int:
     code = EXIT_INTERNAL
     args = None
     prog = ("nmes", *(sys.argv[1:] if argv is None else argv))
-    with _Signals(), invocation(prog):
+    with _Signals(), _OneLineWarnings(), invocation(prog):
         try:
             try:
                 parser = make_parser()

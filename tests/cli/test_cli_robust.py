@@ -325,6 +325,30 @@ REFUSED = [
     (["run", "rise-dual-period", "--set", "sim.input_delay_s=0.0705"], "multiple of dt_s"),
     (["run", "rise-dual-period", "--set", "controller.ks=true"], "controller.ks"),
     (["run", "rise-dual-period", "--set", 'controller.ks="20"'], "controller.ks"),
+    # a start window that overflowed or divided by zero (internal errors before)
+    (["run", "rise-fatigue-6s", "--set", "reference.ramp_s=1e308"], "reference.ramp_s"),
+    (["run", "dcal-tau3", "--set", "reference.ramp_s=1e-300"],
+     "ramp_s must be 0 (no window) or at least 1e-06 s"),
+    (["run", "rise-triple-period", "--set", "reference.ramp_s=1e-300"],
+     "ramp_s must be 0 (no window) or at least 1e-06 s"),
+    # values at the edge of the float range (internal errors before)
+    (["run", "rise-single-6s", "--set", "reference.periods_s=[1e-300]"],
+     "periods_s must all be > 0 and in [0.001, 1e+06] s"),
+    (["run", "rise-steps-load", "--set", "reference.rise_s=1e308"], "reference.rise_s"),
+    (["run", "rise-trial-15s", "--set", "disturbance.band_hz=[2, 1]"],
+     "band_hz must be [low, high]"),
+    (["run", "rise-trial-15s", "--set", "disturbance.band_hz=[1e308, -1e308]"],
+     "disturbance.band_hz"),
+    (["run", "nn-rise-dual-period", "--set", "controller.init_scale=1e308"],
+     "controller.init_scale"),
+    (["run", "robot-pid-comp-100ms", "--set", "plant.p2=1e308"], "plant.p2"),
+    (["run", "knee-pd-comp-2s", "--set", "controller.k_b=[]"],
+     "controller.k_b: must be a number, one per channel (1)"),
+    (["run", "robot-pid-comp-100ms", "--set", "controller.alpha2=[]"],
+     "controller.alpha2: must be a number, one per channel (2)"),
+    (["run", "dcal-tau3", "--set", "sim.integration_step_s=1e-300"],
+     "integration_step_s must be at least dt_s / 100,000"),
+    (["run", "dcal-tau3", "--set", "sim.dt_s=1e-300"], "sim.dt_s"),
     # a B of the wrong size or ragged (internal errors from numpy before)
     (["run", "robot-pd-comp-100ms", "--set", "controller.B=[[1,0,0],[0,1,0],[0,0,1]]"],
      "controller.B: must be a number, a 2 x 2 matrix"),
@@ -353,6 +377,34 @@ def test_refused_in_one_line(argv, says, tmp_path):
     assert says in o.error_lines[0], o.err
     # nothing written (an empty runs/, the parent of a default folder, may be created)
     assert not [p for p in tmp_path.rglob("*") if p.name != "notes.txt" and not p.is_dir()]
+
+
+@pytest.mark.parametrize("argv", [
+    ["run", "robot-pd-comp-100ms", "--set", "controller.k_b=1e308"],
+    ["run", "knee-pd-comp-2s", "--set", "controller.B=1e308"],
+])
+def test_library_warnings_are_one_line_each(argv, tmp_path):
+    """A gain at the float range: the explicit sum's warning (lambda_max = inf) and no
+    numpy overflow report, each warning on one "nmes: warning:" line (Python printed
+    two lines with a source path), and the trial aborts (exit 3)."""
+    argv = [*argv, *SHORT]
+    o = run_inprocess(argv, tmp_path)
+    check_contract(o, tmp_path, argv)
+    assert o.code == 3, o.err
+    lines = [ln for ln in o.err.splitlines() if ln.strip()]
+    assert lines and all(ln.startswith("nmes: warning: ") for ln in lines), o.err
+    assert "lambda_max = inf >= 1" in lines[0]
+
+
+def test_an_absurd_estimate_is_written_in_a_few_figures():
+    """An estimate past a million units is written 1.2e+300, not in 300 digits (a 1e-300 s
+    integration step, before it was refused, printed a 300-digit number of years)."""
+    from nmes.io.budget import fmt_bytes, fmt_seconds
+
+    assert fmt_seconds(1e300) == f"{1e300 / (365.25 * 86400):.1e} years"
+    assert fmt_bytes(1e300) == "1.0e+288 TB"
+    assert fmt_seconds(3 * 86400) == "3.0 days" and fmt_bytes(2.5e9) == "2.5 GB"
+    assert fmt_bytes(999_999e12) == "999,999.0 TB"
 
 
 def test_a_very_short_trial_runs_without_the_gain_check_crash(tmp_path):

@@ -65,7 +65,8 @@ def oscillation(t, e_deg, *, settle_s: float = 4.0, min_hz: float = OSC_MIN_HZ,
 
 def _rms(a) -> float:
     a = np.asarray(a, dtype=float)
-    return float(np.sqrt(np.mean(a * a))) if a.size else float("nan")
+    with np.errstate(over="ignore"):  # a command near the float range: inf, as it is
+        return float(np.sqrt(np.mean(a * a))) if a.size else float("nan")
 
 
 def compute_metrics(

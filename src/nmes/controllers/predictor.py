@@ -85,7 +85,10 @@ def own_loop_gain(k, inv_inertia: np.ndarray, dt: float) -> float:
     kk = np.asarray(k, dtype=float)
     kk = np.broadcast_to(kk.reshape(-1, 1) if kk.ndim == 2 and kk.shape[1] == 1 else kk,
                          (max(X.shape[0], kk.shape[0] if kk.ndim == 2 else 1), n))
-    K = kk[:, :, None] * X * dt
+    with np.errstate(over="ignore", invalid="ignore"):
+        K = kk[:, :, None] * X * dt
+    if not np.all(np.isfinite(K)):  # a gain or inertia near the float range: no eigvals
+        return np.inf
     return float(np.max(np.abs(np.linalg.eigvals(K))))
 
 

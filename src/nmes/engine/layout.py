@@ -13,6 +13,8 @@ from collections import OrderedDict
 
 import numpy as np
 
+from nmes.errors import ConfigError
+
 
 def leaves(state) -> list:
     """The arrays of a nested tuple state, in field order."""
@@ -69,8 +71,8 @@ def rows(value, batch: int, n: int, name: str) -> np.ndarray:
     try:
         return np.ascontiguousarray(np.broadcast_to(a, (batch, n)).T)
     except ValueError:
-        raise ValueError(f"{name}: must be a number, one per channel ({n}) or one per "
-                         f"subject ({batch}), got shape {a.shape}") from None
+        raise ConfigError(name, f"must be a number, one per channel ({n}) or one per "
+                                f"subject ({batch}), got shape {a.shape}") from None
 
 
 def stack_rows(*parts) -> np.ndarray:

@@ -34,13 +34,15 @@ def _arr(x):
 
 class TwoLinkConfig(create_model("_TwoLinkBase", __base__=Strict, **dataclass_fields(
         TwoLinkParams, {
-            "p1": {"gt": 0, "description": "kg m^2 [seed]"},
-            "p2": {"gt": 0, "description": "kg m^2 [seed]"},
-            "p3": {"ge": 0, "description": "kg m^2 [seed]"},
-            "fd1": {"ge": 0, "description": "N m s [code]"},
-            "fd2": {"ge": 0, "description": "N m s [code]"},
-            "fs1": {"ge": 0, "description": "N m [code]"},
-            "fs2": {"ge": 0, "description": "N m [code]"},
+            # upper bounds far beyond any arm (ch. 5.4's: 3.473 / 0.196 / 0.242 kg m^2),
+            # so that M(q) and its inverse stay inside the float range
+            "p1": {"gt": 0, "le": 1e4, "description": "kg m^2 [seed]"},
+            "p2": {"gt": 0, "le": 1e4, "description": "kg m^2 [seed]"},
+            "p3": {"ge": 0, "le": 1e4, "description": "kg m^2 [seed]"},
+            "fd1": {"ge": 0, "le": 1e4, "description": "N m s [code]"},
+            "fd2": {"ge": 0, "le": 1e4, "description": "N m s [code]"},
+            "fs1": {"ge": 0, "le": 1e4, "description": "N m [code]"},
+            "fs2": {"ge": 0, "le": 1e4, "description": "N m [code]"},
         }))):
     """Two-link direct-drive robot of ch. 5.4 (5-1); input delay is sim.input_delay_s.
     Defaults are :class:`~nmes.plants.two_link.TwoLinkParams`'."""
@@ -184,7 +186,7 @@ register_component("controller", "pid_comp", PIDCompConfig, _pid_comp)
 class NNRiseConfig(create_model("_NNRiseBase", __base__=Strict, **dataclass_fields(NNRise, {
         "ks": {"gt": 0}, "beta": {"ge": 0}, "alpha1": {"gt": 0}, "alpha2": {"gt": 0},
         "gamma1": {"ge": 0}, "gamma2": {"ge": 0}, "n_hidden": {"ge": 1, "le": 1000},
-        "W_B": {"gt": 0}, "U_B": {"gt": 0}, "init_scale": {"ge": 0},
+        "W_B": {"gt": 0}, "U_B": {"gt": 0}, "init_scale": {"ge": 0, "le": 1e6},
         "init_seed": {"ge": 0},
         }))):
     """NN + RISE (3-54)...(3-58); defaults are :class:`~nmes.controllers.nn_rise.NNRise`'."""

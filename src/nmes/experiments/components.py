@@ -204,6 +204,34 @@ def _start_angle(start, ctx) -> float:
     return float(start) * RAD_PER_DEG
 
 
+# The start window w(t) = 1 - exp(-(t / ramp_s)^3): 0 (no window) or 1 us ... one day
+# (1 / ramp_s^3 overflowed or divided by zero outside that).
+RAMP_MIN_S, RAMP_MAX_S = 1e-6, 86400.0
+RampS = Annotated[float, Field(ge=0, le=RAMP_MAX_S, description="start window, s (0: none)")]
+
+
+def _check_ramp(ramp_s: float) -> None:
+    if 0 < ramp_s < RAMP_MIN_S:
+        raise ValueError(f"ramp_s must be 0 (no window) or at least {RAMP_MIN_S:g} s "
+                         f"(got {ramp_s:g})")
+
+
+PERIOD_MIN_S, PERIOD_MAX_S = 1e-3, 1e6
+
+
+def _check_periods(periods) -> None:
+    """Periods of 1 ms ... 1e6 s (omega^4 of a 1e-300 s period overflowed)."""
+    if any(not PERIOD_MIN_S <= p <= PERIOD_MAX_S for p in periods):
+        bad = next(p for p in periods if not PERIOD_MIN_S <= p <= PERIOD_MAX_S)
+        raise ValueError(f"periods_s must all be > 0 and in [{PERIOD_MIN_S:g}, "
+                         f"{PERIOD_MAX_S:g}] s (got {bad:g})")
+
+
+def _window_c(ramp_s: float) -> float:
+    """c of w(t) = 1 - exp(-c t^3) for the window of ``ramp_s`` seconds."""
+    return 0.0 if ramp_s == 0 else 1.0 / ramp_s**3
+
+
 class SinesConfig(Strict):
     """q_d = start + w(t)(offset + sum A_i sin(2 pi t / T_i + phase_i) - start).
 
@@ -215,7 +243,7 @@ class SinesConfig(Strict):
     amplitudes_deg: list[float] = Field(min_length=1)
     periods_s: list[float] = Field(min_length=1)
     phases_deg: list[float] | None = None
-    ramp_s: float = Field(default=2.0, ge=0)
+    ramp_s: RampS = 2.0
     start: float | Literal["rest"] = "rest"
     joints: int = Field(default=1, ge=1, le=16)
 
@@ -223,10 +251,10 @@ class SinesConfig(Strict):
     def _check(self):
         if len(self.amplitudes_deg) != len(self.periods_s):
             raise ValueError("amplitudes_deg and periods_s must have the same length")
-        if any(p <= 0 for p in self.periods_s):
-            raise ValueError("periods_s must all be > 0")
+        _check_periods(self.periods_s)
         if self.phases_deg is not None and len(self.phases_deg) != len(self.periods_s):
             raise ValueError("phases_deg must have one entry per period")
+        _check_ramp(self.ramp_s)
         return self
 
 
@@ -237,7 +265,7 @@ def _sines(cfg: SinesConfig, ctx):
         omegas=periods_to_omegas(cfg.periods_s),
         phases=tuple(p * RAD_PER_DEG for p in cfg.phases_deg or ()),
         start=_start_angle(cfg.start, ctx),
-        window_c=0.0 if cfg.ramp_s == 0 else 1.0 / cfg.ramp_s**3,
+        window_c=_window_c(cfg.ramp_s),
         n=cfg.joints,
     )
 
@@ -252,17 +280,17 @@ class CyclesConfig(Strict):
     amplitude_deg: float = Field(gt=0, le=90)
     periods_s: list[float] = Field(min_length=1)
     blend_s: float = Field(default=0.5, gt=0)
-    ramp_s: float = Field(default=2.0, ge=0)
+    ramp_s: RampS = 2.0
     start: float | Literal["rest"] = "rest"
     joints: int = Field(default=1, ge=1, le=16)
 
     @model_validator(mode="after")
     def _check(self):
-        if any(p <= 0 for p in self.periods_s):
-            raise ValueError("periods_s must all be > 0")
+        _check_periods(self.periods_s)
         if self.blend_s > min(self.periods_s):
             raise ValueError(f"blend_s must be at most the shortest period "
                              f"({min(self.periods_s):g} s)")
+        _check_ramp(self.ramp_s)
         return self
 
 
@@ -273,7 +301,7 @@ def _cycles(cfg: CyclesConfig, ctx):
         periods=tuple(float(p) for p in cfg.periods_s),
         blend_s=cfg.blend_s,
         start=_start_angle(cfg.start, ctx),
-        window_c=0.0 if cfg.ramp_s == 0 else 1.0 / cfg.ramp_s**3,
+        window_c=_window_c(cfg.ramp_s),
         n=cfg.joints,
     )
 
@@ -285,7 +313,7 @@ class StepsConfig(Strict):
     start: float | Literal["rest"] = "rest"
     steps_deg: list[float] = Field(min_length=1)
     times_s: list[float] = Field(min_length=1)
-    rise_s: float = Field(default=1.0, gt=0)
+    rise_s: float = Field(default=1.0, gt=0, le=86400)
     joints: int = Field(default=1, ge=1, le=16)
 
     @model_validator(mode="after")
@@ -355,8 +383,17 @@ class SpasticityConfig(Strict):
 
     kind: Literal["spasticity"] = "spasticity"
     rms_nm: float = Field(ge=0, le=100)
-    band_hz: list[float] = Field(default=[0.2, 2.0], min_length=2, max_length=2)
+    band_hz: list[Annotated[float, Field(ge=0, le=1000)]] = Field(
+        default=[0.2, 2.0], min_length=2, max_length=2,
+        description="[low, high] frequency band of the sinusoids, Hz")
     components: int = Field(default=4, ge=1, le=64)
+
+    @model_validator(mode="after")
+    def _check(self):
+        if self.band_hz[0] > self.band_hz[1]:
+            raise ValueError(f"band_hz must be [low, high] with low <= high (got "
+                             f"{self.band_hz})")
+        return self
 
 
 register_component(

@@ -76,8 +76,11 @@ def component_kinds(section: str) -> list[str]:
     return sorted(_COMPONENTS[section])
 
 
+MAX_SUBSTEPS = 100_000  # RK4 steps per control sample
+
+
 class SimConfig(Strict):
-    dt_s: float = Field(gt=0, le=1.0, description="control sample period, s")
+    dt_s: float = Field(ge=1e-6, le=1.0, description="control sample period, s")
     duration_s: float = Field(gt=0, le=86400, description="trial length, s")
     integration_step_s: float | None = Field(default=None, gt=0, description="RK4 step, s")
     input_delay_s: float | Literal["emd"] = Field(
@@ -101,6 +104,9 @@ class SimConfig(Strict):
                 "dt_s must be an integer multiple of integration_step_s "
                 f"(got dt_s={self.dt_s}, integration_step_s={h})"
             )
+        if k > MAX_SUBSTEPS:  # (a 1e-300 s step: more substeps than an int64 counts)
+            raise ValueError(f"integration_step_s must be at least dt_s / {MAX_SUBSTEPS:,} "
+                             f"(got {h:g} s: {k:.3g} RK4 steps per sample)")
         if self.duration_s < self.dt_s:
             raise ValueError("duration_s must be at least one sample period dt_s")
         if self.input_delay_s != "emd":

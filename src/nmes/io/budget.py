@@ -68,17 +68,22 @@ def time_limit_s() -> float:
     return DEFAULT_TIME_LIMIT_S
 
 
+def _fmt(x: float) -> str:
+    """1,234.5, or 1.2e+300 past a million (a 1e-300 s step gave a 300-digit figure)."""
+    return f"{x:,.1f}" if x < 1e6 else f"{x:.1e}"
+
+
 def fmt_bytes(b: float) -> str:
     for unit, k in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6)):
         if b >= k:
-            return f"{b / k:,.1f} {unit}"
-    return f"{b / 1e3:,.1f} kB"
+            return f"{_fmt(b / k)} {unit}"
+    return f"{_fmt(b / 1e3)} kB"
 
 
 def fmt_seconds(s: float) -> str:
     for unit, k in (("years", 365.25 * 86400), ("days", 86400), ("h", 3600), ("min", 60)):
         if s >= k:
-            return f"{s / k:,.1f} {unit}"
+            return f"{_fmt(s / k)} {unit}"
     return f"{s:.1f} s"
 
 
