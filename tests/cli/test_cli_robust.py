@@ -342,10 +342,19 @@ REFUSED = [
     (["run", "nn-rise-dual-period", "--set", "controller.init_scale=1e308"],
      "controller.init_scale"),
     (["run", "robot-pid-comp-100ms", "--set", "plant.p2=1e308"], "plant.p2"),
+    (["run", "rise-dual-period", "--set", "plant.m=1e308"],
+     "plant.m: Input should be less than or equal to 1000000"),
+    (["hw", "run", "rise-dual-period", "--device", "emulator", "--set", "plant.k1=1e308"],
+     "plant.k1"),
     (["run", "knee-pd-comp-2s", "--set", "controller.k_b=[]"],
-     "controller.k_b: must be a number, one per channel (1)"),
+     "controller.k_b: must be a number, one per channel"),
+    (["hw", "run", "knee-pd-comp-2s", "--device", "emulator", "--set", "controller.k_b=[]"],
+     "controller.k_b: must be a number, one per channel"),
     (["run", "robot-pid-comp-100ms", "--set", "controller.alpha2=[]"],
-     "controller.alpha2: must be a number, one per channel (2)"),
+     "controller.alpha2: must be a number, one per channel"),
+    (["run", "knee-pd-2s", "--set", "controller.kp=[1, 2]"],
+     "controller.kp: must be a number, one per channel (1) or one per subject (1), got "
+     "shape (2,)"),
     (["run", "dcal-tau3", "--set", "sim.integration_step_s=1e-300"],
      "integration_step_s must be at least dt_s / 100,000"),
     (["run", "dcal-tau3", "--set", "sim.dt_s=1e-300"], "sim.dt_s"),
@@ -394,6 +403,17 @@ def test_library_warnings_are_one_line_each(argv, tmp_path):
     lines = [ln for ln in o.err.splitlines() if ln.strip()]
     assert lines and all(ln.startswith("nmes: warning: ") for ln in lines), o.err
     assert "lambda_max = inf >= 1" in lines[0]
+
+
+def test_the_emulated_subject_prints_no_numpy_reports(tmp_path):
+    """A parameter that overflows the interpreted knee law inside the emulator process:
+    no RuntimeWarning lines on the terminal (they came from the emulator's process,
+    which shares the command's stderr), as the compiled law prints none."""
+    argv = ["hw", "run", "rise-dual-period", "--device", "emulator", "--set", "plant.b=1e-300",
+            "--set", "sim.duration_s=0.3", "--set", "sim.settle_s=0.1", "--out", "o"]
+    o = run_process(argv, tmp_path)
+    assert o.code in (0, 3), o.err
+    assert "RuntimeWarning" not in o.err and "Traceback" not in o.err, o.err
 
 
 def test_an_absurd_estimate_is_written_in_a_few_figures():

@@ -59,6 +59,15 @@ def _check_form(form: str) -> None:
                           f"(got {form!r})")
 
 
+def _check_nonempty(ctrl, names) -> None:
+    """Gains read at init (the own-loop check) before ``gains`` shapes them: an empty
+    list is refused here, in words (numpy's broadcasting error before)."""
+    for k in names:
+        if np.size(getattr(ctrl, k)) == 0:
+            raise ConfigError(f"controller.{k}", "must be a number, one per channel or one "
+                              "per subject (got an empty list)")
+
+
 def check_B(B, n: int) -> None:
     """B of (5-37): a number, an (n, n) matrix or one (n, n) matrix per member, finite."""
     try:
@@ -267,6 +276,7 @@ class PIDCompensated:
 
     def __post_init__(self):
         _check_form(self.discretisation)
+        _check_nonempty(self, ("k_a", "alpha1", "alpha2"))
 
     @property
     def scratch_rows(self) -> int:
@@ -470,6 +480,7 @@ class PDCompensated:
 
     def __post_init__(self):
         _check_form(self.discretisation)
+        _check_nonempty(self, ("k_b", "alpha"))
         check_B(self.B, self.n_out)
 
     def own_loop_gain(self) -> float:

@@ -31,7 +31,10 @@ from nmes.units import RAD_PER_DEG
 
 # --------------------------------------------------------------------------- knee plant
 
-# Bounds per parameter; everything not listed must be a finite number > 0.
+# Bounds per parameter; everything not listed must be a finite number > 0. None may
+# exceed PARAM_MAX in magnitude (the largest default is F_max, 5,200 N): past it the
+# model's products overflow (plant.m = 1e308 ran into inf).
+PARAM_MAX = 1e6
 _BOUNDS = {
     # A leg-extension machine's weight bar: 4.5 kg, 9 kg after the change (seed); a
     # knee extensor lifts some tens of kg at most.
@@ -45,7 +48,7 @@ _BOUNDS = {
     "stop_stiffness": {"ge": 0},
     "stop_damping": {"ge": 0},
     "eta2_min": {"ge": 0, "lt": 1},
-    "c3": {},
+    "c3": {"ge": -PARAM_MAX},
     "pennation_0": {"ge": 0, "lt": 1.2},
     "V_min": {"ge": 0},
     "phi_min": {"gt": 0, "le": 1},
@@ -58,7 +61,8 @@ def _param_fields(cls):
         if f.name == "load_change_time_s":
             out[f.name] = (float | None, Field(default=None, ge=0, description="s; none = never"))
             continue
-        out[f.name] = (float, Field(default=f.default, **_BOUNDS.get(f.name, {"gt": 0})))
+        bounds = {"le": PARAM_MAX, **_BOUNDS.get(f.name, {"gt": 0})}
+        out[f.name] = (float, Field(default=f.default, **bounds))
     return out
 
 

@@ -588,6 +588,10 @@ def _child_main() -> None:
     # its watchdog only.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    # The subject's law runs interpreted here; compiled (every other engine) it raises no
+    # floating-point warnings, and here neither: a state that overflows is the trial's
+    # abort, reported by the host, not numpy's reports on the host's terminal.
+    np.seterr(all="ignore")
     try:  # a device has its own processor: give the emulator the best chance at its timing
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(EMULATOR_PRIORITY))
     except (OSError, AttributeError):
