@@ -342,6 +342,8 @@ REFUSED = [
     (["run", "nn-rise-dual-period", "--set", "controller.init_scale=1e308"],
      "controller.init_scale"),
     (["run", "robot-pid-comp-100ms", "--set", "plant.p2=1e308"], "plant.p2"),
+    (["tune", "nn-rise-dual-period", "--subjects", "1", "--param",
+      "controller.n_hidden=1:50"], "controller.n_hidden is a whole number (it is 25)"),
     (["run", "rise-dual-period", "--set", "plant.m=1e308"],
      "plant.m: Input should be less than or equal to 1000000"),
     (["hw", "run", "rise-dual-period", "--device", "emulator", "--set", "plant.k1=1e308"],

@@ -165,6 +165,10 @@ def check_params(scenario: str, overrides, ps: list[Param], controller) -> None:
                                          f"(it is {v!r}); tune one element with "
                                          f"controller.{field}[i]" if isinstance(v, list)
                               else f"controller.{field} is not a number (it is {v!r})")
+        if i is None and isinstance(v, int) and not isinstance(v, bool):
+            raise ConfigError("--param", f"controller.{field} is a whole number (it is {v}); "
+                                         "--param searches real-valued gains (try values of "
+                                         f"it with --set controller.{field}=N)")
         if i is not None and not (isinstance(v, list) and i < len(v)):
             raise ConfigError("--param", f"controller.{field} has no element {i} (it is {v!r})")
         for end in (p.lo, p.hi):
