@@ -167,11 +167,14 @@ def _run_with(args, figure) -> int:
     claim = OutputClaim(out, unique=not args.out)
     metrics = run_scenario(built, claim, progress=not args.quiet, overrides=args.set or (),
                            figure_process=figure)
+    # the status stands before the report is printed: a reader that goes away (| head)
+    # does not turn an aborted trial into exit 0 (see main)
+    args.status = EXIT_OK if metrics["status"] == "completed" else EXIT_ABORTED
     print(f"{scenario.name} ({scenario.mirrors or 'custom scenario'}), seed {args.seed} "
           f"({seed_note(scenario)}), {scenario.sim.duration_s:g} s")
     print(format_metrics(metrics, metrics["input_unit"]))
     print(f"results in {claim.out}/")
-    return EXIT_OK if metrics["status"] == "completed" else EXIT_ABORTED
+    return args.status
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -345,7 +348,9 @@ def main(argv: list[str] | None = None) -> int:
                 os.dup2(devnull, sys.stdout.fileno())
             except (OSError, ValueError):
                 pass
-            code = EXIT_OK if code == EXIT_INTERNAL else code
+            # the status the command had formed when the pipe broke (a run's trial
+            # aborted: 3), else 0
+            code = getattr(args, "status", EXIT_OK) if code == EXIT_INTERNAL else code
     if argv is None and (code in (EXIT_SIGINT, EXIT_SIGTERM) or _wants_exit_now(args)):
         from nmes.io.processes import exit_now
 

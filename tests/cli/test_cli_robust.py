@@ -446,6 +446,21 @@ def test_a_closed_pipe_is_not_an_error(tmp_path):
         assert p.wait(timeout=120) == 0 and err == "", err
 
 
+def test_a_closed_pipe_keeps_an_aborted_runs_status(tmp_path):
+    """``nmes run ... | head -1`` of a trial that aborts: exit 3, as without the pipe (the
+    pipe broke while the report was printed, before the status was returned: exit 0)."""
+    p = subprocess.Popen([sys.executable, "-m", "nmes.cli", "run", "rise-dual-period",
+                          "--set", "controller.ks=1e308", *SHORT, "--out", "o"], cwd=tmp_path,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         env={**os.environ, "MPLBACKEND": "Agg"})
+    p.stdout.readline()
+    p.stdout.close()  # as `| head -1` does
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=300) == 3, err
+    assert json.loads((tmp_path / "o" / "metrics.json").read_text())["status"].startswith(
+        "aborted")
+
+
 def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path, monkeypatch):
     import errno
 
