@@ -43,6 +43,16 @@ class _Parser(argparse.ArgumentParser):
         sys.stderr.write(f"nmes: error: {message} (see '{self.prog} --help')\n")
         raise SystemExit(EXIT_BAD_INPUT)
 
+    def parse_known_args(self, args=None, namespace=None):
+        # argparse drops a value of "--" (--out=-- gave out = [], and the default folder
+        # was used without a word): refused here, before it is lost.
+        for a in sys.argv[1:] if args is None else args:
+            if a == "--":
+                break
+            if isinstance(a, str) and a.startswith("-") and a.endswith("=--"):
+                self.error(f"argument {a[:-3]}: '--' is not a value")
+        return super().parse_known_args(args, namespace)
+
 
 def _cmd_list(args) -> int:
     from nmes.experiments.registry import list_scenarios

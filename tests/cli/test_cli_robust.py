@@ -367,6 +367,8 @@ REFUSED = [
      "controller.B: must be a number, a 2 x 2 matrix"),
     (["run", "knee-pd-comp-2s", "--set", "controller.B=[[1,0],[0,1]]"],
      "controller.B: must be a number, a 1 x 1 matrix"),
+    # argparse drops a value of "--": --out=-- wrote into the default folder instead
+    (["run", "rise-dual-period", "--out=--"], "argument --out: '--' is not a value"),
     # 7. paths and names
     (["run", "rise-dual-period", "--set", "name=../../evil"], "scenario.name"),
     (["run", "missing.toml"], "file not found: missing.toml"),

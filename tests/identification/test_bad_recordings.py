@@ -48,6 +48,10 @@ CASES = [
     ("nonmono", dict(time_s=_swap), "time_s must increase strictly"),
     ("nan", dict(angle_deg=_nan_at(50)), "column angle_deg has a missing or non-finite value"),
     ("short", dict(n=150), "too short to fit"),
+    # the recording format's value rules, shared with nmes import (nmes.interop.recording)
+    ("negative", dict(amplitude_v=lambda a: -a), "column amplitude_v must be in [0, 1000] V"),
+    ("width", dict(pulse_width_us=lambda a: -a), "column pulse_width_us must be in"),
+    ("radians", dict(angle_deg=lambda a: a * 57.3), "is the angle's unit right?"),
 ]
 
 

@@ -187,6 +187,40 @@ def test_export_refuses_a_full_out_folder(sim_run, tmp_path, capsys):
     assert sorted(p.name for p in out.iterdir()) == ["keep"]
 
 
+@pytest.mark.parametrize("fmt, extra, says", [
+    ("bids", ["--subject", ""], "--subject: a BIDS label needs letters or digits (got '')"),
+    ("bids", ["--subject", "-.-"], "--subject: a BIDS label needs letters or digits"),
+    # argparse read --subject=-- as an empty list (an internal error here; --out=-- in
+    # nmes run used the default folder without a word)
+    ("bids", ["--subject", "--"], "argument --subject: '--' is not a value"),
+    ("opensim", ["--coordinate", ""], "--coordinate: an OpenSim column name is printable"),
+    ("opensim", ["--coordinate", "knee angle"], "no space (got 'knee angle')"),
+    ("csv", ["--subject", "02"], "--subject: is only used with --format bids"),
+    ("bids", ["--coordinate", "knee_angle_l"], "--coordinate: is only used with --format"),
+    ("csv", ["--flexion-negative"], "--flexion-negative: is only used with --format opensim"),
+])
+def test_bad_labels_and_unused_options_are_refused(sim_run, tmp_path, capsys, fmt, extra,
+                                                   says):
+    out = tmp_path / "o"
+    argv = ["export", str(sim_run), "--format", fmt, "--out", str(out),
+            f"--subject={extra[1]}" if extra[0] == "--subject" else extra[0],
+            *extra[2 if extra[0] == "--subject" else 1:]]
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse's usage errors
+        code = exc.code
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and says in err, err
+    assert not out.exists()
+
+
+def test_a_path_like_subject_keeps_only_its_letters_and_digits(sim_run, tmp_path):
+    out = _export(sim_run, "bids", tmp_path, "--subject", "../x/07")
+    assert [p.name for p in out.glob("sub-*")] == ["sub-x07"]
+    assert not (tmp_path / "x").exists()
+
+
 def test_a_two_joint_run_is_refused_with_its_joint_count(tmp_path, capsys):
     run = tmp_path / "robot"
     assert main(["run", "robot-pd-comp-100ms", "--set", "sim.duration_s=0.3", "--out", str(run),

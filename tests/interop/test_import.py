@@ -51,7 +51,13 @@ def test_lab_csv_with_flexion_in_radians(tmp_path):
 @pytest.mark.parametrize("change, flag", [
     (lambda df: df.drop(columns=["StimCurrent"]), "--amplitude"),
     (lambda df: df.assign(Time=df["Time"][::-1].to_numpy()), "time_s must increase"),
-    (lambda df: df.assign(KneeFlexion=df["KneeFlexion"].where(df.index != 7)), "not finite"),
+    (lambda df: df.assign(KneeFlexion=df["KneeFlexion"].where(df.index != 7)),
+     "column angle_deg has a missing or non-finite value at data row 8"),
+    # values no stimulator or knee gives: a wrong column, unit or scale
+    (lambda df: df.assign(StimCurrent=-df["StimCurrent"]), "column amplitude_v must be in"),
+    (lambda df: df.assign(Hz=-35.0), "column frequency_hz must be in [0, 10000] Hz"),
+    (lambda df: df.assign(KneeFlexion=df["KneeFlexion"] * 1e3),
+     "is the angle's unit right?"),
 ])
 def test_bad_lab_files_get_one_line_and_exit_2(tmp_path, capsys, change, flag):
     _lab_csv(tmp_path / "lab.csv")
@@ -121,3 +127,26 @@ def test_c3d_unknown_channel_is_named(tmp_path, capsys):
                  "--pulse-width", "100"]) == 2
     err = capsys.readouterr().err
     assert "RKneeAngles" in err and "LKneeAngles" in err
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["--frequency", "-5"], "--frequency: a constant must be in [0, 10000] Hz (got -5)"),
+    (["--frequency", "1e308"], "--frequency: a constant must be in"),
+    (["--pulse-width", "-1"], "--pulse-width: a constant must be in [0, 1e+06] us (got -1)"),
+    (["--amplitude-scale", "1e300"], "column amplitude_v must be in [0, 1000] V"),
+    (["--format", "c3d", "--time", "Time"], "--time: is only used with a CSV"),
+])
+def test_out_of_range_values_and_unused_options_are_refused(tmp_path, capsys, argv, says):
+    _lab_csv(tmp_path / "lab.csv")
+    out = tmp_path / "rec"
+    opts = {"--time": "Time", "--angle": "KneeFlexion", "--angle-unit": "rad",
+            "--angle-convention": "flexion", "--amplitude": "StimCurrent", "--frequency": "Hz",
+            "--pulse-width": "250"}
+    opts.update(dict(zip(argv[::2], argv[1::2])))
+    if "--format" in opts:
+        opts.pop("--time")
+    assert main(["import", str(tmp_path / "lab.csv"), "--out", str(out),
+                 *[x for kv in opts.items() for x in kv], *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and says in err, err
+    assert not out.exists()

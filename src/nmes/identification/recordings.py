@@ -31,13 +31,15 @@ from pathlib import Path
 import numpy as np
 
 from nmes.errors import ConfigError
+from nmes.interop.recording import finite as _finite
+from nmes.interop.recording import in_range
+from nmes.interop.recording import uniform_dt as _uniform_dt
 from nmes.units import DEG_PER_RAD, RAD_PER_DEG
 
 CSV_COLUMNS = ("time_s", "angle_deg", "amplitude_v", "frequency_hz")
 CSV_OPTIONAL = ("pulse_width_us",)
 MIN_DURATION_S = 2.0  # s: shorter recordings hold too few swings to fit anything
 MIN_SAMPLES = 200
-UNIFORM_TOL = 0.01  # relative: sample intervals may differ from their median this much
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -67,31 +69,6 @@ class Recording:
 
 def _bad(path, msg: str) -> ConfigError:
     return ConfigError(str(path), msg)
-
-
-def _finite(path, name: str, v: np.ndarray) -> np.ndarray:
-    v = np.asarray(v, dtype=float)
-    bad = np.flatnonzero(~np.isfinite(v))
-    if bad.size:
-        raise _bad(path, f"column {name} has a missing or non-finite value at data row "
-                         f"{int(bad[0]) + 1} (NaN, inf or empty are not allowed)")
-    return v
-
-
-def _uniform_dt(path, t: np.ndarray) -> float:
-    d = np.diff(t)
-    bad = np.flatnonzero(d <= 0)
-    if bad.size:
-        i = int(bad[0])
-        raise _bad(path, f"time_s must increase strictly: row {i + 2} ({t[i + 1]:g} s) does not "
-                         f"come after row {i + 1} ({t[i]:g} s)")
-    dt = float(np.median(d))
-    off = np.flatnonzero(np.abs(d - dt) > UNIFORM_TOL * dt)
-    if off.size:
-        i = int(off[0])
-        raise _bad(path, f"time_s must be uniformly sampled (median interval {dt:g} s; row "
-                         f"{i + 2} is {d[i]:g} s after the previous one)")
-    return dt
 
 
 def check_length(path, T: int, dt: float) -> None:
@@ -127,9 +104,10 @@ def read_csv(path: Path) -> Recording:
     check_length(path, t.size, float(np.median(np.diff(t))) if t.size > 1 else 0.0)
     dt = _uniform_dt(path, t)
     check_length(path, t.size, dt)
+    for c in cols:
+        if c != "time_s":
+            in_range(path, c, cols[c])
     amp = cols["amplitude_v"]
-    if np.any(amp < 0):
-        raise _bad(path, "column amplitude_v must be >= 0 V (an amplitude, not a signed command)")
     f = _constant(path, "frequency_hz", cols["frequency_hz"])
     if not f > 0:
         raise _bad(path, f"column frequency_hz must be > 0 Hz (got {f:g})")

@@ -14,10 +14,18 @@ from pathlib import Path
 
 
 def _cmd_export(args) -> int:
+    from nmes.errors import ConfigError
     from nmes.interop.export import export
 
-    files = export(Path(args.run_dir), args.format, Path(args.out), subject=args.subject,
-                   coordinate=args.coordinate, flexion_sign=-1 if args.flexion_negative else 1)
+    for flag, value, fmt in (("--subject", args.subject, "bids"),
+                             ("--coordinate", args.coordinate, "opensim"),
+                             ("--flexion-negative", args.flexion_negative or None, "opensim")):
+        if value is not None and args.format != fmt:
+            raise ConfigError(flag, f"is only used with --format {fmt}")
+    files = export(Path(args.run_dir), args.format, Path(args.out),
+                   subject="01" if args.subject is None else args.subject,
+                   coordinate="knee_angle_r" if args.coordinate is None else args.coordinate,
+                   flexion_sign=-1 if args.flexion_negative else 1)
     print(f"{args.format}: {len(files)} files in {args.out}/")
     for f in files:
         print(f"  {f}")
@@ -42,7 +50,9 @@ def _cmd_import(args) -> int:
     if not src.is_file():
         raise ConfigError("FILE", f"{src} is not a file")
     fmt = args.format or ("c3d" if src.suffix.lower() == ".c3d" else "csv")
-    m = Mapping(time=args.time if fmt == "csv" else None, angle=args.angle,
+    if fmt == "c3d" and args.time is not None:
+        raise ConfigError("--time", "is only used with a CSV (a C3D file has its own frame times)")
+    m = Mapping(time=(args.time or "time_s") if fmt == "csv" else None, angle=args.angle,
                 angle_unit=args.angle_unit, angle_convention=args.angle_convention,
                 amplitude=args.amplitude, amplitude_scale=args.amplitude_scale,
                 frequency=_number_or_name(args.frequency),
@@ -69,8 +79,8 @@ def register(subparsers) -> None:
     s.add_argument("run_dir", metavar="RUN_DIR")
     s.add_argument("--format", required=True, choices=FORMATS)
     s.add_argument("--out", required=True, help="a new folder for the files")
-    s.add_argument("--subject", default="01", help="BIDS subject label (default 01)")
-    s.add_argument("--coordinate", default="knee_angle_r",
+    s.add_argument("--subject", help="BIDS subject label (default 01)")
+    s.add_argument("--coordinate",
                    help="OpenSim coordinate name of the knee (default knee_angle_r)")
     s.add_argument("--flexion-negative", action="store_true",
                    help="OpenSim: flexion counts negative (models such as gait2392)")
@@ -84,7 +94,7 @@ def register(subparsers) -> None:
     s.add_argument("file", metavar="FILE")
     s.add_argument("--out", required=True, help="a new folder for recording.csv")
     s.add_argument("--format", choices=("csv", "c3d"), help="default: from the file's suffix")
-    s.add_argument("--time", default="time_s", help="CSV time column, s (default time_s)")
+    s.add_argument("--time", help="CSV time column, s (default time_s)")
     s.add_argument("--angle", default="angle_deg",
                    help="angle column (CSV), or C3D point[:x|y|z] or analog label")
     s.add_argument("--angle-unit", default="deg", choices=("deg", "rad"))

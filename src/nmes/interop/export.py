@@ -4,6 +4,7 @@ another tool's format, into a new folder that appears complete or not at all."""
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +43,13 @@ def export(run_dir: Path, fmt: str, out: Path, *, subject: str = "01",
 
     if fmt not in FORMATS:
         raise ConfigError("--format", f"must be one of {', '.join(FORMATS)} (got {fmt!r})")
+    # The subject label is kept without punctuation (P-07 -> P07), as the task label is;
+    # one with nothing left was written as sub-x.
+    if fmt == "bids" and not re.search(r"[A-Za-z0-9]", subject):
+        raise ConfigError("--subject", f"a BIDS label needs letters or digits (got {subject!r})")
+    if fmt == "opensim" and not re.fullmatch(r"[!-~]+", coordinate):
+        raise ConfigError("--coordinate", f"an OpenSim column name is printable ASCII with no "
+                                          f"space (got {coordinate!r})")
     run = load_run(Path(run_dir))  # before claiming: a bad folder leaves nothing behind
     claim = OutputClaim(Path(out))
     with claim:

@@ -19,7 +19,7 @@ import numpy as np
 
 from nmes.errors import ConfigError
 from nmes.interop.opensim import shank_angle_deg
-from nmes.interop.recording import LabRecording
+from nmes.interop.recording import RANGES, LabRecording
 from nmes.units import DEG_PER_RAD
 
 CONVENTIONS = ("vertical", "flexion")
@@ -47,6 +47,12 @@ class Mapping:
         if not (np.isfinite(self.amplitude_scale) and self.amplitude_scale > 0):
             raise ConfigError("--amplitude-scale", f"must be a positive number of V per unit "
                                                    f"(got {self.amplitude_scale})")
+        for flag, col, spec in (("--frequency", "frequency_hz", self.frequency),
+                                ("--pulse-width", "pulse_width_us", self.pulse_width)):
+            lo, hi, unit = RANGES[col]
+            if isinstance(spec, int | float) and not lo <= spec <= hi:
+                raise ConfigError(flag, f"a constant must be in [{lo:g}, {hi:g}] {unit} "
+                                        f"(got {spec:g})")
 
     def as_dict(self) -> dict:
         return {k: getattr(self, k) for k in self.__slots__}

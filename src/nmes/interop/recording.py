@@ -23,6 +23,13 @@ from nmes.errors import ConfigError
 
 COLUMNS = ("time_s", "angle_deg", "amplitude_v", "frequency_hz", "pulse_width_us")
 UNIFORM_TOL = 0.01  # relative: sample intervals may differ from their median this much
+# What a recorded value may be: bounds far past any stimulator or knee, to catch a wrong
+# column, unit or scale (a flexion angle given in radians but read as degrees is small; one
+# in degrees read as radians is thousands of degrees). Not safety limits.
+RANGES = {"angle_deg": (-360.0, 360.0, "deg"), "amplitude_v": (0.0, 1000.0, "V"),
+          "frequency_hz": (0.0, 10_000.0, "Hz"), "pulse_width_us": (0.0, 1.0e6, "us")}
+HINTS = {"angle_deg": " (is the angle's unit right?)",
+         "amplitude_v": " (an amplitude, not a signed command; is its scale right?)"}
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -44,6 +51,48 @@ class LabRecording:
         return float(np.median(np.diff(self.time_s)))
 
 
+# The rules of a recorded column, written once: nmes import checks them before it writes a
+# recording, and nmes fit (nmes.identification.recordings) when it reads one, or a run.
+def finite(where, name: str, v) -> np.ndarray:
+    """``v`` as floats; a missing or non-finite value is refused, naming its data row."""
+    v = np.asarray(v, dtype=float)
+    bad = np.flatnonzero(~np.isfinite(v))
+    if bad.size:
+        raise ConfigError(str(where), f"column {name} has a missing or non-finite value at "
+                                      f"data row {int(bad[0]) + 1} (NaN, inf or empty are not "
+                                      "allowed)")
+    return v
+
+
+def in_range(where, name: str, v: np.ndarray) -> None:
+    """Refuse a value of a column of :data:`RANGES` outside its bounds."""
+    lo, hi, unit = RANGES[name]
+    bad = np.flatnonzero((v < lo) | (v > hi))
+    if bad.size:
+        i = int(bad[0])
+        raise ConfigError(str(where), f"column {name} must be in [{lo:g}, {hi:g}] {unit}: data "
+                                      f"row {i + 1} is {v[i]:g}{HINTS.get(name, '')}")
+
+
+def uniform_dt(where, t: np.ndarray) -> float:
+    """The sample period of strictly increasing, uniformly sampled times ``t``."""
+    d = np.diff(t)
+    bad = np.flatnonzero(d <= 0)
+    if bad.size:
+        i = int(bad[0])
+        raise ConfigError(str(where), f"time_s must increase strictly: row {i + 2} "
+                                      f"({t[i + 1]:g} s) does not come after row {i + 1} "
+                                      f"({t[i]:g} s)")
+    dt = float(np.median(d))
+    off = np.flatnonzero(np.abs(d - dt) > UNIFORM_TOL * dt)
+    if off.size:
+        i = int(off[0])
+        raise ConfigError(str(where), f"time_s must be uniformly sampled (median interval "
+                                      f"{dt:g} s; row {i + 2} is {d[i]:g} s after the previous "
+                                      "one)")
+    return dt
+
+
 def check(rec: LabRecording, where: str) -> None:
     """Refuse what ``nmes fit`` cannot use: one line naming the column and the problem."""
     n = np.asarray(rec.time_s).size
@@ -53,17 +102,10 @@ def check(rec: LabRecording, where: str) -> None:
         v = np.asarray(getattr(rec, name), float)
         if v.shape != (n,):
             raise ConfigError(where, f"column {name} has {v.size} values, time_s has {n}")
-        bad = np.flatnonzero(~np.isfinite(v))
-        if bad.size:
-            raise ConfigError(where, f"column {name} is missing or not finite at sample "
-                                     f"{int(bad[0])} (NaN, inf and empty are not allowed)")
-    d = np.diff(np.asarray(rec.time_s, float))
-    if np.any(d <= 0):
-        i = int(np.flatnonzero(d <= 0)[0])
-        raise ConfigError(where, f"time_s must increase strictly (sample {i + 1} does not)")
-    dt = float(np.median(d))
-    if np.any(np.abs(d - dt) > UNIFORM_TOL * dt):
-        raise ConfigError(where, f"time_s must be uniformly sampled (median interval {dt:g} s)")
+        finite(where, name, v)
+        if name in RANGES:
+            in_range(where, name, v)
+    uniform_dt(where, np.asarray(rec.time_s, float))
 
 
 def write_recording(rec: LabRecording, path: Path) -> None:
