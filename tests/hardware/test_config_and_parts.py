@@ -65,6 +65,24 @@ def test_fuzz_loader_raw_text(raw):
         assert "\n" not in str(e)
 
 
+@pytest.mark.parametrize("section, field, value", [
+    ("limits", "sensor_max_deg", 1e308), ("limits", "sensor_min_deg", -1e308),
+    ("limits", "max_velocity_deg_s", 1e308), ("limits", "max_jump_deg", 1e308),
+    ("limits", "max_step_mismatch_deg", 1e308), ("limits", "max_acceleration_deg_s2", 1e308),
+    ("limits", "posture_tolerance_deg", 1e308), ("limits", "posture_still_deg", 1e308),
+    ("limits", "tracking_error_max_deg", 1e308), ("limits", "tracking_error_time_s", 1e308),
+    ("limits", "saturation_time_s", 1e308), ("limits", "session_max_s", 1e308),
+    ("limits", "charge_max_mc", 1e308), ("limits", "max_command_v", 1e308),
+    ("electrode", "load_ohm", 1e-300),
+])
+def test_a_value_that_would_switch_a_check_off_is_refused(section, field, value):
+    """Each sensor check (R8) and trial abort (R9) stays able to act: a configured bound
+    past a knee's range, or past what the device gives in a session, is refused at load."""
+    with pytest.raises(ConfigError) as e:
+        load_config({section: {field: value}})
+    assert f"{section}.{field}" in str(e.value) and "\n" not in str(e.value)
+
+
 def test_dose_breach_refused_at_load():
     # 130 mA at 500 us and 100 Hz into a 5 cm^2 electrode: far above the density limits
     with pytest.raises(ConfigError, match="limits.cap_ma"):

@@ -33,6 +33,9 @@ PEAK_VOLTAGE_MAX_V = 154.0  # RehaStim2 compliance (the IEC bound is 500 V)
 SCALE_ERROR_CAUGHT = 0.2
 
 
+SESSION_MAX_S = 4 * 3600.0  # s, the longest session a configuration may allow (R9)
+
+
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
@@ -55,7 +58,9 @@ class StimulationSection(_Strict):
 
 class ElectrodeSection(_Strict):
     area_cm2: float = Field(50.0, gt=0.0, le=1000.0, allow_inf_nan=False)
-    load_ohm: float = Field(500.0, gt=0.0, le=10000.0, allow_inf_nan=False)
+    # >= 100 ohm: a skin-electrode load is hundreds of ohms; a smaller one would pass the
+    # peak-voltage and energy checks of R2 by understating them
+    load_ohm: float = Field(500.0, ge=100.0, le=10000.0, allow_inf_nan=False)
 
 
 class CalibrationSection(_Strict):
@@ -79,31 +84,33 @@ class LimitsSection(_Strict):
     # pulse still ramps from 0 over at least 3 pulses to any current above 16 mA.
     slew_ma_per_pulse: float = Field(8.0, ge=2.0, le=20.0, allow_inf_nan=False)
     heartbeat_timeout_s: float = Field(0.05, gt=0.0, le=0.5, allow_inf_nan=False)
-    # R8 sensor validation
-    sensor_min_deg: float = Field(-30.0, allow_inf_nan=False)
-    sensor_max_deg: float = Field(120.0, allow_inf_nan=False)
-    max_velocity_deg_s: float = Field(1500.0, gt=0.0, allow_inf_nan=False)
-    max_jump_deg: float = Field(10.0, gt=0.0, allow_inf_nan=False)
+    # R8 sensor validation. Every bound below has a largest value at which it still acts
+    # on a knee (a shank angle within +-180 deg, a few thousand deg/s) or in a session; a
+    # larger one would switch the check off, which R8 and R9 do not allow.
+    sensor_min_deg: float = Field(-30.0, ge=-180.0, allow_inf_nan=False)
+    sensor_max_deg: float = Field(120.0, le=180.0, allow_inf_nan=False)
+    max_velocity_deg_s: float = Field(1500.0, gt=0.0, le=5000.0, allow_inf_nan=False)
+    max_jump_deg: float = Field(10.0, gt=0.0, le=90.0, allow_inf_nan=False)
     # R8 S2: the angle change between two valid samples must agree with the sensor's own
     # velocity (trapezoid over the samples' timestamps) to within this. The emulated
     # encoder agrees to 0.04 deg (1 ms apart; largest seen in 30 s trials in
     # docs/safety.md). A scale change from 1 to k at angle q moves the angle by
     # (k - 1) q with no matching velocity: caught when |k - 1| |q| exceeds this, e.g. a
     # 20 % change at 2.5 deg and above (the default subject rests at 4 deg).
-    max_step_mismatch_deg: float = Field(0.5, gt=0.0, allow_inf_nan=False)
+    max_step_mismatch_deg: float = Field(0.5, gt=0.0, le=10.0, allow_inf_nan=False)
     # ... plus max_acceleration_deg_s2 dt^2 / 4, the trapezoid's worst error over a
     # spacing dt when |q''| stays below this. The emulated leg (a static muscle: its
     # torque steps with every pulse) needs 750 deg/s^2 over 50 ms spacings; measured
     # healthy mismatch 0.05 / 0.21 / 0.47 / 1.04 deg at 1 / 20 / 50 / 100 ms against a
     # tolerance of 0.50 / 0.60 / 1.13 / 3.0 deg (docs/safety.md).
-    max_acceleration_deg_s2: float = Field(1000.0, gt=0.0, allow_inf_nan=False)
+    max_acceleration_deg_s2: float = Field(1000.0, gt=0.0, le=1.0e5, allow_inf_nan=False)
     # R8 S1: the arming check. The leg must be still (angle span within posture_still_deg
     # over posture_window_s) and read calibration.rest_angle_deg within
     # posture_tolerance_deg; the emulated encoder reads it to 0.02 deg (its resolution
     # is 0.044 deg). A scale k from the first sample is refused when
     # |k - 1| |rest_angle_deg| > posture_tolerance_deg.
-    posture_tolerance_deg: float = Field(0.5, gt=0.0, allow_inf_nan=False)
-    posture_still_deg: float = Field(0.2, gt=0.0, allow_inf_nan=False)
+    posture_tolerance_deg: float = Field(0.5, gt=0.0, le=10.0, allow_inf_nan=False)
+    posture_still_deg: float = Field(0.2, gt=0.0, le=5.0, allow_inf_nan=False)
     posture_window_s: float = Field(0.1, ge=0.01, le=2.0, allow_inf_nan=False)
     max_rejects: int = Field(5, ge=1, le=1000)
     stale_s: float = Field(0.010, gt=0.0, le=1.0, allow_inf_nan=False)
@@ -111,13 +118,15 @@ class LimitsSection(_Strict):
     # R9 trial aborts
     angle_min_deg: float = Field(-20.0, allow_inf_nan=False)
     angle_max_deg: float = Field(85.0, allow_inf_nan=False)
-    tracking_error_max_deg: float = Field(30.0, gt=0.0, allow_inf_nan=False)
-    tracking_error_time_s: float = Field(1.0, gt=0.0, allow_inf_nan=False)
-    saturation_time_s: float = Field(3.0, gt=0.0, allow_inf_nan=False)
-    session_max_s: float = Field(1800.0, gt=0.0, allow_inf_nan=False)
-    charge_max_mc: float = Field(100.0, gt=0.0, allow_inf_nan=False)
+    tracking_error_max_deg: float = Field(30.0, gt=0.0, le=180.0, allow_inf_nan=False)
+    tracking_error_time_s: float = Field(1.0, gt=0.0, le=60.0, allow_inf_nan=False)
+    saturation_time_s: float = Field(3.0, gt=0.0, le=60.0, allow_inf_nan=False)
+    session_max_s: float = Field(1800.0, gt=0.0, le=SESSION_MAX_S, allow_inf_nan=False)
+    # at most what the device can give over the longest session (130 mA x 500 us x
+    # 125 Hz x 4 h = 117,000 mC), so that the limit can still be reached
+    charge_max_mc: float = Field(100.0, gt=0.0, le=1.0e5, allow_inf_nan=False)
     # R3: a controller output beyond this magnitude is a fault, not something to clamp
-    max_command_v: float = Field(150.0, gt=0.0, allow_inf_nan=False)
+    max_command_v: float = Field(150.0, gt=0.0, le=500.0, allow_inf_nan=False)  # IEC peak
 
     @model_validator(mode="after")
     def _check(self) -> LimitsSection:
