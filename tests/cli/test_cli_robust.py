@@ -392,6 +392,43 @@ def test_refused_in_one_line(argv, says, tmp_path):
     assert not [p for p in tmp_path.rglob("*") if p.name != "notes.txt" and not p.is_dir()]
 
 
+NOT_REGULAR = [  # (argv, what the one line names); fifo.* is a named pipe, zero.* /dev/zero
+    (["run", "fifo.toml"], "scenario: fifo.toml is not a regular file"),
+    (["run", "extends-fifo.toml"], "(extended by extends-fifo.toml)"),
+    (["run", "zero.toml"], "scenario: zero.toml is not a regular file"),
+    (["hw", "run", "rise-dual-period", "--device", "emulator", "--config", "fifo.toml"],
+     "--config: fifo.toml is not a regular file"),
+    (["fit", "fifo.csv", "--out", "f"], "RECORDING: fifo.csv is not a regular file"),
+    (["fit", "zero.csv", "--out", "f"], "RECORDING: zero.csv is not a regular file"),
+    (["tune", "rise-dual-period", "--subject", "fifo.toml", "--param", "controller.ks=1:20",
+      "--subjects", "1"],
+     "--subject: fifo.toml is not a regular file"),
+]
+
+
+@pytest.mark.parametrize("argv, says", NOT_REGULAR, ids=[" ".join(a)[:50] for a, _ in NOT_REGULAR])
+def test_a_pipe_or_device_is_refused_not_read(argv, says, tmp_path):
+    """A named pipe blocked the reader for ever; a .toml link to /dev/zero was read until
+    the memory ran out. Run as a process with a timeout, so a regression fails, not hangs."""
+    for name in ("fifo.toml", "fifo.csv"):
+        os.mkfifo(tmp_path / name)
+    for name in ("zero.toml", "zero.csv"):
+        (tmp_path / name).symlink_to("/dev/zero")
+    (tmp_path / "extends-fifo.toml").write_text('extends = "fifo.toml"\n')
+    o = run_process(argv, tmp_path, timeout=120)
+    assert o.code == 2 and len(o.error_lines) == 1 and says in o.error_lines[0], o.err
+
+
+def test_a_scenario_file_larger_than_16_mib_is_refused(tmp_path):
+    big = tmp_path / "big.toml"
+    with open(big, "w") as f:
+        f.write('extends = "rise-dual-period"\n')
+        f.write("#" * 1000 + "\n" * 0)
+        f.write(("# padding\n") * (17 * 2**20 // 10))
+    o = run_inprocess(["show", "big.toml"], tmp_path)
+    assert o.code == 2 and "big.toml is larger than 16 MiB" in o.error_lines[0], o.err
+
+
 @pytest.mark.parametrize("argv", [
     ["run", "robot-pd-comp-100ms", "--set", "controller.k_b=1e308"],
     ["run", "knee-pd-comp-2s", "--set", "controller.B=1e308"],

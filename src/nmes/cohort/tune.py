@@ -128,11 +128,11 @@ def subject_overrides(path: str) -> list[str]:
     import tomllib
     from pathlib import Path
 
+    from nmes.io.inputs import read_small
+
     p = Path(path)
     try:
-        raw = tomllib.loads(p.read_text())
-    except OSError as exc:
-        raise ConfigError("--subject", f"cannot read {p} ({exc.strerror or exc})") from None
+        raw = tomllib.loads(read_small(p, "--subject").decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError("--subject", f"{p} is not valid TOML ({exc})") from None
     plant = raw.get("plant")

@@ -34,6 +34,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, model_validator
 
 from nmes.errors import ConfigError
+from nmes.io.inputs import read_small
 from nmes.stimulation import Stimulation
 
 SECTIONS = ("plant", "controller", "reference", "sensor", "disturbance")
@@ -276,9 +277,9 @@ def _load_raw_file(name_or_path: str, base: Path | None, by: str | None) -> tupl
                 raise ConfigError("scenario", f"{p} is a directory, not a .toml file{via}")
             if p.suffix != ".toml":
                 raise ConfigError("scenario", f"{p}: a scenario file must end in .toml{via}")
-            data = p.read_bytes()
         except OSError as exc:
             raise ConfigError("scenario", f"cannot read {p} ({exc.strerror}){via}") from None
+        data = read_small(p, "scenario", via)
         try:
             raw = tomllib.loads(data.decode("utf-8"))
         except UnicodeDecodeError:

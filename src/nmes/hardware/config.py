@@ -17,6 +17,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from nmes.errors import ConfigError
+from nmes.io.inputs import read_small
 
 from . import sciencemode as sm
 from .calibration import Calibration
@@ -275,11 +276,7 @@ def load_config(source: str | bytes | Path | dict | None) -> HardwareConfig:
     if isinstance(source, dict):
         return config_from_mapping(source)
     if isinstance(source, Path):
-        try:
-            raw = source.read_bytes()
-        except OSError as e:
-            raise ConfigError(str(source), f"cannot read ({e.strerror})") from None
-        return _parse_text(raw, str(source))
+        return _parse_text(read_small(source, "--config"), str(source))
     return _parse_text(source, "config")
 
 

@@ -34,6 +34,7 @@ from nmes.errors import ConfigError
 from nmes.interop.recording import finite as _finite
 from nmes.interop.recording import in_range
 from nmes.interop.recording import uniform_dt as _uniform_dt
+from nmes.io.inputs import check_regular
 from nmes.units import DEG_PER_RAD, RAD_PER_DEG
 
 CSV_COLUMNS = ("time_s", "angle_deg", "amplitude_v", "frequency_hz")
@@ -204,6 +205,7 @@ def read_recording(path: str | Path, *, hw_config=None) -> Recording:
             return read_run(p)
         raise _bad(p, "a folder without timeseries.parquet (nmes run) or trial.log.jsonl "
                       "(nmes hw run)")
+    check_regular(p, "RECORDING")  # a pipe would block the reader, a device never end
     suffix = p.suffix.lower()
     try:
         if suffix == ".csv":
