@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 from nmes.argtypes import int_range, nonneg_int
-from nmes.errors import NmesError, Terminated, warn
+from nmes.errors import ConfigError, NmesError, Terminated, warn
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_ABORTED = 0, 2, 3
 EXIT_SIGINT, EXIT_SIGTERM, EXIT_INTERNAL = 130, 143, 1
@@ -322,6 +322,8 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 parser = make_parser()
                 args = parser.parse_args(argv)
+                if getattr(args, "out", None) == "":  # an unset variable in a script
+                    raise ConfigError("--out", "is empty; give a folder's name")
                 code = int(args.func(args) or 0)
             except SystemExit:  # argparse: --help, --version, usage errors (one line, 2)
                 raise

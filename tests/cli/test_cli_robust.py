@@ -90,6 +90,21 @@ def test_a_claimed_out_is_refused_before_any_simulation(argv, tmp_path, monkeypa
         assert len(o.error_lines) == 1 and "being written by another nmes process" in o.err
 
 
+def test_an_out_given_as_a_link_is_followed_or_refused(tmp_path):
+    """A rename onto the link failed, and the results went to <out>-2 with a warning that
+    another program had filled the folder."""
+    (tmp_path / "target").mkdir()
+    (tmp_path / "link").symlink_to("target")
+    (tmp_path / "dangling").symlink_to("missing/dir")
+    o = run_inprocess(["run", "rise-dual-period", *SHORT, "--out", "link"], tmp_path)
+    _ok(o)
+    assert (tmp_path / "target" / "metrics.json").exists() and (tmp_path / "link").is_symlink()
+    assert not list(tmp_path.glob("link-*")) and "filled by another program" not in o.err
+    o = run_inprocess(["run", "rise-dual-period", *SHORT, "--out", "dangling"], tmp_path)
+    assert o.code == 2 and "--out: dangling is a link to" in o.error_lines[0], o.err
+    assert not (tmp_path / "missing").exists() and not leftovers(tmp_path)
+
+
 def test_a_stale_lock_of_a_dead_process_does_not_block(tmp_path):
     lock = tmp_path / ".o.nmes-lock"
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
@@ -367,6 +382,9 @@ REFUSED = [
      "controller.B: must be a number, a 2 x 2 matrix"),
     (["run", "knee-pd-comp-2s", "--set", "controller.B=[[1,0],[0,1]]"],
      "controller.B: must be a number, a 1 x 1 matrix"),
+    # an unset variable in a script (--out "$DIR") wrote into the default folder
+    (["run", "rise-dual-period", "--out", ""], "--out: is empty; give a folder's name"),
+    (["export", "runs/x", "--format", "csv", "--out", ""], "--out: is empty"),
     # argparse drops a value of "--": --out=-- wrote into the default folder instead
     (["run", "rise-dual-period", "--out=--"], "argument --out: '--' is not a value"),
     # 7. paths and names

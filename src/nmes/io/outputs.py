@@ -84,7 +84,7 @@ class OutputClaim:
     """
 
     def __init__(self, out: Path, *, unique: bool = False):
-        out = Path(out)
+        out = _follow_link(Path(out))
         for k in range(1, 1000 if unique else 2):
             cand = out if k == 1 else out.with_name(f"{out.name}-{k}")
             try:
@@ -167,6 +167,19 @@ class OutputClaim:
 
 class _Taken(Exception):
     pass
+
+
+def _follow_link(out: Path) -> Path:
+    """The folder a link given as ``--out`` names (its files are written beside the
+    target, so the final rename stays on one file system). A rename onto the link itself
+    failed, and the results went to ``<out>-2`` with a warning that another program had
+    filled the folder."""
+    if not os.path.islink(out):  # False, not an error, for a name too long (checked later)
+        return out
+    target = out.resolve()
+    if not target.exists():
+        raise ConfigError("--out", f"{out} is a link to {target}, which does not exist")
+    return target
 
 
 def _stale(lock: Path) -> bool:
