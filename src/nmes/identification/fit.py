@@ -89,7 +89,8 @@ def check_excitation(recordings, names) -> None:
         longest = max(_longest_on(r) for r in recordings)
         if longest < 20.0:
             raise ConfigError("--params", f"{', '.join(fat)}: no sustained stimulation (the "
-                                          f"longest is {longest:.1f} s, need >= 20 s, e.g. the "
+                                          f"longest is {np.floor(longest * 100) / 100:.2f} s, "
+                                          "need >= 20 s, e.g. the "
                                           "id-sustained protocol): no excitation for fatigue")
 
 
