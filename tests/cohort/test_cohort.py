@@ -32,6 +32,39 @@ def test_dask_local_cluster_gives_the_local_table():
         np.testing.assert_array_equal(local[k], dask[k])
 
 
+def test_a_server_that_is_not_a_dask_scheduler_is_one_line(tmp_path, capsys):
+    """Its reply, read as a dask frame length, asked for exabytes: the command said "out of
+    memory" and blamed the cohort's memory estimate."""
+    pytest.importorskip("dask.distributed")
+    import socket
+    import threading
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(4)
+    port = srv.getsockname()[1]
+
+    def answer():
+        while True:
+            try:
+                conn, _ = srv.accept()
+            except OSError:
+                return
+            conn.sendall(b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n" * 4)
+            conn.close()
+
+    threading.Thread(target=answer, daemon=True).start()
+    try:
+        code = main(["cohort", "rise-dual-period", "--subjects", "2", "--quiet", "--backend",
+                     "dask", "--scheduler", f"tcp://127.0.0.1:{port}", "--out",
+                     str(tmp_path / "o"), *[x for o in SHORT for x in ("--set", o)]])
+    finally:
+        srv.close()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "--scheduler" in err[0], err
+    assert "out of memory" not in err[0] and not (tmp_path / "o").exists()
+
+
 def test_streamed_traces_read_back_equal_the_in_memory_ones(tmp_path):
     out = tmp_path / "study"
     summary, table = run_study("rise-dual-period", subjects=3, seed=0, overrides=SHORT,

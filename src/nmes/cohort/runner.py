@@ -224,6 +224,11 @@ def dask_client(scheduler: str | None, workers: int | None = None):
         except (OSError, TimeoutError, ValueError, TypeError) as exc:
             msg = " ".join(str(exc).split())[:200]
             raise ConfigError("--scheduler", f"cannot connect to {scheduler} ({msg})") from None
+        except MemoryError:
+            # something that is not a dask scheduler answered: its first bytes, read as a
+            # frame length, asked for exabytes (the CLI then blamed our memory estimate)
+            raise ConfigError("--scheduler", f"{scheduler} did not answer as a dask scheduler "
+                                             "(its reply is not dask's protocol)") from None
     import os
 
     from nmes.io.processes import quiet_resource_tracker
