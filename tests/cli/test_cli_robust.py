@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from cli_harness import check_contract, leftovers, run_inprocess, run_process
 
@@ -239,9 +240,23 @@ def _after(delay, ready):
     ("reproduce --jobs 2", ["reproduce", "table-5-1", "table-5-3", "--jobs", "2", "--quiet",
                             "--out", "o"], signal.SIGTERM, _after(3.0, _workers_running(2)),
      143),
+    # a search over 2,000 subjects, and a fit of 32 refined starts (about 2 min here)
+    ("tune", ["tune", "rise-dual-period", "--subjects", "2000", "--param",
+              "controller.ks=1:40", "--quiet", "--out", "o"], signal.SIGTERM,
+     _after(3.0, _partial_exists), 143),
+    ("fit ctrl-c", ["fit", "rec.csv", "--params", "k1,k2,k3,B1", "--starts", "32", "--refine",
+                    "32", "--quiet", "--out", "o"], signal.SIGINT,
+     _after(2.0, _partial_exists), 130),
 ])
 def test_a_signal_stops_everything_and_leaves_nothing(name, argv, sig, ready, code, tmp_path):
-    if argv[0] == "cohort":
+    if argv[0] == "fit":
+        import pandas as pd
+
+        t = np.arange(0, 20, 0.001)
+        pd.DataFrame({"time_s": t, "angle_deg": 10 + 5 * np.sin(t),
+                      "amplitude_v": 20 + 15 * (np.sin(0.7 * t) > 0), "frequency_hz": 30.0}
+                     ).to_csv(tmp_path / "rec.csv", index=False)
+    if argv[0] in ("cohort", "tune"):
         # the stop is timed for the simulation, not for the first compile of the
         # multi-subject kernel: compile it (numba caches it on disk for the child) first
         from nmes.cohort.study import run_study
