@@ -123,3 +123,26 @@ def test_report_numbers_have_three_significant_digits(v, text):
 
 def test_report_cells_other_than_floats():
     assert fmt(None) == "-" and fmt(True) == "yes" and fmt(3) == "3" and fmt("n/a") == "n/a"
+
+
+def test_a_command_line_with_bytes_that_are_not_utf8_is_recorded_as_escapes(tmp_path):
+    """A folder named with a byte that is not UTF-8 (os.fsdecode gives a surrogate): the
+    Parquet writers took the path as a URI and could not encode it, and report.md could
+    not hold the command line; both were internal errors."""
+    import os
+
+    from nmes.io.provenance import command_line, invocation
+
+    with invocation(("nmes", "run", "x", "--out", os.fsdecode(b"o\xff"))):
+        assert command_line() == "nmes run x --out 'o\\xff'"
+    out = os.fsdecode(os.fsencode(str(tmp_path)) + b"/o\xff")
+    short = ["--set", "sim.duration_s=0.2", "--set", "sim.settle_s=0.1", "--quiet"]
+    assert main(["run", "rise-dual-period", *short, "--out", out]) == 0
+    assert main(["cohort", "rise-dual-period", "--subjects", "2", "--traces", "10", *short,
+                 "--out", out + "c"]) == 0
+    assert main(["export", out, "--format", "csv", "--out", out + "e"]) == 0
+    for folder, name in ((out, "timeseries.parquet"), (out + "c", "traces.parquet"),
+                         (out + "e", "rise-dual-period.csv")):
+        assert os.path.getsize(os.path.join(folder, name)) > 0
+    man = json.loads(Path(out, "manifest.json").read_text())
+    assert "o\\xff" in man["command"], man["command"]  # UTF-8 text, the byte escaped

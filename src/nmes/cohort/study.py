@@ -125,6 +125,7 @@ def _run(tasks, sc, tmp, backend, scheduler, progress, seed, chunk, workers):
                leave=False)
     tables: dict[int, dict] = {}
     writer = None
+    sink: list = []  # the open traces file
     sim_s = 0.0
     t0 = time.perf_counter()
 
@@ -134,8 +135,9 @@ def _run(tasks, sc, tmp, backend, scheduler, progress, seed, chunk, workers):
         sim_s += r["simulated_s"]
         if r["traces"] is not None and tmp is not None:
             t = pa.table(r["traces"])
-            if writer is None:
-                writer = pq.ParquetWriter(tmp / "traces.parquet", t.schema)
+            if writer is None:  # (an open file: see nmes.io.outputs.write_parquet)
+                sink.append(open(tmp / "traces.parquet", "wb"))  # noqa: SIM115 - closed below
+                writer = pq.ParquetWriter(sink[0], t.schema)
             writer.write_table(t)
         bar.update(1)
 
@@ -145,6 +147,8 @@ def _run(tasks, sc, tmp, backend, scheduler, progress, seed, chunk, workers):
     finally:
         if writer is not None:
             writer.close()
+        for f in sink:
+            f.close()
         bar.close()
     wall = time.perf_counter() - t0
     cols = tables[min(tables)].keys()

@@ -131,7 +131,8 @@ def read_run(path: Path) -> Recording:
         raise _bad(pq, "needs the run's manifest.json beside it (it holds the stimulation "
                        "limits); or convert the recording to the CSV columns")
     try:
-        df = pd.read_parquet(pq)
+        with open(pq, "rb") as f:  # a path pyarrow may not encode
+            df = pd.read_parquet(f)
         manifest = json.loads(man.read_text())
     except (OSError, ValueError) as exc:
         raise _bad(pq, f"cannot read it ({' '.join(str(exc).split())[:120]})") from None

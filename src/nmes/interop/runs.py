@@ -73,7 +73,8 @@ def load_run(folder: Path) -> RunData:
 def _load_sim(folder: Path) -> RunData:
     import pandas as pd
 
-    frame = pd.read_parquet(folder / "timeseries.parquet")
+    with open(folder / "timeseries.parquet", "rb") as f:  # a path pyarrow may not encode
+        frame = pd.read_parquet(f)
     manifest = json.loads((folder / "manifest.json").read_text())
     metrics = json.loads((folder / "metrics.json").read_text())
     if "q_deg" not in frame.columns:

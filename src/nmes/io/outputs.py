@@ -288,7 +288,10 @@ def write_parquet(path: Path, frame, metadata_: dict | None = None) -> None:
     meta = dict(table.schema.metadata or {})
     for k, v in (metadata_ or {}).items():
         meta[k.encode()] = json.dumps(v, default=_json_default).encode()
-    pq.write_table(table.replace_schema_metadata(meta), path)
+    # an open file, not a path: pyarrow reads a path as a URI and cannot encode a name
+    # that is not UTF-8 (a folder named with other bytes was an internal error)
+    with open(path, "wb") as f:
+        pq.write_table(table.replace_schema_metadata(meta), f)
 
 
 def command_line() -> str:

@@ -20,6 +20,7 @@ records that list and not the test runner's ``sys.argv``).
 from __future__ import annotations
 
 import contextvars
+import os
 import platform
 import shlex
 import subprocess
@@ -51,7 +52,9 @@ def command_line() -> str:
     argv = _argv.get()
     if argv is None:
         argv = (Path(sys.argv[0]).name, *sys.argv[1:])
-    return shlex.join(argv)
+    # bytes that are not UTF-8 (os.fsdecode's surrogates) as \xNN: every report and
+    # manifest is UTF-8 text, and report.md could not be written with them
+    return shlex.join(os.fsencode(a).decode("utf-8", "backslashreplace") for a in argv)
 
 
 def _git(root: Path, *args: str) -> str | None:
