@@ -230,6 +230,40 @@ def test_a_two_joint_run_is_refused_with_its_joint_count(tmp_path, capsys):
     assert "2-joint run" in err and not (tmp_path / "o").exists()
 
 
+def _damaged(hw_run, tmp_path, kind, key, value, name):
+    """A copy of the hardware run whose log has ``key`` of every ``kind`` record set."""
+    out = tmp_path / name
+    shutil.copytree(hw_run, out)
+    lines = []
+    for ln in (out / "trial.log.jsonl").read_text().splitlines():
+        r = json.loads(ln)
+        if r.get("k") == kind:
+            r[key] = value
+        lines.append(json.dumps(r))
+    (out / "trial.log.jsonl").write_text("\n".join(lines) + "\n")
+    return out
+
+
+@pytest.mark.parametrize("kind, key, value, says", [
+    ("cmd", "ma", "x", "cmd record whose ma is not a number ('x')"),
+    ("sample", "q", [1, 2], "sample record whose q is not a number ([1, 2])"),
+    ("state", "t", None, "state record whose t is not a finite number (None)"),
+    ("sample", "t", 5.0, "time must increase strictly through the log"),
+])
+def test_a_damaged_trial_log_is_one_line_for_every_reader(hw_run, tmp_path, capsys, kind, key,
+                                                          value, says):
+    """A log edited by hand or damaged: internal errors (ValueError, ZeroDivisionError)
+    in nmes export, fit and threshold before."""
+    run = _damaged(hw_run, tmp_path, kind, key, value, "damaged")
+    for argv in (["export", str(run), "--format", "bids", "--out", str(tmp_path / "e")],
+                 ["fit", str(run), "--params", "k1", "--out", str(tmp_path / "f")],
+                 ["threshold", str(run)]):
+        code = main(argv)
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and err.count("\n") == 0 and says in err, (argv, err)
+    assert not (tmp_path / "e").exists() and not (tmp_path / "f").exists()
+
+
 # The legacy validator reads the first row of the headerless *_motion.tsv as a header
 # (and so reports "custom columns"); BIDS-motion has no header row. No authors: ours.
 ALLOWED_WARNINGS = {"CUSTOM_COLUMN_WITHOUT_DESCRIPTION", "NO_AUTHORS"}

@@ -99,15 +99,40 @@ class TrialLog:
                 self._fd = -1
 
 
+# The fields the readers of a log use (nmes export, fit, threshold, the view), by kind:
+# each is a JSON number (NaN and Infinity included: a faulty sensor's sample is logged as
+# it came). A log damaged or edited by hand is refused naming the line, not read into an
+# internal error.
+NUMBERS = {"sample": ("t", "q"), "cmd": ("t", "qd", "v", "ma")}
+
+
 def read_log(path: str | Path) -> list[dict]:
-    """All complete records of a log (a last line cut short by a kill is skipped)."""
+    """All complete records of a log (a last line cut short by a kill is skipped, as is a
+    line that is not JSON); a record without a kind and a time, or whose numbers are not
+    numbers, is a ConfigError naming its line."""
+    from nmes.errors import ConfigError
+
     out = []
     with open(path, "rb") as f:
-        for raw in f:
+        for n, raw in enumerate(f, 1):
             if not raw.endswith(b"\n"):
                 break
             try:
-                out.append(json.loads(raw))
+                r = json.loads(raw)
             except ValueError:
                 continue
+            bad = None
+            if not isinstance(r, dict) or not isinstance(r.get("k"), str):
+                bad = "is not a log record (an object with a kind k)"
+            else:
+                for key in NUMBERS.get(r["k"], ("t",)):
+                    v = r.get(key)
+                    if isinstance(v, bool) or not isinstance(v, int | float) or (
+                            key == "t" and not math.isfinite(v)):
+                        bad = (f"holds a {r['k']} record whose {key} is not a "
+                               f"{'finite ' if key == 't' else ''}number ({v!r:.40})")
+                        break
+            if bad:
+                raise ConfigError(str(path), f"line {n} {bad}")
+            out.append(r)
     return out

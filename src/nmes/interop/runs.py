@@ -143,6 +143,9 @@ def _load_hw(folder: Path) -> RunData:
         raise ConfigError("RUN_DIR", f"{folder}/trial.log.jsonl holds {len(rows)} control "
                                      "ticks; nothing to export")
     a = np.array(rows, dtype=float)
+    if np.any(np.diff(a[:, 0]) <= 0):
+        raise ConfigError("RUN_DIR", f"{folder}/trial.log.jsonl: the samples' time must "
+                                     "increase strictly through the log")
     t0 = float(a[0, 0])
     end = next((r for r in recs if r["k"] == "end"), None)
     status = end["status"] if end else "incomplete"
