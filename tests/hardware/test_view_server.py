@@ -67,6 +67,32 @@ def test_log_reader_turns_the_log_into_trial_time_degrees_and_at_most_100_hz(tmp
     assert tail.poll()["samples"] == []  # nothing new
 
 
+def test_log_reader_leaves_out_damaged_records_and_keeps_drawing(tmp_path):
+    """A record that is not an object, or whose numbers are not numbers, raised in the
+    view's server (TypeError, ValueError): the page stopped updating."""
+    p = tmp_path / "trial.log.jsonl"
+    _write_trial(p)
+    good = LogTail(p).poll()
+    lines = p.read_text().splitlines()
+    bad, n_cmd = [], 0
+    for i, ln in enumerate(lines):
+        r = json.loads(ln)
+        if r["k"] == "sample" and i % 50 == 0:
+            r["q"] = [1, 2]
+        if r["k"] == "cmd":
+            n_cmd += 1
+            if n_cmd % 2 == 0:
+                r["ma"] = "x"
+        bad.append(json.dumps(r))
+        if i == 30:
+            bad += ["[1, 2]", '"text"', '{"k": "sample", "t": Infinity, "q": 0}']
+    p.write_text("\n".join(bad) + "\n")
+    b = LogTail(p).poll()
+    assert 0 < len(b["samples"]) <= len(good["samples"]) and 0 < len(b["cmds"]) < len(good["cmds"])
+    assert all(isinstance(s[1], float) for s in b["samples"])
+    assert b["end"] == good["end"] and b["clock_s"] == good["clock_s"]
+
+
 def test_log_reader_waits_for_whole_lines_and_readers_share_one_descriptor(tmp_path):
     p = tmp_path / "trial.log.jsonl"
     _write_trial(p, end=False)

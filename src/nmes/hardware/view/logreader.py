@@ -95,23 +95,31 @@ class LogTail:
         cmds: list[list] = []
         events: list[dict] = []
         for r in records:
-            k = r.get("k")
-            t = r.get("t")
-            if not isinstance(t, int | float):
+            # a damaged record (not an object, a number that is not one) is left out: the
+            # page keeps drawing (the offline readers refuse such a log, triallog.read_log)
+            t = r.get("t") if isinstance(r, dict) else None
+            if not isinstance(t, int | float) or not math.isfinite(t):
                 continue
+            k = r.get("k")
             if k == "sample":
                 if self.t0 is None:
                     continue
                 rel = t - self.t0
                 self.clock_s = max(self.clock_s, rel)  # every tick moves the clock
                 if r.get("ok", 1) and rel - self._last_sample_t >= self.sample_every_s:
-                    self._last_sample_t = rel
-                    samples.append([round(rel, 4), _deg(r["q"])])
+                    q = _deg_or_skip(r.get("q"))
+                    if q is not _SKIP:
+                        self._last_sample_t = rel
+                        samples.append([round(rel, 4), q])
             elif k == "cmd":
                 if self.t0 is None:
                     continue
                 rel = t - self.t0
-                cmds.append([round(rel, 4), _deg(r["qd"]), _num(r["v"]), int(r["ma"])])
+                try:
+                    row = [round(rel, 4), _deg(r["qd"]), _num(r["v"]), int(r["ma"])]
+                except (KeyError, TypeError, ValueError, OverflowError):
+                    continue
+                cmds.append(row)
                 self.clock_s = max(self.clock_s, rel)
             elif k in EVENT_KINDS:
                 if k == "meta" and self._t_meta is None:
@@ -134,6 +142,16 @@ class LogTail:
         return {"samples": samples, "cmds": cmds, "events": events, "state": self.state,
                 "fault": self.fault, "clock_s": round(self.clock_s, 3), "end": self.end,
                 "meta": self.meta}
+
+
+_SKIP = object()
+
+
+def _deg_or_skip(x):
+    try:
+        return _deg(x)
+    except (TypeError, ValueError):
+        return _SKIP
 
 
 def _num(x) -> float | None:
