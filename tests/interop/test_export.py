@@ -264,6 +264,34 @@ def test_a_damaged_trial_log_is_one_line_for_every_reader(hw_run, tmp_path, caps
     assert not (tmp_path / "e").exists() and not (tmp_path / "f").exists()
 
 
+@pytest.mark.parametrize("name, text, says", [
+    ("manifest.json", "{garbage", "manifest.json is not valid JSON"),
+    ("manifest.json", '{"scenario": 5}', "scenario is not an object with a name"),
+    ("metrics.json", "[1, 2]", "metrics.json is not a JSON object"),
+    ("timeseries.parquet", "not parquet", "timeseries.parquet is not a readable Parquet file"),
+    ("timeseries.parquet", None, "timeseries.parquet is not a readable Parquet file"),  # cut
+])
+def test_a_damaged_run_folder_is_one_line_for_export_and_fit(sim_run, tmp_path, capsys, name,
+                                                            text, says):
+    """Internal errors before (JSONDecodeError, ArrowInvalid, AttributeError); fit named
+    the Parquet file for a damaged manifest."""
+    run = tmp_path / "damaged"
+    shutil.copytree(sim_run, run)
+    f = run / name
+    if text is None:
+        f.write_bytes(f.read_bytes()[:3000])
+    else:
+        f.write_text(text)
+    argvs = [["export", str(run), "--format", "csv", "--out", str(tmp_path / "e")]]
+    if name != "metrics.json":  # (fit does not read metrics.json)
+        argvs.append(["fit", str(run), "--params", "k1", "--out", str(tmp_path / "f")])
+    for argv in argvs:
+        code = main(argv)
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and err.count("\n") == 0 and says in err, (argv, err)
+    assert not (tmp_path / "e").exists() and not (tmp_path / "f").exists()
+
+
 # The legacy validator reads the first row of the headerless *_motion.tsv as a header
 # (and so reports "custom columns"); BIDS-motion has no header row. No authors: ours.
 ALLOWED_WARNINGS = {"CUSTOM_COLUMN_WITHOUT_DESCRIPTION", "NO_AUTHORS"}

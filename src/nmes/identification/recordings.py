@@ -24,7 +24,6 @@ increase, a recording too short to fit.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,7 +33,7 @@ from nmes.errors import ConfigError
 from nmes.interop.recording import finite as _finite
 from nmes.interop.recording import in_range
 from nmes.interop.recording import uniform_dt as _uniform_dt
-from nmes.io.inputs import check_regular
+from nmes.io.inputs import check_regular, read_manifest, read_parquet_frame
 from nmes.units import DEG_PER_RAD, RAD_PER_DEG
 
 CSV_COLUMNS = ("time_s", "angle_deg", "amplitude_v", "frequency_hz")
@@ -120,7 +119,6 @@ def read_csv(path: Path) -> Recording:
 
 def read_run(path: Path) -> Recording:
     """An ``nmes run`` result: timeseries.parquet + manifest.json (the stimulation)."""
-    import pandas as pd
 
     folder = path if path.is_dir() else path.parent
     pq = folder / "timeseries.parquet" if path.is_dir() else path
@@ -130,12 +128,8 @@ def read_run(path: Path) -> Recording:
     if not man.exists():
         raise _bad(pq, "needs the run's manifest.json beside it (it holds the stimulation "
                        "limits); or convert the recording to the CSV columns")
-    try:
-        with open(pq, "rb") as f:  # a path pyarrow may not encode
-            df = pd.read_parquet(f)
-        manifest = json.loads(man.read_text())
-    except (OSError, ValueError) as exc:
-        raise _bad(pq, f"cannot read it ({' '.join(str(exc).split())[:120]})") from None
+    df = read_parquet_frame(pq, "RECORDING")
+    manifest = read_manifest(man, "RECORDING")
     unit_cols = [c for c in df.columns if c.startswith("u_cmd_")]
     need = [c for c in ("time_s", "q_meas_deg") if c not in df.columns]
     if need or len(unit_cols) != 1:

@@ -16,7 +16,6 @@ Time is seconds from the first tick of the trial.
 
 from __future__ import annotations
 
-import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from nmes.errors import ConfigError
+from nmes.io.inputs import read_json_object, read_manifest, read_parquet_frame
 from nmes.units import DEG_PER_RAD
 
 
@@ -71,24 +71,31 @@ def load_run(folder: Path) -> RunData:
 
 
 def _load_sim(folder: Path) -> RunData:
-    import pandas as pd
 
-    with open(folder / "timeseries.parquet", "rb") as f:  # a path pyarrow may not encode
-        frame = pd.read_parquet(f)
-    manifest = json.loads((folder / "manifest.json").read_text())
-    metrics = json.loads((folder / "metrics.json").read_text())
+    frame = read_parquet_frame(folder / "timeseries.parquet", "RUN_DIR")
+    manifest = read_manifest(folder / "manifest.json", "RUN_DIR")
+    metrics = read_json_object(folder / "metrics.json", "RUN_DIR")
     if "q_deg" not in frame.columns:
         joints = [c for c in frame.columns if re.fullmatch(r"q_j\d+_deg", c)]
         raise ConfigError("RUN_DIR", f"{folder} is a {len(joints)}-joint run; export reads "
                                      "single-joint (knee) runs")
     unit = metrics.get("input_unit", "V")
     stim = manifest["scenario"].get("stimulation") or {}
+    states = [c for c in frame.columns if c.startswith("x_")]
+    need = [c for c in ("time_s", "q_meas_deg", "q_des_deg", f"u_cmd_{unit}",
+                        f"u_applied_{unit}") if c not in frame.columns] + ([] if states else
+                                                                           ["x_*"])
+    if need or len(frame) < 2:
+        raise ConfigError("RUN_DIR", f"{folder}/timeseries.parquet has no column(s) "
+                                     f"{', '.join(need)} or fewer than 2 rows (not an nmes "
+                                     "run's, or edited)")
     t = frame["time_s"].to_numpy(float)
-    x = np.stack([frame[c].to_numpy(float) for c in frame.columns if c.startswith("x_")], 1)
+    x = np.stack([frame[c].to_numpy(float) for c in states], 1)
     u_applied = frame[f"u_applied_{unit}"].to_numpy(float)
+    status = str(metrics.get("status", "unknown"))
     events = [{"onset_s": 0.0, "duration_s": float(t[-1] - t[0]), "trial_type": "trial",
-               "value": metrics["status"], "description": f"simulated trial of "
-               f"{manifest['scenario']['name']} (seed {manifest['seed']})"}]
+               "value": status, "description": f"simulated trial of "
+               f"{manifest['scenario']['name']} (seed {manifest.get('seed', 0)})"}]
     return RunData(
         kind="sim", scenario=manifest["scenario"]["name"], source=str(folder), t=t,
         q_deg=frame["q_deg"].to_numpy(float), q_meas_deg=frame["q_meas_deg"].to_numpy(float),
@@ -96,7 +103,7 @@ def _load_sim(folder: Path) -> RunData:
         u_cmd=frame[f"u_cmd_{unit}"].to_numpy(float), u_applied=u_applied, cmd_unit=unit,
         applied_unit=unit, frequency_hz=float(stim.get("frequency_hz", float("nan"))),
         pulse_width_us=float(stim.get("pulse_width_us", float("nan"))),
-        status=metrics["status"],
+        status=status,
         torques_nm=_knee_torques(manifest, t, x, u_applied),
         events=events, provenance=manifest.get("provenance", {}))
 
@@ -150,7 +157,7 @@ def _load_hw(folder: Path) -> RunData:
     end = next((r for r in recs if r["k"] == "end"), None)
     status = end["status"] if end else "incomplete"
     if (folder / "metrics.json").is_file():
-        status = json.loads((folder / "metrics.json").read_text()).get("status", status)
+        status = read_json_object(folder / "metrics.json", "RUN_DIR").get("status", status)
     events = []
     for r in recs:
         k = r["k"]

@@ -47,3 +47,58 @@ def read_small(path, what: str, note: str = "", max_bytes: int = TEXT_MAX_BYTES)
         raise ConfigError(what, f"{p} is larger than {max_bytes // 2**20} MiB; such a file "
                                 f"is a few kB{note}")
     return data
+
+
+def read_json_object(path, what: str) -> dict:
+    """A JSON object read from a file of a result folder (manifest.json, metrics.json)."""
+    import json
+
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text())
+    except OSError as exc:
+        raise ConfigError(what, f"cannot read {p} ({exc.strerror or exc})") from None
+    except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError
+        raise ConfigError(what, f"{p} is not valid JSON ({' '.join(str(exc).split())[:80]})") \
+            from None
+    if not isinstance(data, dict):
+        raise ConfigError(what, f"{p} is not a JSON object")
+    return data
+
+
+def read_parquet_frame(path, what: str):
+    """A pandas frame read from a Parquet file, through an open file (pyarrow reads a path
+    as a URI and cannot encode a name that is not UTF-8)."""
+    import pandas as pd
+
+    p = Path(path)
+    try:
+        with open(p, "rb") as f:
+            return pd.read_parquet(f)
+    except OSError as exc:
+        raise ConfigError(what, f"cannot read {p} ({exc.strerror or exc})") from None
+    except ValueError as exc:  # pyarrow's ArrowInvalid: not Parquet, cut short
+        raise ConfigError(what, f"{p} is not a readable Parquet file "
+                                f"({' '.join(str(exc).split())[:80]})") from None
+
+
+def read_manifest(path, what: str) -> dict:
+    """``manifest.json`` of an ``nmes run`` folder (written by nmes.experiments.run), with
+    the fields its readers use checked: ``scenario`` an object with a ``name``, its
+    ``stimulation`` absent or an object with numbers ``lower`` and ``upper``, ``seed`` a
+    whole number. A hand-edited manifest is one line, not an internal error."""
+    m = read_json_object(path, what)
+    sc = m.get("scenario")
+    stim = sc.get("stimulation") if isinstance(sc, dict) else None
+    bad = None
+    if not isinstance(sc, dict) or not isinstance(sc.get("name"), str):
+        bad = "scenario is not an object with a name"
+    elif stim is not None and not (isinstance(stim, dict) and all(
+            isinstance(stim.get(k), int | float) and not isinstance(stim.get(k), bool)
+            for k in ("lower", "upper"))):
+        bad = "scenario.stimulation has no numbers lower and upper"
+    elif isinstance(m.get("seed"), bool) or not isinstance(m.get("seed", 0), int):
+        bad = "seed is not a whole number"
+    if bad:
+        raise ConfigError(what, f"{path}: {bad} (was it edited by hand?)")
+    return m
