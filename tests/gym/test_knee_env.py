@@ -86,6 +86,20 @@ def test_reward_is_the_documented_formula():
     assert r == pytest.approx(-info["error_rad"] ** 2 - 0.5, rel=1e-12)
     with pytest.raises(ValueError, match="finite"):
         env.step(np.array([np.nan], np.float32))
+    # (numpy's "cannot reshape array of size 2 into shape (1,)" before)
+    with pytest.raises(ValueError, match=r"expected 1 stimulation amplitude\(s\) \(V\), one per "
+                                         r"environment; got shape \(2,\)"):
+        env.step(np.array([45.0, 45.0], np.float32))
+
+
+def test_a_vector_env_names_an_action_of_the_wrong_size():
+    venv = KneeTrackingVectorEnv(2, overrides=SHORT)
+    venv.reset(seed=0)
+    venv.step(np.array([[30.0], [40.0]]))  # (n, 1) and (n,) both fit
+    venv.step(np.array([30.0, 40.0]))
+    with pytest.raises(ValueError, match=r"expected 2 stimulation amplitude\(s\).*got shape "
+                                         r"\(3,\)"):
+        venv.step(np.array([30.0, 40.0, 50.0]))
 
 
 def test_vector_env_equals_single_envs_run_one_at_a_time():

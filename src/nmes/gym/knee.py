@@ -148,11 +148,15 @@ _HIGH = np.array([np.pi, 100.0, np.pi, 100.0], dtype=np.float32)
 OBSERVATION = spaces.Box(-_HIGH, _HIGH, (4,), np.float32)
 
 
-def _check_action(a) -> np.ndarray:
+def _check_action(a, n: int) -> np.ndarray:
+    """The action as ``n`` amplitudes (V): one per environment, finite."""
     a = np.asarray(a, dtype=float)
+    if a.size != n:
+        raise ValueError(f"action: expected {n} stimulation amplitude(s) (V), one per "
+                         f"environment; got shape {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ValueError("action: the stimulation amplitude must be finite (V)")
-    return a
+    return a.reshape(n)
 
 
 class KneeTrackingEnv(gymnasium.Env):
@@ -194,7 +198,7 @@ class KneeTrackingEnv(gymnasium.Env):
             raise RuntimeError("call reset() before step()")
         if e.k >= e.T or e.ended_early()[0]:
             raise RuntimeError("the episode has ended: call reset()")
-        u = _check_action(action).reshape(1)
+        u = _check_action(action, 1)
         e1 = e.advance(u)
         terminated = bool(e.ended_early()[0])
         r = float(self.reward_fn(e1, e.u, e.upper)[0]) if not terminated else \
@@ -252,7 +256,7 @@ class KneeTrackingVectorEnv(VectorEnv):
         if self._needs_reset:  # next-step autoreset: the actions of this call are ignored
             obs, info = self.reset()
             return (obs, np.zeros(n), np.zeros(n, dtype=bool), np.zeros(n, dtype=bool), info)
-        u = _check_action(actions).reshape(n)
+        u = _check_action(actions, n)
         e1 = e.advance(u)
         ended = e.ended_early()
         r = self.reward_fn(e1, e.u, e.upper)
