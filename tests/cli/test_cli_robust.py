@@ -456,7 +456,6 @@ def test_a_scenario_file_larger_than_16_mib_is_refused(tmp_path):
     big = tmp_path / "big.toml"
     with open(big, "w") as f:
         f.write('extends = "rise-dual-period"\n')
-        f.write("#" * 1000 + "\n" * 0)
         f.write(("# padding\n") * (17 * 2**20 // 10))
     o = run_inprocess(["show", "big.toml"], tmp_path)
     assert o.code == 2 and "big.toml is larger than 16 MiB" in o.error_lines[0], o.err
