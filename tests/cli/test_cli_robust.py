@@ -585,6 +585,27 @@ def test_a_custom_file_does_not_inherit_the_builtins_labels(tmp_path):
     sc = json.loads(o.out)
     assert sc["name"] == "heavier" and sc["mirrors"] == "" and sc["title"] == ""
 
+def test_a_folder_named_after_a_scenario_does_not_hide_the_builtin(tmp_path):
+    # `nmes cohort rise-dual-period --out rise-dual-period` leaves such a folder, and the
+    # name was then read as a path: "rise-dual-period is a directory, not a .toml file"
+    # for the scenario itself and for every built-in that extends it
+    (tmp_path / "rise-dual-period").mkdir()
+    (tmp_path / "knee-pd-2s").write_text("not a scenario\n")
+    for name in ("rise-dual-period", "hybrid-rise-dual-period", "knee-pd-2s"):
+        o = run_inprocess(["show", name], tmp_path)
+        _ok(o)
+        assert json.loads(o.out)["name"] == name
+    (tmp_path / "mine.toml").write_text('extends = "rise-dual-period"\n')
+    o = run_inprocess(["show", "mine.toml"], tmp_path)
+    _ok(o)
+    assert json.loads(o.out)["controller"]["kind"] == "rise"
+    # a bare name that is no built-in but a file here: told why it is not read
+    (tmp_path / "myscenario").write_text("")
+    o = run_inprocess(["show", "myscenario"], tmp_path)
+    assert o.code == 2 and "unknown scenario 'myscenario'" in o.err
+    assert "name ends in .toml" in o.err and len(o.err.strip().splitlines()) == 1
+
+
 
 def test_a_deep_or_cyclic_extends_chain_is_refused(tmp_path):
     (tmp_path / "a.toml").write_text('extends = "b.toml"\n')

@@ -256,9 +256,18 @@ def load_raw(name_or_path: str, _depth: int = 0, _base: Path | None = None,
 
 
 def _looks_like_path(text: str) -> bool:
-    # Built-in names have no dots or slashes; anything with a file suffix is a file.
+    # Built-in names have no dots or slashes; anything with a file suffix is a file. A
+    # bare name is never looked up on disk: a results folder named after a scenario
+    # (``--out rise-dual-period``) would otherwise hide the built-in of that name.
     return ("/" in text or "\\" in text or text.startswith(".")
-            or re.search(r"\.[A-Za-z0-9]{1,8}$", text) is not None or Path(text).exists())
+            or re.search(r"\.[A-Za-z0-9]{1,8}$", text) is not None)
+
+
+def _exists(p: Path) -> bool:
+    try:
+        return p.exists()
+    except OSError:  # a name too long for the file system, say
+        return False
 
 
 def _load_raw_file(name_or_path: str, base: Path | None, by: str | None) -> tuple[dict, object]:
@@ -291,10 +300,13 @@ def _load_raw_file(name_or_path: str, base: Path | None, by: str | None) -> tupl
         return raw, p
     names = _builtin_files()
     if name_or_path not in names:
+        here = (base or Path()) / name_or_path
+        hint = (f" ({here} is not read as one: a scenario file's name ends in .toml)"
+                if _exists(here) else " (or give a path to a .toml file)")
         raise ConfigError(
             "scenario",
             f"unknown scenario {name_or_path!r}{via}; built-in ones are: "
-            f"{', '.join(sorted(names))} (or give a path to a .toml file)",
+            f"{', '.join(sorted(names))}{hint}",
         )
     return tomllib.loads(names[name_or_path].read_text()), name_or_path
 
