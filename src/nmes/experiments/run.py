@@ -70,6 +70,12 @@ def _run(built, tmp: Path, progress: bool, overrides: tuple[str, ...] = (),
     finally:
         if bar is not None:
             bar.close()
+    fig_kw = {"settle_s": built.settle_s,
+              "title": run_title(sc.name, sc.mirrors, seed=built.seed, overrides=overrides)}
+    if figure_process is not None:
+        # sent first: the figure needs only the trace, and is drawn there while the
+        # metrics, the manifest and the table are made here
+        figure_process.submit(res, tmp / "figure.png", **fig_kw)
     m = result_metrics(res, settle_s=built.settle_s)[0]
     metrics = {
         "scenario": sc.name,
@@ -98,10 +104,6 @@ def _run(built, tmp: Path, progress: bool, overrides: tuple[str, ...] = (),
         "integration_substeps": res.extras.get("substeps"),
         "provenance": prov,
     }
-    fig_kw = {"settle_s": built.settle_s,
-              "title": run_title(sc.name, sc.mirrors, seed=built.seed, overrides=overrides)}
-    if figure_process is not None:  # drawn there while the table is written here
-        figure_process.submit(res, tmp / "figure.png", **fig_kw)
     frame = timeseries_frame(res)
     write_parquet(tmp / "timeseries.parquet", frame,
                   {"nmes.scenario": sc.name, "nmes.seed": built.seed,
