@@ -11,7 +11,8 @@
     compile_s                     first call (numba compile, or cache load)
     scenario_rtf_<name>           the same for every built-in scenario (its own duration)
     nmes_run_wall_s               ``nmes run rise-dual-period``: process start to exit,
-                                  figure and Parquet written, warm compile cache
+                                  figure and Parquet written, after ``nmes compile``
+                                  (kernel in numba's cache, package bytecode written)
     compile_all_s, load_all_s     every built-in scenario's kernels compiled by ``nmes
                                   compile --jobs 2`` (both cores) with an empty numba
                                   cache, then loaded by it from that cache
@@ -134,15 +135,18 @@ def bench_compile_all():
 
 
 def bench_nmes_run(repeats=3):
-    """``nmes run rise-dual-period`` wall time, process start to exit (warm cache)."""
+    """``nmes run rise-dual-period`` wall time, process start to exit, after ``nmes
+    compile`` (kernel cached, package bytecode written: where PYTHONDONTWRITEBYTECODE is
+    set, as on this machine, Python would not write it on the first run)."""
+    subprocess.run([sys.executable, "-m", "nmes.cli", "compile", SCENARIO, "--quiet"],
+                   check=True, capture_output=True)
     best = np.inf
     with tempfile.TemporaryDirectory() as tmp:
-        for i in range(repeats + 1):  # the first run warms the cache
+        for i in range(repeats):
             t0 = time.perf_counter()
             subprocess.run([sys.executable, "-m", "nmes.cli", "run", SCENARIO, "--out",
                             os.path.join(tmp, f"r{i}")], check=True, capture_output=True)
-            if i:
-                best = min(best, time.perf_counter() - t0)
+            best = min(best, time.perf_counter() - t0)
     return {"nmes_run_wall_s": best}
 
 

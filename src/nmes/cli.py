@@ -136,7 +136,7 @@ def format_metrics(m: dict, unit: str) -> str:
 
 
 def _cmd_compile(args) -> int:
-    from nmes.experiments.precompile import compile_scenarios
+    from nmes.experiments.precompile import compile_scenarios, write_bytecode
     from nmes.experiments.registry import get_scenario, list_scenarios
 
     names = args.scenarios or [s["name"] for s in list_scenarios()]
@@ -144,7 +144,9 @@ def _cmd_compile(args) -> int:
         get_scenario(name)
     wall = compile_scenarios(names, jobs=args.jobs,
                              report=(lambda line: None) if args.quiet else print)
-    print(f"kernels of {len(names)} scenarios compiled or loaded in {wall:.1f} s "
+    write_bytecode()
+    print(f"kernels of {len(names)} scenario{'s' if len(names) != 1 else ''} compiled or "
+          f"loaded in {wall:.1f} s "
           f"({args.jobs} process{'es' if args.jobs > 1 else ''})")
     return EXIT_OK
 
@@ -215,7 +217,8 @@ def make_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("compile", help="compile the engine's kernels ahead of use",
                        description="Compile (or load from numba's cache) the kernels of "
-                       "the given scenarios, each distinct kernel once.")
+                       "the given scenarios, each distinct kernel once, and write the "
+                       "package's Python bytecode.")
     s.add_argument("scenarios", nargs="*", metavar="SCENARIO",
                    help="built-in names or .toml files (default: every built-in scenario)")
     s.add_argument("--jobs", type=int_range(1, 64), default=min(os.cpu_count() or 1, 8),

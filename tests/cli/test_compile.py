@@ -1,12 +1,16 @@
 """``nmes compile``: each distinct kernel once, into numba's cache, over N processes."""
 
+import importlib.util
 import signal
+import sys
 import time
+from pathlib import Path
 
 import pytest
 from cli_harness import check_contract, run_inprocess, run_process
 from test_cli_robust import _session_alive, _stop_midway
 
+import nmes
 from nmes.experiments.precompile import plan
 
 
@@ -33,6 +37,21 @@ def test_compile_fills_an_empty_cache_and_loads_from_it(tmp_path):
     o = run_process(argv + ["--quiet"], tmp_path, env={"NUMBA_CACHE_DIR": str(cache)})
     assert o.code == 0 and o.out.count("\n") == 1, o.out
     assert sorted(p.name for p in cache.rglob("*.nbi")) == built
+
+
+def test_compile_writes_the_packages_bytecode(tmp_path, monkeypatch):
+    # where Python is told not to write it (PYTHONDONTWRITEBYTECODE), every command would
+    # compile the package's modules from source at start; the prefix keeps the test's
+    # bytecode out of the source tree
+    monkeypatch.setattr(sys, "pycache_prefix", str(tmp_path / "pyc"))
+    monkeypatch.setattr(sys, "dont_write_bytecode", True)
+    sources = sorted(Path(nmes.__file__).parent.rglob("*.py"))
+    assert not any(Path(importlib.util.cache_from_source(str(p))).exists() for p in sources)
+    o = run_inprocess(["compile", "rise-dual-period", "--quiet"], tmp_path)
+    assert o.code == 0, o.err
+    missing = [str(p) for p in sources
+               if not Path(importlib.util.cache_from_source(str(p))).exists()]
+    assert not missing, missing[:3]
 
 
 @pytest.mark.parametrize("argv, says", [

@@ -5,7 +5,8 @@ Each combination of plant law, sensor law and controller law is one compiled tic
 runs and cached on disk by numba afterwards. A fresh install compiles them one by one
 as scenarios are first run (about 4 s each); this command compiles the kernels of the
 given scenarios (default: every built-in one) at once, each distinct kernel once, over
-``jobs`` processes, so that later runs load them from the cache.
+``jobs`` processes, so that later runs load them from the cache. It also writes the
+package's Python bytecode (:func:`write_bytecode`).
 """
 
 from __future__ import annotations
@@ -32,6 +33,24 @@ def plan(names: list[str]) -> list[tuple[str, list[str]]]:
         built = build(get_scenario(name, [f"sim.duration_s={SHORT_S}"]))
         groups.setdefault(kernel_key(built), []).append(name)
     return [(members[0], members) for members in groups.values()]
+
+
+def write_bytecode() -> None:
+    """Write the bytecode (.pyc) of every module of the package, as Python does on a
+    module's first import, unless told not to (``PYTHONDONTWRITEBYTECODE``, which
+    container images often set): otherwise every later command compiles the ~120
+    modules it imports from source again (``nmes run`` about 0.15 s of CPU, measured on
+    the 2-core machine of docs/scale.md). Nothing where the package's folder is not
+    writable: an installed, read-only package has its bytecode from the installer."""
+    import compileall
+    import os
+    from pathlib import Path
+
+    import nmes
+
+    root = Path(nmes.__file__).parent
+    if os.access(root, os.W_OK):
+        compileall.compile_dir(root, quiet=2)
 
 
 def compile_one(name: str) -> tuple[str, float]:
