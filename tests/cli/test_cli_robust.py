@@ -532,18 +532,24 @@ def test_a_closed_pipe_keeps_an_aborted_runs_status(tmp_path):
         "aborted")
 
 
-def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path, monkeypatch):
+@pytest.mark.parametrize("named", [False, True])
+def test_a_full_disk_is_one_line_naming_where_and_leaves_nothing(named, tmp_path, monkeypatch):
     import errno
 
     import nmes.experiments.run as run
 
-    def full(*a, **k):
-        raise OSError(errno.ENOSPC, "No space left on device", "timeseries.parquet")
+    def full(path, *a, **k):
+        # a write through an open file (Parquet) names no file; an open names the
+        # staging folder's file, which the user never sees: both are said by their place
+        # in the results folder (was: "cannot write or read No space left on device")
+        raise OSError(errno.ENOSPC, "No space left on device", *([str(path)] if named else []))
 
     monkeypatch.setattr(run, "write_parquet", full)
     o = run_inprocess(["run", "rise-dual-period", *SHORT, "--out", "o"], tmp_path)
     check_contract(o, tmp_path, ["run"])
-    assert o.code == 2 and "No space left on device" in o.err
+    where = "o/timeseries.parquet" if named else "o"
+    assert o.code == 2 and o.error_lines == [
+        f"nmes: error: cannot write or read {where}: No space left on device"], o.err
     assert not (tmp_path / "o").exists()
 
 

@@ -1,6 +1,8 @@
 """The run figure drawn by its own process: the same figure, failures in one line, and
 no process left behind."""
 
+import errno
+import os
 import time
 
 import pytest
@@ -22,11 +24,25 @@ def test_the_drawing_process_draws_the_figure_of_the_one_source(tmp_path):
 
 
 def test_a_failed_drawing_is_one_line_naming_the_cause(tmp_path):
+    res = fake_result(1, 1)
+    res.q = res.q[:, :10]  # fewer samples than times: matplotlib refuses to plot it
     with FigureProcess() as fp:
-        fp.submit(fake_result(1, 1), tmp_path / "missing" / "f.png", settle_s=4.0)
+        fp.submit(res, tmp_path / "f.png", settle_s=4.0)
         with pytest.raises(RuntimeError, match=r"the figure process failed: .*Error") as exc:
             fp.wait()
     assert "\n" not in str(exc.value)
+
+
+def test_a_file_it_cannot_write_is_an_oserror_naming_it(tmp_path):
+    # as a figure drawn in this process would raise, so that the command says "cannot
+    # write or read PATH: REASON" (a full disk was an internal error)
+    path = tmp_path / "missing" / "f.png"
+    with FigureProcess() as fp:
+        fp.submit(fake_result(1, 1), path, settle_s=4.0)
+        with pytest.raises(OSError) as exc:
+            fp.wait()
+    assert exc.value.errno == errno.ENOENT and exc.value.filename == str(path)
+    assert exc.value.strerror == os.strerror(errno.ENOENT)
 
 
 def test_closed_before_a_job_it_is_gone_at_once():

@@ -157,11 +157,21 @@ class OutputClaim:
     def __enter__(self):
         return self
 
+    def destination(self, name) -> str:
+        """A file of the staging folder by its place in the results folder; the folder
+        itself for none (a write through an open file names no file)."""
+        try:
+            return str(self.out / Path(os.fsdecode(name)).relative_to(self.tmp))
+        except (TypeError, ValueError):
+            return str(name) if name else str(self.out)
+
     def __exit__(self, typ, exc, tb):
         if typ is None:
             self.commit()
         else:
             self.abandon()
+            if isinstance(exc, OSError):  # named by where it was to be, not the staging
+                exc.filename = self.destination(exc.filename)
         return False
 
 

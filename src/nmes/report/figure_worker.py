@@ -23,6 +23,7 @@ import sys
 from types import SimpleNamespace
 
 RESULT_FIELDS = ("t", "q", "q_des", "u_cmd", "u_applied", "end_index", "input_unit")
+EXIT_OS_ERROR = 3  # the worker could not write the file; its last line is "errno\tstrerror"
 
 
 class FigureProcess:
@@ -42,6 +43,7 @@ class FigureProcess:
     def submit(self, res, path, **kw) -> None:
         """Send the trace of ``res`` (a :class:`~nmes.sim.results.Result`) and the
         arguments of :func:`~nmes.report.figures.trial_figure`."""
+        self.path = str(path)
         job = {"res": {k: getattr(res, k) for k in RESULT_FIELDS}, "path": str(path), "kw": kw}
         try:
             pickle.dump(job, self.proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
@@ -50,13 +52,19 @@ class FigureProcess:
             pass
 
     def wait(self, timeout: float = 300.0) -> None:
-        """Until the figure is written; a failure is one line (RuntimeError)."""
+        """Until the figure is written. The file could not be written (a full disk):
+        OSError, as a figure drawn in this process would raise; another failure is one
+        line (RuntimeError)."""
         try:
             _, err = self.proc.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:
             raise RuntimeError(f"the figure was not drawn within {timeout:g} s") from None
+        lines = [ln for ln in err.decode(errors="replace").splitlines() if ln.strip()]
+        if self.proc.returncode == EXIT_OS_ERROR and lines:
+            code, _, why = lines[-1].partition("\t")
+            raise OSError(int(code) if code.isdigit() else None, why,
+                          getattr(self, "path", None))
         if self.proc.returncode != 0:
-            lines = [ln for ln in err.decode(errors="replace").splitlines() if ln.strip()]
             why = lines[-1] if lines else f"exit status {self.proc.returncode}"
             raise RuntimeError(f"the figure process failed: {why}")
 
@@ -106,7 +114,11 @@ def main() -> int:
         job = pickle.load(sys.stdin.buffer)
     except EOFError:  # the command ended before sending a figure
         return 0
-    figures.trial_figure(SimpleNamespace(**job["res"]), job["path"], **job["kw"])
+    try:
+        figures.trial_figure(SimpleNamespace(**job["res"]), job["path"], **job["kw"])
+    except OSError as exc:  # a full disk: the command reports it as its own
+        sys.stderr.write(f"{exc.errno or ''}\t{exc.strerror or exc}\n")
+        return EXIT_OS_ERROR
     return 0
 
 
