@@ -214,3 +214,17 @@ def test_a_lost_ack_is_detected_at_the_next_update_and_names_its_command():
     # found by the order of the replies when B's acknowledgement came, one period after
     # A, not by A's 150 ms deadline
     assert "answered the later" in str(e)
+
+
+def test_a_device_record_that_cannot_be_written_does_not_stop_the_device(tmp_path):
+    # a device has no record of its own to fail on: where device.csv cannot be written
+    # (a full disk, here a folder in its place) the emulated one still answers (it
+    # stopped before the handshake, and the host saw an internal EOFError)
+    with _emu(csv_path=str(tmp_path)) as emu:
+        link = RawLink(emu.port)
+        try:
+            link.connect()
+            p = link.command(sm.Command.GET_STIMULATION_MODE)
+            assert p.data == bytes((0, int(sm.StimulationMode.START)))
+        finally:
+            link.close()

@@ -230,16 +230,24 @@ def cmd_run(args) -> int:
         sensor = None if device == "emulator" else _load_encoder(args.encoder)
         return _run_trial(args, cfg, built, device, port, sensor, injects, duration,
                           claim.out, claim.tmp, claim)
-    except BaseException:
+    except BaseException as exc:
         if claim.tmp.exists() and any(claim.tmp.iterdir()) and \
                 (claim.tmp / "trial.log.jsonl").exists() and _log_has_trial(claim.tmp):
             # A trial was started: its log is a record of stimulation, never hidden or
-            # deleted. It is moved into place without metrics.json (so not "complete").
-            (claim.tmp / "INCOMPLETE").write_text("the trial did not finish; see "
-                                                  "trial.log.jsonl\n")
+            # deleted. It is moved into place without metrics.json (so not "complete"),
+            # also when the disk is full: the marker is the one file that may be missing.
+            try:
+                (claim.tmp / "INCOMPLETE").write_text("the trial did not finish; see "
+                                                      "trial.log.jsonl\n")
+            except OSError:
+                pass
+            if isinstance(exc, OSError):
+                exc.filename = claim.destination(exc.filename)
             final = claim.commit()
             sys.stderr.write(f"nmes: the trial log is in {final}/ (incomplete)\n")
         elif claim.tmp.exists():
+            if isinstance(exc, OSError):
+                exc.filename = claim.destination(exc.filename)
             claim.abandon()
         raise
 

@@ -204,9 +204,13 @@ class _Device:
         self.rec = Record()
         self.subject = subject
         self.shared = shared
-        self.csv = open(csv_path, "w", buffering=1) if csv_path else None  # noqa: SIM115
-        if self.csv:
-            self.csv.write("kind,t,a,b\n")
+        self.csv = None
+        if csv_path:
+            try:
+                self.csv = open(csv_path, "w", buffering=1)  # noqa: SIM115
+            except OSError:
+                pass  # no record (the host's own writes fail and say why)
+        self._record("kind,t,a,b\n")
         self.mode = sm.StimulationMode.START
         # True after the device stopped on its own (stimulation error, watchdog): an
         # update already on its way from the host then meets a stopped device; that is
@@ -264,17 +268,33 @@ class _Device:
         self.last_valid_rx = self.t_sim
 
     # -- io --
+    def _record(self, line: str) -> None:
+        """One line of the device record (device.csv). A device does not stop for its
+        record: where it cannot be written (a full disk) it ends there."""
+        if self.csv is None:
+            return
+        try:
+            self.csv.write(line)
+        except OSError:
+            self.close_record()
+
+    def close_record(self) -> None:
+        csv, self.csv = self.csv, None
+        if csv is not None:
+            try:
+                csv.close()
+            except OSError:
+                pass
+
     def event(self, kind: str, detail: str = "") -> None:
         t = time.monotonic()
         self.rec.events.append((t, kind, detail))
-        if self.csv:
-            self.csv.write(f"event,{t:.6f},{kind},{detail.replace(',', ';')}\n")
+        self._record(f"event,{t:.6f},{kind},{detail.replace(',', ';')}\n")
 
     def violation(self, what: str) -> None:
         t = time.monotonic()
         self.rec.violations.append((t, what))
-        if self.csv:
-            self.csv.write(f"violation,{t:.6f},{what.replace(',', ';')},\n")
+        self._record(f"violation,{t:.6f},{what.replace(',', ';')},\n")
 
     def send(self, frame: bytes) -> None:
         if self.fd is None:
@@ -310,8 +330,7 @@ class _Device:
             cur = ()
         t = time.monotonic()
         self.rec.updates.append(Update(t, p.number, cur, int(result)))
-        if self.csv:
-            self.csv.write(f"update,{t:.6f},{' '.join(map(str, cur))},{int(result)} {p.number}\n")
+        self._record(f"update,{t:.6f},{' '.join(map(str, cur))},{int(result)} {p.number}\n")
 
     def bad_frame(self, b: sm.BadFrame) -> None:
         """[SM2] 5.2: a checksum or length error is answered with the command's ack
@@ -496,8 +515,7 @@ class _Device:
                 cur = tuple(s.current_ma for s in self.active)
                 pw = tuple(s.pulse_width_us for s in self.active)
                 self.rec.pulses.append(Pulse(now, cur, pw))
-                if self.csv:
-                    self.csv.write(f"pulse,{now:.6f},{' '.join(map(str, cur))},{pw[0]}\n")
+                self._record(f"pulse,{now:.6f},{' '.join(map(str, cur))},{pw[0]}\n")
                 ma = cur[self.subject.channel] if self.subject.channel < len(cur) else 0
                 self._set_drive(now, self.fatigue * self.subject.calibration.to_volts(ma))
             # next pulse on the device's own grid; never bunch up after a late tick
@@ -609,8 +627,7 @@ def _child_main() -> None:
     try:
         _serve(dev, conn)
     finally:
-        if dev.csv:
-            dev.csv.close()
+        dev.close_record()
         for f in (dev.fd, slave):
             if f is not None:
                 try:

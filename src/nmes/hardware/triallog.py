@@ -87,7 +87,11 @@ class TrialLog:
         self._buf.clear()
         view = memoryview(data)
         while view:
-            n = os.write(self._fd, view)
+            try:
+                n = os.write(self._fd, view)
+            except OSError as exc:  # a full disk: said with the log's name
+                exc.filename = exc.filename or str(self.path)
+                raise
             view = view[n:]
         self._last_flush = self._clock()
 
