@@ -125,10 +125,10 @@ def kernel(plant_rhs, n_params: int, sense_law, ctrl_law, variant: str, delayed:
     # Each build has its own names: compiled functions are linked by name, and cached
     # libraries loaded in a later process must not resolve one build's callee to another.
     g["_tick_block"] = jit.rebind(tick._tick_block, g, jit.plain, f"_tick_block_{tag}")
-    opts = dict(error_model="numpy", cache=True, nogil=True)
+    opts = dict(error_model="numpy", nogil=True)
     if variant == "parallel":
         opts["parallel"] = True
-    fn = jit.rebind(tick.run_ticks, g, nb.njit(**opts), f"run_ticks_{tag}")
+    fn = jit.rebind(tick.run_ticks, g, jit.cached(**opts), f"run_ticks_{tag}")
     _KERNELS[key] = fn
     return fn
 
@@ -158,8 +158,8 @@ def plant_step(plant, *, compiled: bool = True):
         g["plant_rhs"] = jit.inline_law(plant.engine_rhs)
         g["rk4_subject"] = jit.rebind(tick.rk4_subject, g)
         tag = jit.source_tag(tick, plant.engine_rhs) + f"{P.shape[0]}"
-        fn = _STEPPERS[key] = jit.rebind(tick.rk4_one, g, nb.njit(
-            error_model="numpy", cache=True, nogil=True), f"rk4_one_{tag}")
+        fn = _STEPPERS[key] = jit.rebind(tick.rk4_one, g, jit.cached(
+            error_model="numpy", nogil=True), f"rk4_one_{tag}")
     p = tuple(float(v) for v in P[:, 0])
     nx = len(plant.state_names)
     m = plant.n_u

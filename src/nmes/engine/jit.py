@@ -24,6 +24,7 @@ import numba as nb
 import numpy as np
 from numba import types as nt
 from numba.core import config as _nb_config
+from numba.core.caching import FunctionCache
 from numba.extending import intrinsic
 
 from nmes.engine import vmath
@@ -111,6 +112,38 @@ inline = nb.njit(error_model="numpy", nogil=True, fastmath={"contract"}, forcein
 # alone stay identical because every subject runs through the same vector code.
 plain = nb.njit(error_model="numpy", nogil=True, _nrt=False, fastmath={"contract"},
                 forceinline=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+
+
+class _SaveTolerantCache(FunctionCache):
+    """numba's disk cache of one compiled function, except that a build it cannot save
+    (a full or read-only cache folder) is used in this process only, with one warning,
+    instead of failing the trial that compiled it (numba raises the OSError from the
+    compile)."""
+
+    def save_overload(self, sig, data):
+        try:
+            super().save_overload(sig, data)
+        except OSError as exc:
+            if not _CACHE_WARNED:
+                _CACHE_WARNED.append(True)
+                from nmes.errors import warn
+
+                warn(f"numba's cache in {self._cache_path} could not be written "
+                     f"({exc.strerror or exc}): compiled code is used by this process only")
+
+
+_CACHE_WARNED: list = []
+
+
+def cached(**options):
+    """``numba.njit(cache=True, **options)`` whose disk cache never fails a call
+    (:class:`_SaveTolerantCache`)."""
+    def decorate(fn):
+        disp = nb.njit(cache=True, **options)(fn)
+        disp._cache = _SaveTolerantCache(fn)  # what Dispatcher.enable_caching sets
+        return disp
+
+    return decorate
 
 
 # LLVM's budget of run-time alias checks per vectorised loop (its default: 128). The RK4
@@ -242,8 +275,8 @@ def compiled(fn):
     if out is None:
         g = _globals_for(fn)
         name = f"{fn.__name__}_{source_tag(fn)}"
-        out = rebind(fn, g, nb.njit(error_model="numpy", nogil=True, cache=True,
-                                    fastmath={"contract"}), name)
+        out = rebind(fn, g, cached(error_model="numpy", nogil=True,
+                                   fastmath={"contract"}), name)
         _STANDALONE[fn] = out
     return out
 
