@@ -285,8 +285,10 @@ def _one_line(exc: BaseException) -> str:
 
 
 def _os_error(exc: OSError) -> str:
-    where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
-    return f"cannot write or read {where}{exc.strerror or _one_line(exc)}"
+    why = exc.strerror or _one_line(exc)
+    if getattr(exc, "filename", None):
+        return f"cannot write or read {exc.filename}: {why}"
+    return f"a file could not be written or read: {why}"
 
 
 class _OneLineWarnings:

@@ -532,11 +532,18 @@ def test_a_closed_pipe_keeps_an_aborted_runs_status(tmp_path):
         "aborted")
 
 
-@pytest.mark.parametrize("named", [False, True])
-def test_a_full_disk_is_one_line_naming_where_and_leaves_nothing(named, tmp_path, monkeypatch):
+@pytest.mark.parametrize("named, disk_full, says", [
+    (True, True, "cannot write or read o/timeseries.parquet: No space left on device"),
+    (False, True, "cannot write or read o: No space left on device"),
+    # a full disk elsewhere (numba's cache, say) is not put on the results folder
+    (False, False, "a file could not be written or read: No space left on device"),
+])
+def test_a_full_disk_is_one_line_naming_where_and_leaves_nothing(named, disk_full, says,
+                                                                 tmp_path, monkeypatch):
     import errno
 
     import nmes.experiments.run as run
+    from nmes.io import outputs
 
     def full(path, *a, **k):
         # a write through an open file (Parquet) names no file; an open names the
@@ -545,11 +552,10 @@ def test_a_full_disk_is_one_line_naming_where_and_leaves_nothing(named, tmp_path
         raise OSError(errno.ENOSPC, "No space left on device", *([str(path)] if named else []))
 
     monkeypatch.setattr(run, "write_parquet", full)
+    monkeypatch.setattr(outputs, "_full", lambda folder: disk_full)
     o = run_inprocess(["run", "rise-dual-period", *SHORT, "--out", "o"], tmp_path)
     check_contract(o, tmp_path, ["run"])
-    where = "o/timeseries.parquet" if named else "o"
-    assert o.code == 2 and o.error_lines == [
-        f"nmes: error: cannot write or read {where}: No space left on device"], o.err
+    assert o.code == 2 and o.error_lines == [f"nmes: error: {says}"], o.err
     assert not (tmp_path / "o").exists()
 
 

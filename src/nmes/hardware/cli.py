@@ -242,12 +242,12 @@ def cmd_run(args) -> int:
             except OSError:
                 pass
             if isinstance(exc, OSError):
-                exc.filename = claim.destination(exc.filename)
+                exc.filename = claim.destination(exc)
             final = claim.commit()
             sys.stderr.write(f"nmes: the trial log is in {final}/ (incomplete)\n")
         elif claim.tmp.exists():
             if isinstance(exc, OSError):
-                exc.filename = claim.destination(exc.filename)
+                exc.filename = claim.destination(exc)
             claim.abandon()
         raise
 

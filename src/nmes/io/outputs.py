@@ -157,26 +157,39 @@ class OutputClaim:
     def __enter__(self):
         return self
 
-    def destination(self, name) -> str:
-        """A file of the staging folder by its place in the results folder; the folder
-        itself for none (a write through an open file names no file)."""
+    def destination(self, exc: OSError):
+        """The file ``exc`` names, a file of the staging folder by its place in the
+        results folder. A write through an open file names none: for a full disk, the
+        results folder where its file system is full (not numba's cache, say)."""
+        name = exc.filename
+        if not name:
+            return str(self.out) if exc.errno == errno.ENOSPC and _full(self.tmp) else None
         try:
             return str(self.out / Path(os.fsdecode(name)).relative_to(self.tmp))
         except (TypeError, ValueError):
-            return str(name) if name else str(self.out)
+            return name
 
     def __exit__(self, typ, exc, tb):
         if typ is None:
             self.commit()
         else:
-            self.abandon()
             if isinstance(exc, OSError):  # named by where it was to be, not the staging
-                exc.filename = self.destination(exc.filename)
+                exc.filename = self.destination(exc)  # (while the disk is as it failed)
+            self.abandon()
         return False
 
 
 class _Taken(Exception):
     pass
+
+
+def _full(folder: Path) -> bool:
+    """Less than 1 MiB left to write in ``folder``'s file system."""
+    try:
+        st = os.statvfs(folder)
+    except OSError:
+        return False
+    return st.f_bavail * st.f_frsize < 1 << 20
 
 
 def _follow_link(out: Path) -> Path:
