@@ -315,10 +315,37 @@ class _OneLineWarnings:
         warnings.showwarning = self._old
 
 
+def _standard_streams() -> None:
+    """Closed standard streams (``>&-``, ``2>&-``) become the null device. Python leaves
+    ``sys.stdout`` / ``sys.stderr`` None for them (a warning or the error line then
+    raised AttributeError, and the run failed), and the next file opened would take the
+    free descriptor, so that anything writing to descriptor 2 would write into it. An
+    output descriptor open for reading only (a launcher script that ``2>&-`` left on
+    descriptor 2) is replaced the same way: every write to it failed."""
+    import fcntl
+
+    for fd in (0, 1, 2):
+        try:
+            mode = fcntl.fcntl(fd, fcntl.F_GETFL) & os.O_ACCMODE
+        except OSError:  # closed
+            mode = None
+        if mode is not None and (fd == 0 or mode != os.O_RDONLY):
+            continue
+        nul = os.open(os.devnull, os.O_RDWR)  # the lowest free descriptor: fd, if closed
+        if nul != fd:
+            os.dup2(nul, fd)
+            os.close(nul)
+    if sys.stdout is None:
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - for the process's lifetime
+    if sys.stderr is None:
+        sys.stderr = open(os.devnull, "w")  # noqa: SIM115
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one command; returns the exit status (errors are one line on stderr)."""
     from nmes.io.provenance import invocation
 
+    _standard_streams()
     code = EXIT_INTERNAL
     args = None
     prog = ("nmes", *(sys.argv[1:] if argv is None else argv))

@@ -679,3 +679,32 @@ def test_the_summary_says_what_the_seed_changes(tmp_path):
     o = run_inprocess(["run", "rise-trial-15s", *SHORT, "--out", "b"], tmp_path)
     _ok(o)
     assert "the seed draws: disturbance (spasticity), sensor noise" in o.out
+
+
+def _closed(fds, read_only=False):
+    def pre():
+        for fd in fds:
+            if read_only:  # what a launcher script left there after `2>&-`
+                os.dup2(os.open(os.devnull, os.O_RDONLY), fd)
+            else:
+                os.close(fd)
+    return pre
+
+
+@pytest.mark.parametrize("fds, read_only", [((1,), False), ((2,), False), ((1, 2), False),
+                                            ((2,), True)])
+def test_closed_standard_streams_keep_the_exit_status_and_the_results(fds, read_only,
+                                                                      tmp_path):
+    # `nmes run ... 2>&-`: a warning or the error line raised (AttributeError on None, or
+    # EBADF), so a good run ended with an internal error and no results
+    def nmes(*argv):
+        return subprocess.run([sys.executable, "-m", "nmes.cli", *argv], cwd=tmp_path,
+                              preexec_fn=_closed(fds, read_only), timeout=300,
+                              env={**os.environ, "MPLBACKEND": "Agg"},
+                              **({} if 1 in fds else {"stdout": subprocess.DEVNULL}),
+                              **({} if 2 in fds else {"stderr": subprocess.DEVNULL})).returncode
+
+    assert nmes("run", "rise-dual-period", *SHORT, "--quiet", "--out", "o") == 0
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == [
+        "figure.png", "manifest.json", "metrics.json", "timeseries.parquet"]
+    assert nmes("run", "no-such-scenario") == 2
