@@ -142,12 +142,11 @@ def _cmd_compile(args) -> int:
     names = args.scenarios or [s["name"] for s in list_scenarios()]
     for name in names:  # unknown names fail here, before any compiling
         get_scenario(name)
-    wall = compile_scenarios(names, jobs=args.jobs,
-                             report=(lambda line: None) if args.quiet else print)
+    wall, procs = compile_scenarios(names, jobs=args.jobs,
+                                    report=(lambda line: None) if args.quiet else print)
     write_bytecode()
     print(f"kernels of {len(names)} scenario{'s' if len(names) != 1 else ''} compiled or "
-          f"loaded in {wall:.1f} s "
-          f"({args.jobs} process{'es' if args.jobs > 1 else ''})")
+          f"loaded in {wall:.1f} s ({procs} process{'es' if procs > 1 else ''})")
     return EXIT_OK
 
 

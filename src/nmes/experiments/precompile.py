@@ -62,9 +62,9 @@ def compile_one(name: str) -> tuple[str, float]:
     return name, time.perf_counter() - t0
 
 
-def compile_scenarios(names: list[str], *, jobs: int = 1, report=print) -> float:
+def compile_scenarios(names: list[str], *, jobs: int = 1, report=print) -> tuple[float, int]:
     """Compile the kernels of ``names``; ``report(line)`` per kernel. Returns the wall
-    time (s)."""
+    time (s) and the number of processes that compiled."""
     t0 = time.perf_counter()
     todo = plan(names)
     shared = {first: members for first, members in todo}
@@ -75,14 +75,15 @@ def compile_scenarios(names: list[str], *, jobs: int = 1, report=print) -> float
         also = f" (also {', '.join(others)})" if others else ""
         report(f"  {name}: {sec:.1f} s{also}")
 
-    if jobs <= 1 or len(firsts) <= 1:
+    procs = 1 if jobs <= 1 or len(firsts) <= 1 else min(jobs, len(firsts))
+    if procs == 1:
         for name in firsts:
             line(*compile_one(name))
     else:
         from nmes.io.processes import spawn_pool
 
         # Ctrl-C, SIGTERM or a failure: the pool's workers are killed at once
-        with spawn_pool(min(jobs, len(firsts))) as ex:
+        with spawn_pool(procs) as ex:
             for name, sec in ex.map(compile_one, firsts, chunksize=1):
                 line(name, sec)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, procs
