@@ -39,9 +39,10 @@ def write_bytecode() -> None:
     """Write the bytecode (.pyc) of every module of the package, as Python does on a
     module's first import, unless told not to (``PYTHONDONTWRITEBYTECODE``, which
     container images often set): otherwise every later command compiles the ~120
-    modules it imports from source again (``nmes run`` about 0.15 s of CPU, measured on
-    the 2-core machine of docs/scale.md). Nothing where the package's folder is not
-    writable: an installed, read-only package has its bytecode from the installer."""
+    modules it imports from source again (``nmes run``: 0.27 s of CPU and 0.23 s of wall
+    time, medians of 6 alternating runs on the 2-core machine of docs/scale.md). Nothing
+    where the package's folder is not writable: an installed, read-only package has its
+    bytecode from the installer."""
     import compileall
     import os
     from pathlib import Path
