@@ -708,3 +708,16 @@ def test_closed_standard_streams_keep_the_exit_status_and_the_results(fds, read_
     assert sorted(p.name for p in (tmp_path / "o").iterdir()) == [
         "figure.png", "manifest.json", "metrics.json", "timeseries.parquet"]
     assert nmes("run", "no-such-scenario") == 2
+
+
+@pytest.mark.parametrize("argv", [["run", "rise-dual-period", *SHORT, "--out", "o"],
+                                  ["hw", "run", "rise-dual-period", "--device", "emulator",
+                                   "--duration", "1", "--out", "o"]])
+def test_numbas_compiler_switched_off_is_one_line(argv, tmp_path):
+    # NUMBA_DISABLE_JIT=1 (a debugging switch) was an internal NotImplementedError, and
+    # for hw run a traceback of the emulated device and an internal EOFError
+    o = run_process(argv, tmp_path, env={"NUMBA_DISABLE_JIT": "1"})
+    assert o.code == 2 and o.err.strip() == (
+        "nmes: error: NUMBA_DISABLE_JIT is set: the engine runs its laws compiled only; "
+        "unset it"), o.err
+    assert not (tmp_path / "o").exists()

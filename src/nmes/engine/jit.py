@@ -135,9 +135,22 @@ class _SaveTolerantCache(FunctionCache):
 _CACHE_WARNED: list = []
 
 
+def require_compiler() -> None:
+    """Refuse to build with numba's compiler switched off (``NUMBA_DISABLE_JIT=1``, set
+    for debugging): the laws then run as Python, where the bit casts of vmath and the
+    LLVM square root do not exist (it was an internal NotImplementedError)."""
+    if _nb_config.DISABLE_JIT:
+        from nmes.errors import NmesError
+
+        raise NmesError("NUMBA_DISABLE_JIT is set: the engine runs its laws compiled "
+                        "only; unset it")
+
+
 def cached(**options):
     """``numba.njit(cache=True, **options)`` whose disk cache never fails a call
     (:class:`_SaveTolerantCache`)."""
+    require_compiler()
+
     def decorate(fn):
         disp = nb.njit(cache=True, **options)(fn)
         disp._cache = _SaveTolerantCache(fn)  # what Dispatcher.enable_caching sets

@@ -197,6 +197,9 @@ def cmd_run(args) -> int:
     # it took 0.7-0.9 s after a trial and broke R11's 1 s exit after a signal.
     args.exit_now = True
 
+    from nmes.engine.jit import require_compiler
+
+    require_compiler()  # before the emulated device starts: it runs the sensor's law
     cfg = load_config(Path(args.config)) if args.config else load_config(None)
     device, port = _parse_device(args.device)
     injects = [parse_inject(s) for s in args.inject]

@@ -845,7 +845,11 @@ class EmulatedRehastim2:
         if not self._conn.poll(start_timeout_s):
             self._proc.kill()
             raise RuntimeError(f"the emulator did not start within {start_timeout_s} s")
-        _tag, self.port = self._conn.recv()
+        try:
+            _tag, self.port = self._conn.recv()
+        except EOFError:  # it ended before it was ready (its traceback is on stderr)
+            raise RuntimeError(f"the emulator ended before it was ready (exit status "
+                               f"{self._proc.wait(timeout=5.0)})") from None
         self.encoder = EmulatedEncoder(self._shared)
         self._final: Record | None = None
         self.pid = self._proc.pid
