@@ -721,3 +721,13 @@ def test_numbas_compiler_switched_off_is_one_line(argv, tmp_path):
         "nmes: error: NUMBA_DISABLE_JIT is set: the engine runs its laws compiled only; "
         "unset it"), o.err
     assert not (tmp_path / "o").exists()
+
+
+def test_numba_refusing_its_environment_is_one_line(tmp_path):
+    # numba raises ValueError at its import for NUMBA_NUM_THREADS=0 (an internal error)
+    o = run_process(["run", "rise-dual-period", *SHORT, "--out", "o"], tmp_path,
+                    env={"NUMBA_NUM_THREADS": "0"})
+    assert o.code == 2 and o.err.strip() == (
+        "nmes: error: numba cannot start: Number of threads specified must be > 0. (see the "
+        "NUMBA_* environment variables)"), o.err
+    assert not (tmp_path / "o").exists()

@@ -19,10 +19,10 @@ import os
 import types
 from dataclasses import dataclass, field
 
-import numba as nb
 import numpy as np
 
 from nmes.engine import jit, tick
+from nmes.engine.jit import nb  # imported there, where numba's own refusals are said
 from nmes.engine.layout import flatten
 from nmes.errors import ConfigError
 from nmes.measurement import Measurement

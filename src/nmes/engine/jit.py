@@ -20,8 +20,15 @@ import inspect
 import os
 import types
 
-import numba as nb
 import numpy as np
+
+try:
+    import numba as nb
+except ValueError as _exc:  # numba refuses its environment at import (NUMBA_NUM_THREADS=0)
+    from nmes.errors import NmesError
+
+    raise NmesError(f"numba cannot start: {_exc} (see the NUMBA_* environment "
+                    "variables)") from None
 from numba import types as nt
 from numba.core import config as _nb_config
 from numba.core.caching import FunctionCache
