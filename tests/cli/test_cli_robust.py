@@ -731,3 +731,15 @@ def test_numba_refusing_its_environment_is_one_line(tmp_path):
         "nmes: error: numba cannot start: Number of threads specified must be > 0. (see the "
         "NUMBA_* environment variables)"), o.err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("argv", [["run", "rise-dual-period", *SHORT, "--out", "o"],
+                                  ["reproduce", "table-3-6", "--quiet", "--out", "o"]])
+def test_a_backend_matplotlib_refuses_is_one_line(argv, tmp_path):
+    # MPLBACKEND=nope: matplotlib raises ValueError at import (an internal error, in the
+    # figure process for run); the figures are drawn with Agg whatever it says
+    o = run_process(argv, tmp_path, env={"MPLBACKEND": "nope"})
+    assert o.code == 2 and o.err.strip() == (
+        "nmes: error: matplotlib cannot start: Key backend: 'nope' is not a valid value for "
+        "backend (nmes draws its figures with Agg; unset MPLBACKEND or mend the setting)"), o.err
+    assert not (tmp_path / "o").exists()

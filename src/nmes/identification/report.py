@@ -69,11 +69,9 @@ def fit_json(result, *, model: str, calcium: bool, fatigue: bool, base_scenario:
 
 def figure(result, problem, path: Path) -> None:
     """Measured vs fitted angle per recording, the held-out samples shaded."""
-    import matplotlib
+    from nmes.report.figures import _plt
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _plt()
     recs = problem.recordings
     fig, axes = plt.subplots(len(recs), 1, figsize=(9, 2.6 * len(recs) + 0.6), squeeze=False)
     for ax, rec, pred, hold in zip(axes[:, 0], recs, result.predicted, problem.holdout_masks):

@@ -24,6 +24,7 @@ from types import SimpleNamespace
 
 RESULT_FIELDS = ("t", "q", "q_des", "u_cmd", "u_applied", "end_index", "input_unit")
 EXIT_OS_ERROR = 3  # the worker could not write the file; its last line is "errno\tstrerror"
+EXIT_NMES_ERROR = 4  # matplotlib refused to start; its last line is the message
 
 
 class FigureProcess:
@@ -64,6 +65,10 @@ class FigureProcess:
             code, _, why = lines[-1].partition("\t")
             raise OSError(int(code) if code.isdigit() else None, why,
                           getattr(self, "path", None))
+        if self.proc.returncode == EXIT_NMES_ERROR and lines:
+            from nmes.errors import NmesError
+
+            raise NmesError(lines[-1])
         if self.proc.returncode != 0:
             why = lines[-1] if lines else f"exit status {self.proc.returncode}"
             raise RuntimeError(f"the figure process failed: {why}")
@@ -102,12 +107,14 @@ def _warm_up(figures) -> None:
 
 def main() -> int:
     signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C reaches the whole group
-    import matplotlib
-
-    matplotlib.use("Agg")
+    from nmes.errors import NmesError
     from nmes.report import figures
 
-    figures._plt()  # pyplot imported before the job arrives
+    try:
+        figures._plt()  # pyplot imported before the job arrives
+    except NmesError as exc:  # the command says it as its own
+        sys.stderr.write(f"{exc}\n")
+        return EXIT_NMES_ERROR
     _warm_up(figures)
 
     try:

@@ -23,8 +23,14 @@ LEGEND_W_IN = 2.05  # right margin for its legends, the longest at fontsize 7 (i
 
 
 def _plt():
-    import matplotlib
+    try:
+        import matplotlib
+    except ValueError as exc:  # a setting it refuses at import (MPLBACKEND=nope)
+        from nmes.errors import NmesError
 
+        why = " ".join(str(exc).split(";")[0].split())
+        raise NmesError(f"matplotlib cannot start: {why} (nmes draws its figures with "
+                        "Agg; unset MPLBACKEND or mend the setting)") from None
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
