@@ -340,11 +340,55 @@ def _standard_streams() -> None:
         sys.stderr = open(os.devnull, "w")  # noqa: SIM115
 
 
+class _StdoutLost(Exception):
+    """Standard output could not be written (``> file`` on a full disk): the command's
+    own files are not concerned, so this is not said as one of theirs."""
+
+
+class _GuardedStdout:
+    """``sys.stdout`` whose write errors are told apart from the command's file errors
+    (a closed pipe stays BrokenPipeError)."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def _guard(self, op, *a):
+        try:
+            return op(*a)
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise _StdoutLost(exc.strerror or _one_line(exc)) from None
+
+    def write(self, text):
+        return self._guard(self._stream.write, text)
+
+    def flush(self):
+        return self._guard(self._stream.flush)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one command; returns the exit status (errors are one line on stderr)."""
+    _standard_streams()
+    stdout = sys.stdout
+    sys.stdout = _GuardedStdout(stdout)
+    try:
+        code, args = _main(argv)
+    finally:
+        sys.stdout = stdout
+    if argv is None and (code in (EXIT_SIGINT, EXIT_SIGTERM) or _wants_exit_now(args)):
+        from nmes.io.processes import exit_now
+
+        exit_now(code)
+    return code
+
+
+def _main(argv):
     from nmes.io.provenance import invocation
 
-    _standard_streams()
     code = EXIT_INTERNAL
     args = None
     prog = ("nmes", *(sys.argv[1:] if argv is None else argv))
@@ -367,7 +411,7 @@ def main(argv: list[str] | None = None) -> int:
             except NmesError as exc:
                 sys.stderr.write(f"nmes: error: {_one_line(exc)}\n")
                 code = EXIT_BAD_INPUT
-            except BrokenPipeError:
+            except (BrokenPipeError, _StdoutLost):
                 raise
             except MemoryError:
                 sys.stderr.write("nmes: error: out of memory (the estimate was too low; "
@@ -386,19 +430,32 @@ def main(argv: list[str] | None = None) -> int:
             sys.stdout.flush()
         except BrokenPipeError:
             # the reader went away (nmes list | head -1): not an error of ours
-            try:
-                devnull = os.open(os.devnull, os.O_WRONLY)
-                os.dup2(devnull, sys.stdout.fileno())
-            except (OSError, ValueError):
-                pass
+            _stdout_to_null()
             # the status the command had formed when the pipe broke (a run's trial
             # aborted: 3), else 0
             code = getattr(args, "status", EXIT_OK) if code == EXIT_INTERNAL else code
-    if argv is None and (code in (EXIT_SIGINT, EXIT_SIGTERM) or _wants_exit_now(args)):
-        from nmes.io.processes import exit_now
+        except _StdoutLost as exc:
+            _stdout_to_null()
+            if getattr(args, "status", None) is not None:  # its files are complete
+                sys.stderr.write(f"nmes: warning: the report could not be written to "
+                                 f"standard output ({exc}); the results are complete\n")
+                code = args.status
+            else:  # the output was what the command makes
+                sys.stderr.write(f"nmes: error: standard output could not be written "
+                                 f"({exc})\n")
+                code = EXIT_BAD_INPUT
+    return code, args
 
-        exit_now(code)
-    return code
+
+def _stdout_to_null() -> None:
+    """Descriptor 1 onto the null device: what is still buffered for it (flushed at
+    exit) goes nowhere instead of failing again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
 
 
 def _wants_exit_now(args) -> bool:

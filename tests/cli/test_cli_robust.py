@@ -743,3 +743,22 @@ def test_a_backend_matplotlib_refuses_is_one_line(argv, tmp_path):
         "nmes: error: matplotlib cannot start: Key backend: 'nope' is not a valid value for "
         "backend (nmes draws its figures with Agg; unset MPLBACKEND or mend the setting)"), o.err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("argv, code, says", [
+    (["run", "rise-dual-period", *SHORT, "--out", "o"], 0,
+     "nmes: warning: the report could not be written to standard output (No space left on "
+     "device); the results are complete"),
+    (["show", "rise-dual-period"], 2,
+     "nmes: error: standard output could not be written (No space left on device)"),
+])
+def test_a_full_standard_output_is_not_put_on_the_commands_files(argv, code, says, tmp_path):
+    # `nmes run ... > log` on a full disk: the results were complete, yet it said "a file
+    # could not be written or read" with exit 2
+    with open("/dev/full", "w") as full:
+        r = subprocess.run([sys.executable, "-m", "nmes.cli", *argv], cwd=tmp_path,
+                           stdout=full, stderr=subprocess.PIPE, text=True, timeout=300,
+                           env={**os.environ, "MPLBACKEND": "Agg"})
+    assert r.returncode == code and r.stderr.strip() == says, r.stderr
+    if argv[0] == "run":
+        assert (tmp_path / "o" / "metrics.json").exists()
