@@ -710,38 +710,29 @@ def test_closed_standard_streams_keep_the_exit_status_and_the_results(fds, read_
     assert nmes("run", "no-such-scenario") == 2
 
 
-@pytest.mark.parametrize("argv", [["run", "rise-dual-period", *SHORT, "--out", "o"],
-                                  ["hw", "run", "rise-dual-period", "--device", "emulator",
-                                   "--duration", "1", "--out", "o"]])
-def test_numbas_compiler_switched_off_is_one_line(argv, tmp_path):
-    # NUMBA_DISABLE_JIT=1 (a debugging switch) was an internal NotImplementedError, and
-    # for hw run a traceback of the emulated device and an internal EOFError
-    o = run_process(argv, tmp_path, env={"NUMBA_DISABLE_JIT": "1"})
-    assert o.code == 2 and o.err.strip() == (
-        "nmes: error: NUMBA_DISABLE_JIT is set: the engine runs its laws compiled only; "
-        "unset it"), o.err
-    assert not (tmp_path / "o").exists()
+_RUN = ["run", "rise-dual-period", *SHORT, "--out", "o"]
 
 
-def test_numba_refusing_its_environment_is_one_line(tmp_path):
-    # numba raises ValueError at its import for NUMBA_NUM_THREADS=0 (an internal error)
-    o = run_process(["run", "rise-dual-period", *SHORT, "--out", "o"], tmp_path,
-                    env={"NUMBA_NUM_THREADS": "0"})
-    assert o.code == 2 and o.err.strip() == (
-        "nmes: error: numba cannot start: Number of threads specified must be > 0. (see the "
-        "NUMBA_* environment variables)"), o.err
-    assert not (tmp_path / "o").exists()
-
-
-@pytest.mark.parametrize("argv", [["run", "rise-dual-period", *SHORT, "--out", "o"],
-                                  ["reproduce", "table-3-6", "--quiet", "--out", "o"]])
-def test_a_backend_matplotlib_refuses_is_one_line(argv, tmp_path):
-    # MPLBACKEND=nope: matplotlib raises ValueError at import (an internal error, in the
-    # figure process for run); the figures are drawn with Agg whatever it says
-    o = run_process(argv, tmp_path, env={"MPLBACKEND": "nope"})
-    assert o.code == 2 and o.err.strip() == (
-        "nmes: error: matplotlib cannot start: Key backend: 'nope' is not a valid value for "
-        "backend (nmes draws its figures with Agg; unset MPLBACKEND or mend the setting)"), o.err
+@pytest.mark.parametrize("argv, env, says", [
+    # a debugging switch: an internal NotImplementedError (hw run: a traceback of the
+    # emulated device and an internal EOFError)
+    (_RUN, {"NUMBA_DISABLE_JIT": "1"},
+     "NUMBA_DISABLE_JIT is set: the engine runs its laws compiled only; unset it"),
+    (["hw", "run", "rise-dual-period", "--device", "emulator", "--duration", "1", "--out",
+      "o"], {"NUMBA_DISABLE_JIT": "1"},
+     "NUMBA_DISABLE_JIT is set: the engine runs its laws compiled only; unset it"),
+    # numba's ValueError at its import
+    (_RUN, {"NUMBA_NUM_THREADS": "0"}, "numba cannot start: Number of threads specified "
+     "must be > 0. (see the NUMBA_* environment variables)"),
+    # matplotlib's ValueError at import (in the figure process for run); the figures are
+    # drawn with Agg whatever it says
+    *[(argv, {"MPLBACKEND": "nope"}, "matplotlib cannot start: Key backend: 'nope' is not a "
+       "valid value for backend (nmes draws its figures with Agg; unset MPLBACKEND or mend "
+       "the setting)") for argv in (_RUN, ["reproduce", "table-3-6", "--quiet", "--out", "o"])],
+])
+def test_an_environment_a_library_refuses_is_one_line(argv, env, says, tmp_path):
+    o = run_process(argv, tmp_path, env=env)
+    assert o.code == 2 and o.err.strip() == f"nmes: error: {says}", o.err
     assert not (tmp_path / "o").exists()
 
 
