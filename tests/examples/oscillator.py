@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from nmes.controllers.base import law_step, no_features
+from nmes.controllers.base import LawController
 from nmes.engine.layout import rows, stack_rows
 
 K, C = 0, 1  # packed parameter rows of the plant
@@ -65,23 +65,11 @@ def offset_p_law(b0, n, t, dt, Y, ref, G, S, U, scr):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class OffsetP:
+class OffsetP(LawController):
     kp: float | np.ndarray  # command per rad
     u0: float | np.ndarray = 0.0  # constant offset
-    dt: float  # s, the sample period (always given by the caller)
-    n_out: int = 1
-    unit: str = "V"
-    needs_acceleration: bool = False
-    scratch_rows = 0
     law = staticmethod(offset_p_law)
-    features = staticmethod(no_features)
-
-    def gains(self, batch: int) -> np.ndarray:
-        return stack_rows(rows(self.kp, batch, 1, "controller.kp"),
-                          rows(self.u0, batch, 1, "controller.u0"))
+    gain_fields = ("kp", "u0")  # the rows G the law reads, in order
 
     def init(self, batch, t0, y0, ref0):
         return OffsetPState(n=np.zeros((batch, 1)))
-
-    def step(self, state, t, dt, y, ref):
-        return law_step(self, state, t, dt, y, ref)

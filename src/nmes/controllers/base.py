@@ -11,16 +11,18 @@ by every member of the batch.
 
 from __future__ import annotations
 
-from typing import Any, Protocol, runtime_checkable
+from dataclasses import dataclass
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
 from nmes.engine import jit
-from nmes.engine.layout import cached_gains, flatten, leaves, unflatten
+from nmes.engine.layout import cached_gains, flatten, leaves, rows, stack_rows, unflatten
 from nmes.measurement import N_DERIV, Measurement
 
-__all__ = ["N_DERIV", "Measurement", "Controller", "law_step", "reference_row",
-           "no_features", "tracking_errors", "check_controller", "sgn"]
+__all__ = ["N_DERIV", "Measurement", "Controller", "LawController", "law_step",
+           "reference_row", "no_features", "tracking_errors", "check_controller", "sgn",
+           "forwarded"]
 
 
 @runtime_checkable
@@ -105,6 +107,49 @@ def law_step(ctrl, state, t: float, dt: float, y: Measurement, ref: np.ndarray):
     jit.compiled(ctrl.law)(0, B, float(t), float(dt), y.rows(), reference_row(ctrl, ref),
                            cached_gains(ctrl, B), S, U, scr)
     return U.T.copy(), unflatten(S, state)
+
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LawController:
+    """The members every compiled-law controller shares; a controller subclasses it
+    (``@dataclass(frozen=True, slots=True, kw_only=True)`` again) and adds its gains, its
+    ``law`` and ``init``.
+
+    ``gains`` stacks the rows of the fields named in ``gain_fields``, each broadcast to
+    ``n_out`` rows per subject (a float, one value per channel, or one per subject);
+    a controller with other rows overrides it. A subclass may redeclare ``unit`` or
+    ``n_out`` with its own default, and make ``scratch_rows`` a property.
+    """
+
+    dt: float  # s, sample period
+    n_out: int = 1
+    unit: str = "V"
+    needs_acceleration: bool = False
+    scratch_rows = 0
+    law: ClassVar[Any] = None
+    features = staticmethod(no_features)
+    gain_fields: ClassVar[tuple[str, ...]] = ()
+
+    def field_rows(self, names, batch: int, width: int | None = None) -> np.ndarray:
+        """The named fields as ``(len(names) * width, batch)`` rows (``width`` defaults
+        to ``n_out``), each checked and named ``controller.<field>`` in an error."""
+        w = self.n_out if width is None else width
+        return stack_rows(*(rows(getattr(self, k), batch, w, f"controller.{k}")
+                            for k in names))
+
+    def gains(self, batch: int) -> np.ndarray:
+        return self.field_rows(self.gain_fields, batch)
+
+    def step(self, state, t: float, dt: float, y: Measurement, ref: np.ndarray):
+        return law_step(self, state, t, dt, y, ref)
+
+
+def forwarded(inner: str, name: str) -> property:
+    """A read-only property giving ``self.<inner>.<name>``: the interface members a
+    wrapping controller takes from the controller it wraps."""
+    return property(lambda self: getattr(getattr(self, inner), name),
+                    doc=f"``{inner}.{name}``")
 
 
 def tracking_errors(y: Measurement, ref: np.ndarray, alpha1):

@@ -11,12 +11,19 @@ from typing import NamedTuple
 
 import numpy as np
 
-from nmes.controllers.base import Measurement, law_step, no_features
-from nmes.engine.layout import rows, stack_rows
+from nmes.controllers.base import LawController, Measurement
 
 
 def _g(x):
     return np.asarray(x, dtype=float)
+
+
+__inline__ = ("joint_errors",)
+
+
+def joint_errors(Y, ref, m, j, b):
+    """e1 = q_d - q (5-4) and e1' of joint j (of m) for subject b."""
+    return ref[j] - Y[j, b], ref[m + j] - Y[m + j, b]
 
 
 def pd_law(b0, n, t, dt, Y, ref, G, S, U, scr):
@@ -26,8 +33,7 @@ def pd_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     for j in range(m):
         for i in range(n):
             b = b0 + i
-            e1 = ref[j] - Y[j, b]
-            de1 = ref[m + j] - Y[m + j, b]
+            e1, de1 = joint_errors(Y, ref, m, j, b)
             U[j, b] = (G[j, b] * e1 + G[m + j, b] * de1) + G[2 * m + j, b]
     for i in range(n):
         S[0, b0 + i] += 1.0
@@ -40,8 +46,7 @@ def pid_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     for j in range(m):
         for i in range(n):
             b = b0 + i
-            e1 = ref[j] - Y[j, b]
-            de1 = ref[m + j] - Y[m + j, b]
+            e1, de1 = joint_errors(Y, ref, m, j, b)
             integral = S[j, b] + dt * e1
             S[j, b] = integral
             U[j, b] = ((G[j, b] * e1 + G[m + j, b] * integral) + G[2 * m + j, b] * de1
@@ -55,7 +60,7 @@ class PDState(NamedTuple):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class PD:
+class PD(LawController):
     """Traditional PD: u = Kp e1 + Kd e1' + bias, with e1 = q_d - q (5-4).
 
     ``bias`` is a constant offset (for the knee, a resting voltage); 0 for the robot.
@@ -64,24 +69,12 @@ class PD:
     kp: float | np.ndarray  # command unit per rad
     kd: float | np.ndarray  # command unit per rad/s
     bias: float | np.ndarray = 0.0  # command unit
-    dt: float  # s, sample period
-    n_out: int = 1
     unit: str = "N m"
-    needs_acceleration: bool = False
-    scratch_rows = 0
     law = staticmethod(pd_law)
-    features = staticmethod(no_features)
-
-    def gains(self, batch: int) -> np.ndarray:
-        m = self.n_out
-        return stack_rows(*(rows(getattr(self, k), batch, m, f"controller.{k}")
-                            for k in ("kp", "kd", "bias")))
+    gain_fields = ("kp", "kd", "bias")
 
     def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> PDState:
         return PDState(k=np.zeros(batch))
-
-    def step(self, state: PDState, t: float, dt: float, y: Measurement, ref: np.ndarray):
-        return law_step(self, state, t, dt, y, ref)
 
 
 class PIDState(NamedTuple):
@@ -89,7 +82,7 @@ class PIDState(NamedTuple):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class PID:
+class PID(LawController):
     """Traditional PID: u = Kp e1 + Ki int_0^t e1 + Kd e1' + bias.
 
     The integral is the rectangle rule over the samples, updated before the command is
@@ -100,24 +93,12 @@ class PID:
     ki: float | np.ndarray  # command unit per rad s
     kd: float | np.ndarray
     bias: float | np.ndarray = 0.0
-    dt: float  # s, sample period
-    n_out: int = 1
     unit: str = "N m"
-    needs_acceleration: bool = False
-    scratch_rows = 0
     law = staticmethod(pid_law)
-    features = staticmethod(no_features)
-
-    def gains(self, batch: int) -> np.ndarray:
-        m = self.n_out
-        return stack_rows(*(rows(getattr(self, k), batch, m, f"controller.{k}")
-                            for k in ("kp", "ki", "kd", "bias")))
+    gain_fields = ("kp", "ki", "kd", "bias")
 
     def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> PIDState:
         return PIDState(integral=np.zeros((batch, self.n_out)))
-
-    def step(self, state: PIDState, t: float, dt: float, y: Measurement, ref: np.ndarray):
-        return law_step(self, state, t, dt, y, ref)
 
 
 def pd_like_compensated(k_b, alpha, **kw) -> PD:

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nmes.controllers.base import law_step, no_features
+from nmes.controllers.base import LawController
 
 
 def constant_law(b0, n, t, dt, Y, ref, G, S, U, scr):
@@ -21,17 +21,11 @@ def constant_law(b0, n, t, dt, Y, ref, G, S, U, scr):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class Constant:
+class Constant(LawController):
     """Commands ``value`` on every channel at every sample (no feedback)."""
 
     value: float = 0.0
-    dt: float
-    n_out: int = 1
-    unit: str = "V"
-    needs_acceleration: bool = False
-    scratch_rows = 0
     law = staticmethod(constant_law)
-    features = staticmethod(no_features)
 
     def gains(self, batch: int) -> np.ndarray:
         v = np.broadcast_to(np.asarray(self.value, dtype=float).reshape(-1), (batch,))
@@ -39,6 +33,3 @@ class Constant:
 
     def init(self, batch, t0, y0, ref0):
         return np.zeros((batch, 0))
-
-    def step(self, state, t, dt, y, ref):
-        return law_step(self, state, t, dt, y, ref)

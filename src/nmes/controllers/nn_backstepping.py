@@ -44,8 +44,8 @@ from typing import NamedTuple
 import numpy as np
 
 from nmes.controllers import nn
-from nmes.controllers.base import Measurement, law_step, no_features
-from nmes.engine.layout import rows, stack_rows
+from nmes.controllers.base import LawController, Measurement
+from nmes.engine.layout import stack_rows
 
 N_IN = 6  # y has 7 entries with the leading 1
 
@@ -281,7 +281,7 @@ __inline__ = ("_norm2", "_project", "_step_onto_ball", "_subject")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class NNBackstepping:
+class NNBackstepping(LawController):
     """NN backstepping fatigue controller (4-15), (4-16), (4-28)...(4-30), (4-41)."""
 
     # Gains tuned by grid search on the ch. 4 subject, 2 s and 6 s periods
@@ -305,12 +305,8 @@ class NNBackstepping:
     x0: float = 0.0  # x^(0) in [0, 1]
     V_min: float = 15.0  # V, controller's recruitment threshold (4-6) [guess]
     V_max: float = 200.0  # V, controller's recruitment saturation (4-6) [guess]
-    dt: float  # s, sample period
-    n_out: int = 1
-    unit: str = "V"
     needs_acceleration: bool = True
     law = staticmethod(nn_backstepping_law)
-    features = staticmethod(no_features)
 
     @property
     def scratch_rows(self) -> int:
@@ -319,7 +315,7 @@ class NNBackstepping:
     def gains(self, batch: int) -> np.ndarray:
         names = ("alpha", "ks", "k", "gamma1", "gamma2", "W_B", "U_B", "w_hat", "T_f_hat",
                  "T_r_hat", "phi_min", "V_min", "V_max")
-        return stack_rows(*(rows(getattr(self, k), batch, 1, f"controller.{k}") for k in names),
+        return stack_rows(self.field_rows(names, batch, 1),
                           np.full((1, batch), float(self.n_hidden)))
 
     def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> NNBackState:
@@ -339,6 +335,3 @@ class NNBackstepping:
             U=np.broadcast_to(U0, (batch,) + U0.shape).copy(),
             norms=np.full((batch, 2), np.nan),  # summed by the first sample
         )
-
-    def step(self, state: NNBackState, t: float, dt: float, y: Measurement, ref: np.ndarray):
-        return law_step(self, state, t, dt, y, ref)

@@ -26,9 +26,9 @@ from typing import NamedTuple
 import numpy as np
 
 from nmes.controllers import nn
-from nmes.controllers.base import Measurement, law_step, no_features
+from nmes.controllers.base import LawController, Measurement
 from nmes.controllers.rise import Rise, RiseState, rise_law
-from nmes.engine.layout import rows, stack_rows
+from nmes.engine.layout import stack_rows
 
 __inline__ = ("rise_law", "sigmoid", "_norm4", "_unit_terms", "_unit_step")
 
@@ -244,7 +244,7 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class NNRise:
+class NNRise(LawController):
     """NN + RISE voltage controller (3-54)...(3-58) for one joint."""
 
     ks: float | np.ndarray  # V s/rad, (3-56)
@@ -261,11 +261,7 @@ class NNRise:
     U_B: float | np.ndarray = 100.0  # bound of ||U||_F^2 (3-46) [guess]
     init_scale: float = 1.0  # U^(0) uniform in [-scale, scale]; W^(0) = 0 [guess]
     init_seed: int = 0
-    n_out: int = 1
-    unit: str = "V"
-    needs_acceleration: bool = False
     law = staticmethod(nn_rise_law)
-    features = staticmethod(no_features)
 
     @property
     def scratch_rows(self) -> int:
@@ -277,7 +273,7 @@ class NNRise:
 
     def gains(self, batch: int) -> np.ndarray:
         names = ("ks", "beta", "alpha1", "alpha2", "gamma1", "gamma2", "W_B", "U_B")
-        return stack_rows(*(rows(getattr(self, k), batch, 1, f"controller.{k}") for k in names),
+        return stack_rows(self.field_rows(names, batch, 1),
                           np.full((1, batch), float(self.n_hidden)))
 
     def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> NNRiseState:
@@ -296,5 +292,3 @@ class NNRise:
         xd, _ = desired_input(ref)
         return nn.output(state.W, state.U, np.broadcast_to(xd, (B, 4)))
 
-    def step(self, state: NNRiseState, t: float, dt: float, y: Measurement, ref: np.ndarray):
-        return law_step(self, state, t, dt, y, ref)

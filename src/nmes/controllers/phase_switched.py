@@ -25,7 +25,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from nmes.controllers.base import N_DERIV, Measurement, law_step
+from nmes.controllers.base import N_DERIV, Measurement, forwarded, law_step
 from nmes.engine import jit
 from nmes.engine.layout import flatten, stack_rows
 from nmes.signals.references import SMOOTHSTEP9 as _S9  # C^4: S(0)=0, S(1)=1
@@ -102,17 +102,9 @@ class PhaseSwitched:
         if not (np.isfinite(self.blend_rad_s) and self.blend_rad_s > 0):
             raise ValueError(f"controller.blend_rad_s: must be > 0 (got {self.blend_rad_s})")
 
-    @property
-    def dt(self) -> float:
-        return self.extension.dt
-
-    @property
-    def n_out(self) -> int:
-        return self.extension.n_out
-
-    @property
-    def unit(self) -> str:
-        return self.extension.unit
+    dt = forwarded("extension", "dt")
+    n_out = forwarded("extension", "n_out")
+    unit = forwarded("extension", "unit")
 
     @property
     def needs_acceleration(self) -> bool:

@@ -20,7 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from nmes.controllers.base import law_step, no_features
+from nmes.controllers.base import LawController
 
 # Gain rows: row 0 the number of samples N (>= 1), row 1 the sequence's sample period
 # (s), row 2 the stop rise (rad; inf: never), rows 3..N+2 the samples (command unit).
@@ -63,19 +63,13 @@ def breakpoints_to_samples(times_s, values, *, dt: float, duration_s: float) -> 
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class Playback:
+class Playback(LawController):
     """Sends ``values`` (one sample per control tick, ``(N,)`` shared by every subject or
     ``(B, N)`` per subject), then holds the last sample."""
 
     values: np.ndarray
-    dt: float
     stop_rise: float = np.inf  # rad above the start angle that ends the sequence
-    n_out: int = 1
-    unit: str = "V"
-    needs_acceleration: bool = False
-    scratch_rows = 0
     law = staticmethod(playback_law)
-    features = staticmethod(no_features)
 
     def __post_init__(self):
         v = np.asarray(self.values, dtype=float)
@@ -104,6 +98,3 @@ class Playback:
     def init(self, batch, t0, y0, ref0):
         q0 = np.broadcast_to(np.asarray(y0.q, dtype=float), (batch, np.shape(y0.q)[-1]))
         return PlaybackState(q0=q0.copy(), stopped=np.zeros(batch))
-
-    def step(self, state, t, dt, y, ref):
-        return law_step(self, state, t, dt, y, ref)

@@ -41,7 +41,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from nmes.controllers.base import Measurement, law_step, no_features
+from nmes.controllers.base import LawController, Measurement
 from nmes.engine.layout import rows, stack_rows
 from nmes.errors import ConfigError
 from nmes.units import whole_samples
@@ -230,6 +230,22 @@ def pid_comp_law(b0, n, t, dt, Y, ref, G, S, U, scr):
             U[c, b] = scr[m + c, i]
 
 
+@dataclass(frozen=True, slots=True, kw_only=True)
+class _Compensated(LawController):
+    """What the two delay-compensating controllers share: two links in N m by default,
+    the discretisation of the past-input integral and the assumed delay ``delay_s``."""
+
+    n_out: int = 2
+    unit: str = "N m"
+    discretisation: str = "explicit"  # or "implicit" (trapezoid, solved for u_k)
+
+    @property
+    def assumed_delay_samples(self) -> int:
+        """The longest assumed delay in samples (the PD's history length; the PID's is
+        this + 1)."""
+        return int(np.max(member_delays(self.delay_s, self.dt)))
+
+
 class PIDCompState(NamedTuple):
     e2_0: np.ndarray  # (B, n) e2 at the first sample, rad/s
     integral: np.ndarray  # (B, n) int_0^t [alpha2 e2 + M^-1 (u_tau - u)] dtheta
@@ -239,7 +255,7 @@ class PIDCompState(NamedTuple):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class PIDCompensated:
+class PIDCompensated(_Compensated):
     """PID with delay compensation for a known inertia matrix, (5-5), (5-6), (5-8).
 
     e2 = e1' + alpha1 e1                                                     (5-5)
@@ -266,13 +282,7 @@ class PIDCompensated:
     # The known inertia: (p1, p2, p3) of the two-link M(q) of (5-1), kg m^2 (an object
     # with those attributes, e.g. TwoLinkParams), or for one joint the constant M.
     inertia: object
-    dt: float  # s, sample period
-    n_out: int = 2
-    unit: str = "N m"
-    needs_acceleration: bool = False
-    discretisation: str = "explicit"  # or "implicit" (trapezoid, solved for u_k)
     law = staticmethod(pid_comp_law)
-    features = staticmethod(no_features)
 
     def __post_init__(self):
         _check_form(self.discretisation)
@@ -290,10 +300,9 @@ class PIDCompensated:
                             for k in ("p1", "p2", "p3")))
 
     def gains(self, batch: int) -> np.ndarray:
-        m = self.n_out
         d = member_delays(self.delay_s, self.dt)
-        return stack_rows(*(rows(getattr(self, k), batch, m, f"controller.{k}")
-                            for k in ("k_a", "alpha1", "alpha2")), self._inertia_rows(batch),
+        return stack_rows(self.field_rows(("k_a", "alpha1", "alpha2"), batch),
+                          self._inertia_rows(batch),
                           _member_rows(d, batch),
                           np.full((1, batch), float(self.assumed_delay_samples + 1)),
                           np.full((1, batch), float(self.discretisation == "implicit")))
@@ -307,11 +316,6 @@ class PIDCompensated:
             a = known_inverse_inertia(q[b, 0], q[b, -1], G, b, 0, self.n_out)
             out[b] = np.asarray(a[: self.n_out ** 2]).reshape(self.n_out, self.n_out)
         return out
-
-    @property
-    def assumed_delay_samples(self) -> int:
-        """The longest assumed delay in samples (the history length is this + 1)."""
-        return int(np.max(member_delays(self.delay_s, self.dt)))
 
     def _e2(self, y: Measurement, ref: np.ndarray):
         e1 = ref[0] - y.q
@@ -333,9 +337,6 @@ class PIDCompensated:
             head=np.zeros(batch),
             prev=np.zeros((batch, n)),
         )
-
-    def step(self, state: PIDCompState, t: float, dt: float, y: Measurement, ref: np.ndarray):
-        return law_step(self, state, t, dt, y, ref)
 
 
 # PD + compensator: gain rows k_b (m), alpha (m), B (m m, row-major), bias u_0 (m), the
@@ -429,7 +430,7 @@ class PDCompState(NamedTuple):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class PDCompensated:
+class PDCompensated(_Compensated):
     """PD with delay compensation for an unknown inertia matrix, (5-37), (5-42).
 
     e2 = e1' + alpha e1 - B int_{t-tau}^t u(theta) dtheta                    (5-37)
@@ -470,13 +471,7 @@ class PDCompensated:
     bias: float | np.ndarray = 0.0  # command unit, constant u_0 added to (5-42)
     u_min: float = -np.inf  # command unit, lower limit of the delivered input
     u_max: float = np.inf  # command unit, upper limit of the delivered input
-    dt: float  # s, sample period
-    n_out: int = 2
-    unit: str = "N m"
-    needs_acceleration: bool = False
-    discretisation: str = "explicit"  # or "implicit" (trapezoid, solved for u_k)
     law = staticmethod(pd_comp_law)
-    features = staticmethod(no_features)
 
     def __post_init__(self):
         _check_form(self.discretisation)
@@ -504,11 +499,6 @@ class PDCompensated:
                           np.full((1, batch), float(self.u_max)),
                           np.full((1, batch), float(self.assumed_delay_samples)),
                           np.full((1, batch), float(self.discretisation == "implicit")))
-
-    @property
-    def assumed_delay_samples(self) -> int:
-        """The longest assumed delay in samples (the history length)."""
-        return int(np.max(member_delays(self.delay_s, self.dt)))
 
     def _B(self) -> np.ndarray:
         B = np.asarray(self.B, dtype=float)
@@ -566,6 +556,3 @@ class PDCompensated:
         ez = self.dt * (dev * self._mask()).sum(axis=1)
         B = self._B()
         return np.einsum("bij,bj->bi", B, ez) if B.ndim == 3 else ez @ B.T
-
-    def step(self, state: PDCompState, t: float, dt: float, y: Measurement, ref: np.ndarray):
-        return law_step(self, state, t, dt, y, ref)

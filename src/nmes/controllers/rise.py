@@ -7,8 +7,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from nmes.controllers.base import Measurement, law_step, no_features, sgn, tracking_errors
-from nmes.engine.layout import rows, stack_rows
+from nmes.controllers.base import LawController, Measurement, sgn, tracking_errors
 
 __inline__ = ("sgn",)
 
@@ -43,7 +42,7 @@ def rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class Rise:
+class Rise(LawController):
     """RISE voltage controller of ch. 3.3.
 
         V(t)  = (ks + 1) e2(t) - (ks + 1) e2(0) + nu(t)                 (3-17)
@@ -61,23 +60,10 @@ class Rise:
     beta: float | np.ndarray  # V/s, gain beta of (3-18)
     alpha1: float | np.ndarray  # 1/s, of (3-2)
     alpha2: float | np.ndarray  # 1/s, of (3-3)
-    dt: float  # s, sample period
-    n_out: int = 1
-    unit: str = "V"
-    needs_acceleration: bool = False
-    scratch_rows = 0
     law = staticmethod(rise_law)
-    features = staticmethod(no_features)
-
-    def gains(self, batch: int) -> np.ndarray:
-        m = self.n_out
-        return stack_rows(*(rows(getattr(self, k), batch, m, f"controller.{k}")
-                            for k in ("ks", "beta", "alpha1", "alpha2")))
+    gain_fields = ("ks", "beta", "alpha1", "alpha2")
 
     def init(self, batch: int, t0: float, y0: Measurement, ref0: np.ndarray) -> RiseState:
         _, _, e2 = tracking_errors(y0, ref0, self.alpha1)
         e2 = np.broadcast_to(np.asarray(e2, dtype=float), (batch, self.n_out))
         return RiseState(nu=np.zeros((batch, self.n_out)), e2_0=e2.copy())
-
-    def step(self, state: RiseState, t, dt, y: Measurement, ref):
-        return law_step(self, state, t, dt, y, ref)

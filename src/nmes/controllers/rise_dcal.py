@@ -39,8 +39,8 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from nmes.controllers.base import Measurement, law_step, sgn
-from nmes.engine.layout import rows, stack_rows
+from nmes.controllers.base import LawController, Measurement, sgn
+from nmes.engine.layout import stack_rows
 from nmes.errors import ConfigError
 
 
@@ -151,20 +151,15 @@ def dcal_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     g2 = G_GAM + p1 * p1
     gt1 = g2 + p2 * p2
     gt2 = gt1 + p1
-    # state offsets: en0, mu_int, b1_0, b2_0, th1_int, th2_int, theta1, theta2
-    s_b1 = 2
-    s_b2 = s_b1 + p1
-    s_i1 = s_b2 + p2
-    s_i2 = s_i1 + p1
-    s_t1 = s_i2 + p2
-    s_t2 = s_t1 + p1
-    # feature offsets in ref: Y1, dY1, ddY1, Y2, dY2, ddY2
-    f_y1 = 5
-    f_d1 = f_y1 + p1
-    f_dd1 = f_d1 + p1
-    f_y2 = f_dd1 + p1
-    f_d2 = f_y2 + p2
-    f_dd2 = f_d2 + p2
+    # state offsets: en0, mu_int (1 each), then b_i(0), the theta_i integrals and theta_i
+    # for i = 1, 2 (p_i each): b1_0 at 2, b2_0, th1_int, th2_int, theta1, theta2
+    s_b1, s_b2 = 2, 2 + p1
+    s_i1, s_i2 = s_b2 + p2, s_b2 + p2 + p1
+    s_t1, s_t2 = s_i2 + p2, s_i2 + p2 + p1
+    # feature offsets in ref, after the 5 derivatives: Y1, dY1, ddY1 (p1 each), then Y2,
+    # dY2, ddY2 (p2 each)
+    f_y1, f_d1, f_dd1 = 5, 5 + p1, 5 + 2 * p1
+    f_y2, f_d2, f_dd2 = 5 + 3 * p1, 5 + 3 * p1 + p2, 5 + 3 * p1 + 2 * p2
     for i in range(n):
         b = b0 + i
         en = 0.0 + G[G_A0, b] * (Y[0, b] - ref[0])  # (6-6) with e1 = y - y_d (6-2)
@@ -207,7 +202,7 @@ __inline__ = ("sgn",)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class RiseDcal:
+class RiseDcal(LawController):
     """RISE + DCAL controller (6-13)...(6-15), constructed without the state delay.
 
     ``alphas`` = (alpha_1, ..., alpha_n) fixes the order n; Gamma_i may be a float, a
@@ -223,11 +218,7 @@ class RiseDcal:
     regressor2: Regressor
     theta1_0: np.ndarray | None = field(default=None)  # (p1,), zeros when omitted
     theta2_0: np.ndarray | None = field(default=None)  # (p2,)
-    dt: float  # s, sample period
-    n_out: int = 1
     unit: str = "1"
-    needs_acceleration: bool = False
-    scratch_rows = 0
     law = staticmethod(dcal_law)
 
     def gains(self, batch: int) -> np.ndarray:
@@ -242,8 +233,7 @@ class RiseDcal:
                               _gain_matrix(self.gamma1, p1).reshape(-1),
                               _gain_matrix(self.gamma2, p2).reshape(-1), t1, t2])
         # ks and beta may differ per subject (a gain search over a population)
-        return stack_rows(rows(self.ks, batch, 1, "controller.ks"),
-                          rows(self.beta, batch, 1, "controller.beta"),
+        return stack_rows(self.field_rows(("ks", "beta"), batch),
                           np.repeat(col[:, None], batch, axis=1))
 
     def features(self, refs: np.ndarray) -> np.ndarray:
@@ -292,6 +282,3 @@ class RiseDcal:
             theta1=np.broadcast_to(t1, (batch, p1)).copy(),
             theta2=np.broadcast_to(t2, (batch, p2)).copy(),
         )
-
-    def step(self, state: DcalState, t: float, dt: float, y: Measurement, ref: np.ndarray):
-        return law_step(self, state, t, dt, y, ref)

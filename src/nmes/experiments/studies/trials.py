@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from nmes.analysis.metrics import result_metrics
+from nmes.controllers.base import forwarded, law_step
 
 
 def merge_sections(raw: dict, sections: dict | None) -> dict:
@@ -80,26 +81,11 @@ class PreTrialVoltage:
 
     inner: Any
     v0: np.ndarray  # V, (B, 1)
-
-    @property
-    def dt(self) -> float:
-        return self.inner.dt
-
-    @property
-    def n_out(self) -> int:
-        return self.inner.n_out
-
-    @property
-    def unit(self) -> str:
-        return self.inner.unit
-
-    @property
-    def needs_acceleration(self) -> bool:
-        return self.inner.needs_acceleration
-
-    @property
-    def scratch_rows(self) -> int:
-        return self.inner.scratch_rows
+    dt = forwarded("inner", "dt")
+    n_out = forwarded("inner", "n_out")
+    unit = forwarded("inner", "unit")
+    needs_acceleration = forwarded("inner", "needs_acceleration")
+    scratch_rows = forwarded("inner", "scratch_rows")
 
     @property
     def law(self):
@@ -118,8 +104,6 @@ class PreTrialVoltage:
         return self.inner.init(batch, t0, y0, ref0)
 
     def step(self, state, t, dt, y, ref):
-        from nmes.controllers.base import law_step
-
         return law_step(self, state, t, dt, y, ref)
 
 
