@@ -24,6 +24,7 @@ from pathlib import Path
 
 from nmes.argtypes import int_range, nonneg_int
 from nmes.errors import ConfigError, NmesError, Terminated, warn
+from nmes.interrupts import OnceSignals
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_ABORTED = 0, 2, 3
 EXIT_SIGINT, EXIT_SIGTERM, EXIT_INTERNAL = 130, 143, 1
@@ -248,35 +249,12 @@ def _missing(command: str, extra: str | None, module: str | None):
     return func
 
 
-class _Signals:
+def _signals() -> OnceSignals:
     """SIGTERM is treated like Ctrl-C: :class:`Terminated` (a KeyboardInterrupt) is raised
     in the main thread, so every ``finally`` runs (pools and clusters are shut down,
-    temporary output removed). A second signal while stopping is ignored, so it cannot
-    cut that cleanup short."""
-
-    def __init__(self):
-        self.fired = None
-        self._old = {}
-
-    def _handler(self, signum, frame):
-        if self.fired is not None:
-            return
-        self.fired = signum
-        if signum == signal.SIGTERM:
-            raise Terminated("SIGTERM")
-        raise KeyboardInterrupt
-
-    def __enter__(self):
-        import threading
-
-        if threading.current_thread() is threading.main_thread():
-            for s in (signal.SIGINT, signal.SIGTERM):
-                self._old[s] = signal.signal(s, self._handler)
-        return self
-
-    def __exit__(self, *exc):
-        for s, h in self._old.items():
-            signal.signal(s, h)
+    temporary output removed); a second signal while stopping is ignored."""
+    return OnceSignals(lambda s: Terminated("SIGTERM") if s == signal.SIGTERM
+                       else KeyboardInterrupt())
 
 
 def _one_line(exc: BaseException) -> str:
@@ -392,7 +370,7 @@ def _main(argv):
     code = EXIT_INTERNAL
     args = None
     prog = ("nmes", *(sys.argv[1:] if argv is None else argv))
-    with _Signals(), _OneLineWarnings(), invocation(prog):
+    with _signals(), _OneLineWarnings(), invocation(prog):
         try:
             try:
                 parser = make_parser()

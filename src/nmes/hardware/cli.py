@@ -34,6 +34,7 @@ import numpy as np
 
 from nmes.argtypes import nonneg_int
 from nmes.errors import ConfigError, NmesError
+from nmes.interrupts import OnceSignals
 from nmes.io.outputs import OutputClaim
 from nmes.io.provenance import provenance
 
@@ -132,29 +133,11 @@ def cmd_faults(args) -> int:
 # --------------------------------------------------------------------------------------
 
 
-class _Signals:
+def _signals() -> OnceSignals:
     """SIGINT/SIGTERM -> Interrupted raised once in the main thread (then ignored)."""
+    from .rtloop import Interrupted
 
-    def __init__(self) -> None:
-        self._old: dict[int, object] = {}
-        self.fired = ""
-
-    def _handler(self, signum, frame):
-        from .rtloop import Interrupted
-
-        if self.fired:
-            return  # already stopping: a second signal must not abort the Stop
-        self.fired = signal.Signals(signum).name
-        raise Interrupted(self.fired)
-
-    def __enter__(self):
-        for s in (signal.SIGINT, signal.SIGTERM):
-            self._old[s] = signal.signal(s, self._handler)
-        return self
-
-    def __exit__(self, *exc):
-        for s, h in self._old.items():
-            signal.signal(s, h)
+    return OnceSignals(lambda s: Interrupted(signal.Signals(s).name))
 
 
 def _parse_device(text: str) -> tuple[str, str]:
@@ -311,7 +294,7 @@ def _run_with_view(args, cfg, built, device, port, sensor, injects, duration, ou
     res = None
     sup = None
     try:
-        with _Signals() as sigs:
+        with _signals() as sigs:
             try:
                 if device == "emulator":
                     from .emulator import EmulatedRehastim2, SubjectModel
