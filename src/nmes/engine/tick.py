@@ -50,7 +50,7 @@ NMAX = BLOCK  # most subjects a block handles (1 in the single-subject build)
 UNIT = 16  # blocks hold whole units of subjects: 4 AVX2 vectors, LLVM's unrolled step
 
 
-__inline__ = ("accumulate", "_state_at")  # rk4_subject: bound per build
+__inline__ = ("accumulate", "_state_at", "_to_trace")  # rk4_subject: bound per build
 
 
 def prange(n):  # numba.prange in the parallel build
@@ -120,6 +120,14 @@ def accumulate_trace(acc, e, u, ua, ss, ext, flx, n):
     for k in range(n):
         accumulate(acc, 0, 0, True, e[k], u[k], ua[k], ss[k], ext[k], flx[k])
     return 0
+
+
+def _to_trace(tr, k, r, b, A, rows):
+    """Rows 0 .. rows-1 of ``A`` for subject b into trace sample k from row r; returns the
+    next free row."""
+    for c in range(rows):
+        tr[k, r + c, b] = A[c, b]
+    return r + rows
 
 
 def _state_at(hist, H, g, T, c, b, x0c):
@@ -320,19 +328,10 @@ def _tick_block(k, b0, n, t, cfg, arr, tick):
     if tr_on:
         for i in range(n):
             b = b0 + i
-            r = 0
-            for c in range(nx):
-                tr_out[tr_m, r, b] = X[c, b]
-                r += 1
-            for c in range(nq):
-                tr_out[tr_m, r, b] = Y[c, b]
-                r += 1
-            for c in range(m):
-                tr_out[tr_m, r, b] = UC[c, b]
-                r += 1
-            for c in range(m):
-                tr_out[tr_m, r, b] = UA[c, b]
-                r += 1
+            r = _to_trace(tr_out, tr_m, 0, b, X, nx)
+            r = _to_trace(tr_out, tr_m, r, b, Y, nq)
+            r = _to_trace(tr_out, tr_m, r, b, UC, m)
+            _to_trace(tr_out, tr_m, r, b, UA, m)
     # ---- RK4 over the substeps, input and disturbance held (the state at t - tau from
     # the history on the integration grid for a state-delayed plant)
     rk4_block(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0)

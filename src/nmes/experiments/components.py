@@ -362,18 +362,8 @@ class EncoderConfig(create_model("_EncoderBase", __base__=Strict, **dataclass_fi
 
 
 register_component("sensor", "ideal", IdealSensorConfig, lambda cfg, ctx: IdealSensor())
-register_component(
-    "sensor",
-    "encoder",
-    EncoderConfig,
-    lambda cfg, ctx: EncoderSensor(
-        counts_per_rev=cfg.counts_per_rev,
-        velocity_cutoff_hz=cfg.velocity_cutoff_hz,
-        acceleration_cutoff_hz=cfg.acceleration_cutoff_hz,
-        noise_rad=cfg.noise_deg * RAD_PER_DEG,
-        acceleration=cfg.acceleration,
-    ),
-)
+register_component("sensor", "encoder", EncoderConfig, lambda cfg, ctx: EncoderSensor(
+    **cfg.model_dump(exclude={"kind", "noise_deg"}), noise_rad=cfg.noise_deg * RAD_PER_DEG))
 
 # --------------------------------------------------------------------------- disturbances
 

@@ -501,24 +501,14 @@ class Built:
     def simulate(self, progress=None):
         from nmes.sim.loop import simulate
 
-        return simulate(
-            self.plant,
-            self.controller,
-            self.reference,
-            dt=self.dt,
-            duration_s=self.duration_s,
-            integration_step_s=self.integration_step_s,
-            input_delay_s=self.input_delay_s,
-            stimulation=self.stimulation,
-            sensor=self.sensor,
-            disturbance=self.disturbance,
-            x0=self.x0,
-            batch=self.batch,
-            seed=self.seed,
-            input_limit=self.input_limit,
-            limit_policy=self.limit_policy,
-            progress=progress,
-        )
+        kw = {k: getattr(self, k) for k in _SIMULATE_KEYWORDS}
+        return simulate(self.plant, self.controller, self.reference, progress=progress, **kw)
+
+
+# The fields of Built that simulate() takes by keyword, under the same names.
+_SIMULATE_KEYWORDS = ("dt", "duration_s", "integration_step_s", "input_delay_s",
+                      "stimulation", "sensor", "disturbance", "x0", "batch", "seed",
+                      "input_limit", "limit_policy")
 
 
 def build(scenario: Scenario, *, batch: int = 1, seed: int = 0, plant=None) -> Built:

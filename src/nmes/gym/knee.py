@@ -86,6 +86,10 @@ class _Engine:
         self.steps = -(-self.T // frame_skip)  # the last step may be shorter
         self.session = None
 
+    def action_box(self) -> spaces.Box:
+        """One leg's action: the amplitude (V) within the stimulator's clamp."""
+        return spaces.Box(np.float32(self.lower), np.float32(self.upper), (1,), np.float32)
+
     def start(self, seed: int) -> None:
         """A new trial: legs drawn from ``seed`` (population), sensor noise from it."""
         from nmes.batch import from_built
@@ -174,12 +178,10 @@ class KneeTrackingEnv(gymnasium.Env):
         self._eng = _Engine(scenario, tuple(overrides), batch=1, frame_skip=frame_skip,
                             population=population, fatigue=fatigue, threads=False)
         self.reward_fn = reward or TrackingReward()
-        e = self._eng
-        self.action_space = spaces.Box(np.float32(e.lower), np.float32(e.upper), (1,),
-                                       np.float32)
+        self.action_space = self._eng.action_box()
         self.observation_space = OBSERVATION
-        self.dt = e.dt * e.frame_skip  # s per step
-        self.max_episode_steps = e.steps
+        self.dt = self._eng.dt * frame_skip  # s per step
+        self.max_episode_steps = self._eng.steps
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -230,8 +232,7 @@ class KneeTrackingVectorEnv(VectorEnv):
                             population=population, fatigue=fatigue, threads=threads)
         self.reward_fn = reward or TrackingReward()
         e = self._eng
-        self.single_action_space = spaces.Box(np.float32(e.lower), np.float32(e.upper), (1,),
-                                              np.float32)
+        self.single_action_space = e.action_box()
         self.single_observation_space = OBSERVATION
         self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space,
                                                                num_envs)

@@ -410,15 +410,22 @@ class _Device:
         else:
             self.reply(p, ack, sm.Result.WRONG_MODE)
 
+    def _parsed(self, parse, name: str, p: sm.Packet, ack: sm.Command):
+        """``parse(p)``, or None after a protocol violation answered with
+        PARAMETER_ERROR."""
+        try:
+            return parse(p)
+        except sm.ProtocolError as e:
+            self.violation(f"{name}: {e}")
+            self.reply(p, ack, sm.Result.PARAMETER_ERROR)
+            return None
+
     def _init_clm(self, p: sm.Packet, ack: sm.Command) -> None:
         if self.mode is sm.StimulationMode.STARTED:
             self.reply(p, ack, sm.Result.WRONG_MODE)
             return
-        try:
-            cfg = sm.parse_init_channel_list_mode(p)
-        except sm.ProtocolError as e:
-            self.violation(f"InitChannelListMode: {e}")
-            self.reply(p, ack, sm.Result.PARAMETER_ERROR)
+        cfg = self._parsed(sm.parse_init_channel_list_mode, "InitChannelListMode", p, ack)
+        if cfg is None:
             return
         self.channels = cfg.channels
         self.interval_s = cfg.interval_ms / 1000.0
@@ -436,11 +443,9 @@ class _Device:
                 self.violation("StartChannelListMode before InitChannelListMode")
             self.reply(p, ack, sm.Result.WRONG_MODE)
             return
-        try:
-            settings = sm.parse_start_channel_list_mode(p)
-        except sm.ProtocolError as e:
-            self.violation(f"StartChannelListMode: {e}")
-            self.reply(p, ack, sm.Result.PARAMETER_ERROR)
+        settings = self._parsed(sm.parse_start_channel_list_mode, "StartChannelListMode", p,
+                                ack)
+        if settings is None:
             return
         bad = ""
         if len(settings) != len(self.channels):

@@ -397,14 +397,17 @@ def _bad_frame(frame: bytes, why: str) -> BadFrame:
 # --- command builders ([SM2] 4.1-4.3 layouts) -------------------------------------------
 
 
+def _half_ms_code(what: str, t_ms: float, lo: float, hi: float, offset_ms: float) -> int:
+    """(t - offset) / 0.5 ms for a time the protocol allows in [lo, hi] ms."""
+    if not (lo <= t_ms <= hi):
+        raise ProtocolError(f"{what} must be in [{lo}, {hi}] ms (got {t_ms})")
+    return int(round((t_ms - offset_ms) * 2.0))
+
+
 def main_time_code(interval_ms: float) -> int:
     """Coded main stimulation interval: (t - 1 ms) / 0.5 ms, t in [8, 1025] ms."""
-    if not (MAIN_TIME_MIN_MS <= interval_ms <= MAIN_TIME_MAX_MS):
-        raise ProtocolError(
-            f"stimulation interval must be in [{MAIN_TIME_MIN_MS}, {MAIN_TIME_MAX_MS}] ms "
-            f"(got {interval_ms})"
-        )
-    return int(round((interval_ms - 1.0) * 2.0))
+    return _half_ms_code("stimulation interval", interval_ms, MAIN_TIME_MIN_MS,
+                         MAIN_TIME_MAX_MS, 1.0)
 
 
 def main_time_ms(code: int) -> float:
@@ -413,12 +416,7 @@ def main_time_ms(code: int) -> float:
 
 def group_time_code(interval_ms: float) -> int:
     """Coded inter-pulse interval of doublets/triplets: (t - 1.5 ms) * 2, t in [2, 129]."""
-    if not (GROUP_TIME_MIN_MS <= interval_ms <= GROUP_TIME_MAX_MS):
-        raise ProtocolError(
-            f"group time must be in [{GROUP_TIME_MIN_MS}, {GROUP_TIME_MAX_MS}] ms "
-            f"(got {interval_ms})"
-        )
-    return int(round((interval_ms - 1.5) * 2.0))
+    return _half_ms_code("group time", interval_ms, GROUP_TIME_MIN_MS, GROUP_TIME_MAX_MS, 1.5)
 
 
 def channel_mask(channels: tuple[int, ...] | list[int]) -> int:

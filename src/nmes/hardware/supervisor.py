@@ -177,22 +177,28 @@ class Supervisor:
 
     # -- transitions ---------------------------------------------------------------
 
+    def _transition_time(self, t: float | None, allowed: tuple[State, ...],
+                         refusal: str) -> float:
+        """The time of a requested transition (``t``, or the clock now), refused with
+        ``refusal`` (``{state}``: the current state) unless the state is in ``allowed``.
+        Called with the lock held."""
+        if self.state not in allowed:
+            raise SupervisorError(refusal.format(state=self.state.value))
+        return self._clock() if t is None else t
+
     def arm(self, t: float | None = None) -> None:
         """IDLE/STOPPED -> ARMED: configure the device; current stays 0 (R11)."""
         with self._lock:
-            t = self._clock() if t is None else t
             if self.state is State.FAULT:
                 raise SupervisorError("a latched fault needs an explicit rearm() (R10)")
-            if self.state not in (State.IDLE, State.STOPPED):
-                raise SupervisorError(f"cannot arm from {self.state.value}")
+            t = self._transition_time(t, (State.IDLE, State.STOPPED), "cannot arm from {state}")
             self._arm(t, "arm")
 
     def rearm(self, t: float | None = None) -> None:
         """FAULT -> ARMED, explicitly; clears the latch, ramps again from 0 (R10)."""
         with self._lock:
-            t = self._clock() if t is None else t
-            if self.state is not State.FAULT:
-                raise SupervisorError(f"rearm only leaves FAULT (state is {self.state.value})")
+            t = self._transition_time(t, (State.FAULT,),
+                                      "rearm only leaves FAULT (state is {state})")
             self.fault = None
             self._arm(t, "rearm")
 
@@ -221,9 +227,7 @@ class Supervisor:
     def start(self, t: float | None = None) -> None:
         """ARMED -> RUNNING. The first update sends 0 mA; the slew limit ramps up (R4)."""
         with self._lock:
-            t = self._clock() if t is None else t
-            if self.state is not State.ARMED:
-                raise SupervisorError(f"cannot start from {self.state.value}")
+            t = self._transition_time(t, (State.ARMED,), "cannot start from {state}")
             self._t_start = t
             self._t_last_cmd = t
             self._t_last_hb = t

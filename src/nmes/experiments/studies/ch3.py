@@ -9,16 +9,9 @@ import numpy as np
 
 from nmes.analysis.stats import mean_sd, paired_t
 from nmes.experiments.studies import register
-from nmes.experiments.studies.base import (
-    Claim,
-    Row,
-    Study,
-    StudyOutput,
-    Trial,
-    claim_from_test,
-    same_input_claim,
-)
 from nmes.units import DEG_PER_RAD
+
+from .base import Claim, Row, Study, StudyOutput, Trial, claim_from_test, same_input_claim
 
 KNEE = "nmes.experiments.studies.trials:knee_trial"
 # The name the project's units module uses (DESIGN.md).

@@ -6,18 +6,11 @@ from __future__ import annotations
 import numpy as np
 
 from nmes.experiments.studies import register
-from nmes.experiments.studies.base import (
-    Claim,
-    Row,
-    Study,
-    StudyOutput,
-    Trial,
-    claim_from_test,
-    same_input_claim,
-)
 from nmes.experiments.studies.ch5_robot import DELAYS_MS, ROBUST_MS
 from nmes.experiments.studies.ch5_robot import result_key as _key
 from nmes.units import DEG_PER_RAD
+
+from .base import Claim, Row, Study, StudyOutput, Trial, claim_from_test, same_input_claim
 
 ROBOT = "nmes.experiments.studies.ch5_robot:robot_family"
 CTRLS = ("pid", "pid_comp", "pd", "pd_comp")
