@@ -242,14 +242,26 @@ def _tick_block(k, b0, n, t, cfg, arr, tick):
     """One control tick for subjects [b0, b0 + n); see the module docstring.
 
     Arguments are grouped (numba inlines calls of at most 30 arguments): ``cfg`` the
-    scalar settings, ``arr`` the per-subject arrays, ``tick`` this tick's shared inputs.
+    scalar settings, ``arr`` the per-subject arrays then the time-indexed inputs,
+    ``tick`` this tick's row ``r`` of those (``nrow`` of the noise) and its scalars.
     """
     n = min(n, NMAX)  # NMAX = 1 in the single-subject build: LLVM keeps loops scalar
     (dt, h, nsub, nq, m, nx, has_stim, lower, upper, limit_mode, T_hist, needs_acc,
      has_noise, sense_only, g0) = cfg
     (X, P, G, S, SS, SP, Y, UC, UH, UA, DDQ, WK, dbuf, dsamp, limit, dist_a, dist_w, dist_p,
-     acc, end, alive, status, hist, X0, E, scr, tr_out) = arr
-    ref, pulse, ss, ext, flx, noise, widx, tr_on, tr_m = tick
+     acc, end, alive, status, hist, X0, E, scr, tr_out, refs, pulses, ss_mask, ext_mask,
+     flx_mask, noises) = arr
+    r, nrow, widx, tr_on, tr_m = tick
+    # This tick's rows, taken here: this function is compiled without reference counting
+    # (jit.plain), so the views cost no atomic increments (made in run_ticks, or arrays
+    # put in a tuple there, each took an NRT incref and decref per tick, a locked
+    # instruction each).
+    ref = refs[r]
+    pulse = pulses[r]
+    ss = ss_mask[r]
+    ext = ext_mask[r]
+    flx = flx_mask[r]
+    noise = noises[nrow]
     L = dbuf.shape[0]
     H = hist.shape[0]
     # ---- disturbance torque tau_d(t_k), held over the sample
@@ -391,18 +403,22 @@ def run_ticks(k0, k1, t0_index, cfg, arr, refs, pulses, ss_mask, ext_mask, flx_m
         # per-block scratch (the errors of the tick and the controller's scratch)
         E = np.empty((E0.shape[0], BLOCK))
         scr = np.empty((scr_rows, NMAX))  # one column in the single-subject build
-        a = arr[:24] + (E, scr, arr[26])
+        a = arr[:24] + (E, scr, arr[26], refs, pulses, ss_mask, ext_mask, flx_mask, noise)
         widx = widx0
         kend = k0 + 1 if sense_only else k1
+        # the traced ticks: k0 and every tr_every-th after it (counted, not divided)
+        tr_m = 0
+        tr_in = 0
         for k in range(k0, kend):
             r = k - t0_index
-            tr_on = tr_every > 0 and (k - k0) % tr_every == 0 and not sense_only
-            tr_m = (k - k0) // tr_every if tr_on else 0
+            tr_on = tr_every > 0 and tr_in == 0 and not sense_only
             nrow = r if noise.shape[0] > 1 else 0
             c = cfg[:14] + (k * nsub,)
-            tick = (refs[r], pulses[r], ss_mask[r], ext_mask[r], flx_mask[r], noise[nrow],
-                    widx, tr_on, tr_m)
+            tick = (r, nrow, widx, tr_on, tr_m)
             _tick_block(k, b0, n, k * cfg[0], c, a, tick)
             widx = widx + 1
             widx = 0 if widx == L else widx
+            tr_m = tr_m + 1 if tr_on else tr_m
+            tr_in = tr_in + 1
+            tr_in = 0 if tr_in == tr_every else tr_in
     return 0
