@@ -73,19 +73,20 @@ def _traces(trial, threads):
 
 def test_prefetched_inputs_equal_inputs_computed_in_turn():
     """With threads, the next block's reference, features and noise are computed on a
-    second thread while the current block runs; every number is what the one-thread
-    path computes (noise streams drawn in the same order)."""
+    second thread while the current block runs, and the first blocks are short and
+    double up to the time block; every number is what the one-thread path computes in
+    full blocks (noise streams drawn in the same order)."""
     for batch in (1, 3):
         trial = _trial(batch=batch)
         s = Session(trial, time_block=50)
         assert s._prefetch
         assert not Session(trial, time_block=50, threads=False)._prefetch
         (a, ta), (b, tb) = _traces(trial, True), _traces(trial, False)
-        assert len(ta) == len(tb) == 10
-        for (ka, ra, xa), (kb, rb, xb) in zip(ta, tb, strict=True):
-            np.testing.assert_array_equal(ka, kb)
-            np.testing.assert_array_equal(ra, rb)
-            np.testing.assert_array_equal(xa, xb)
+        assert [len(k) for k, _, _ in ta] == [6, 12, 24, 48] + [50] * 8 + [10]
+        assert [len(k) for k, _, _ in tb] == [50] * 10
+        for i in range(3):  # ticks, references, traces
+            np.testing.assert_array_equal(np.concatenate([x[i] for x in ta]),
+                                          np.concatenate([x[i] for x in tb]))
         for k, v in a.metrics.items():
             np.testing.assert_array_equal(b.metrics[k], v, err_msg=k)
 

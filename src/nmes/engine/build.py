@@ -397,15 +397,28 @@ class Session:
         # Inputs are prefetched on a second thread unless the caller keeps to one thread
         # (cohort workers: one process per core) or the parallel build uses every core.
         self._prefetch = threads and _variant(B, threads) != "parallel"
-        self._next = None
+        self._next = None  # (k0, k1, future) of the prefetched block
+        # With prefetching, the first blocks are short and double up to time_block: only
+        # the first block's inputs are computed before the first tick (the 30 s knee
+        # trial waited about 1.5 ms for 8,192 ticks of inputs), and each later block's
+        # are ready about when the block before it ends.
+        step = trace_every or 1
+        self._grow = (max(step, (time_block // 8) // step * step) if self._prefetch
+                      else time_block)
         # Tick 0 is sensed before the controller's init (RISE keeps e2(0), NN draws weights).
-        T0 = min(time_block, trial.T)
+        T0 = min(self._block_len(), trial.T)
         blk = self._block_inputs(0, T0)
         self._state[3] = np.zeros((1, Bp))
         self._call(0, 1, 0, True, blk, self._empty_tr, 0)
         y0 = Measurement.from_rows(self.Y, nq)
         self._state[3] = _pad(flatten(ctrl.init(B, 0.0, y0, blk[1][0]), B), Bp)
         self._blk = (0, T0, blk)
+
+    def _block_len(self) -> int:
+        """The length of the next time block (the first ones grow, see __init__)."""
+        n = self._grow
+        self._grow = min(2 * n, self.time_block)
+        return n
 
     def _block_inputs(self, k0, k1):
         trial, ctrl, nq = self.trial, self.trial.controller, self.nq
@@ -451,15 +464,20 @@ class Session:
         while self.k < k_stop:
             kb, kb1, blk = self._blk
             if self.k >= kb1:  # the next time block's inputs, computed once for all calls
-                kb, kb1 = self.k, min(self.k + self.time_block, T)
                 nxt, self._next = self._next, None
-                blk = nxt.result() if nxt is not None else self._block_inputs(kb, kb1)
+                if nxt is not None:
+                    kb, kb1, fut = nxt
+                    blk = fut.result()
+                else:
+                    kb = self.k
+                    kb1 = min(kb + self._block_len(), T)
+                    blk = self._block_inputs(kb, kb1)
                 self._blk = (kb, kb1, blk)
             if self._prefetch and self._next is None and kb1 < T:
                 # the following block's inputs, computed on the other core while the
                 # kernel (which holds no GIL) runs this one
-                self._next = _inputs_pool().submit(
-                    self._block_inputs, kb1, min(kb1 + self.time_block, T))
+                k2 = min(kb1 + self._block_len(), T)
+                self._next = (kb1, k2, _inputs_pool().submit(self._block_inputs, kb1, k2))
             k0, k1 = self.k, min(k_stop, kb1)
             n_dec = (k1 - k0 + ev - 1) // ev if ev else 0
             tr = np.empty((n_dec, self._n_rows, self._Bp)) if n_dec else self._empty_tr

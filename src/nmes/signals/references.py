@@ -41,6 +41,12 @@ def _window_derivs(t: np.ndarray, c: float) -> np.ndarray:
     return out
 
 
+def _per_joint(y: np.ndarray, n: int) -> np.ndarray:
+    """``(T, 5, n)`` from the derivatives ``(5, T)`` shared by the n joints (one copy;
+    np.repeat over the last axis took four times as long)."""
+    return np.ascontiguousarray(np.broadcast_to(y.T[:, :, None], (y.shape[1], N_DERIV, n)))
+
+
 def _leibniz(w: np.ndarray, f: np.ndarray) -> np.ndarray:
     """Derivatives 0..4 of w*f from those of w and f, each (5, T)."""
     out = np.zeros_like(f)
@@ -62,14 +68,19 @@ class _SmoothStart:
         c = self.window_c
         # Where exp(-c t^3) underflows to 0 (c t^3 >= 750), w = 1 and its derivatives
         # are 0 exactly, and the product rule returns f to the last bit: the window is
-        # evaluated where it is still open only (the 30 s knee trial: t < 18.2 s).
-        live = (np.maximum(t, 0.0) ** 3 * c < 750.0) if c != 0.0 else np.ones(t.size, bool)
-        if live.all():
+        # evaluated where it is still open only (the 30 s knee trial: t < 18.2 s). Past
+        # c t^3 = 745 exp is already below the smallest double, so the bound is taken
+        # as a time (no cube per sample), and sorted times (every trial's) as a slice.
+        live = t < (750.0 / c) ** (1.0 / 3.0) if c > 0.0 else np.ones(t.size, bool)
+        n_live = int(np.count_nonzero(live))
+        if n_live == t.size:
             y = _leibniz(_window_derivs(t, c), y)
-        elif live.any():
+        elif n_live and live[n_live - 1] and not live[n_live:].any():
+            y[:, :n_live] = _leibniz(_window_derivs(t[:n_live], c), y[:, :n_live])
+        elif n_live:
             y[:, live] = _leibniz(_window_derivs(t[live], c), y[:, live])
         y[0] += self.start
-        return np.repeat(y.T[:, :, None], self.n, axis=2)
+        return _per_joint(y, self.n)
 
     def sample(self, t: float) -> np.ndarray:
         return self.sample_many(np.array([t]))[0]
@@ -150,7 +161,7 @@ class SmoothSteps:
             y[0] += h * _S9_DERIVS[0](x)
             for k in range(1, N_DERIV):
                 y[k] += np.where(inside, h * _S9_DERIVS[k](x) / self.rise_s**k, 0.0)
-        return np.repeat(y.T[:, :, None], self.n, axis=2)
+        return _per_joint(y, self.n)
 
     def sample(self, t: float) -> np.ndarray:
         return self.sample_many(np.array([t]))[0]
