@@ -107,3 +107,18 @@ def test_window_evaluated_only_while_open_is_bit_identical(cls_kw):
     full = _leibniz(_window_derivs(t, ref.window_c), ref._f(t))
     full[0] += ref.start
     assert ref.sample_many(t)[:, :, 0].tobytes() == full.T.tobytes()
+
+
+def test_many_samples_equal_each_sample_alone_across_the_window_edge():
+    """sample_many evaluates the smooth-start window only where it is open, as a slice
+    for sorted times and a mask otherwise; either way every sample is the one sample()
+    gives alone, to the bit, on both sides of the edge (c t^3 = 750: t = 18.17 s)."""
+    ref = SumOfSines(offset=30 * DEG, amplitudes=(12.5 * DEG, 12.5 * DEG),
+                     omegas=periods_to_omegas((4, 6)), start=4 * DEG, window_c=1 / 8, n=2)
+    t = np.concatenate([np.linspace(-0.5, 18.0, 300), np.linspace(18.1, 18.3, 401),
+                        np.linspace(18.4, 30.0, 50)])
+    alone = np.stack([ref.sample(x) for x in t])
+    np.testing.assert_array_equal(ref.sample_many(t), alone)
+    shuffled = np.random.default_rng(0).permutation(t.size)
+    np.testing.assert_array_equal(ref.sample_many(t[shuffled]), alone[shuffled])
+    assert ref.sample_many(t).shape == (t.size, 5, 2)
