@@ -50,7 +50,8 @@ NMAX = BLOCK  # most subjects a block handles (1 in the single-subject build)
 UNIT = 16  # blocks hold whole units of subjects: 4 AVX2 vectors, LLVM's unrolled step
 
 
-__inline__ = ("accumulate", "_state_at", "_to_trace")  # rk4_subject: bound per build
+# rk4_subject is bound per build
+__inline__ = ("accumulate", "_state_at", "_to_trace", "_known_start")
 
 
 def prange(n):  # numba.prange in the parallel build
@@ -136,14 +137,15 @@ def _state_at(hist, H, g, T, c, b, x0c):
     return x0c if j < 0 else hist[j % H, c, b]
 
 
-def rk4_subject(s0, h, q, v, xa, ph, ua, ub, w, pb, delayed, da, dm, de):
+def rk4_subject(s0, h, q, v, xa, ph, ua, ub, w, pb, delayed, da, dm, de, known, fa):
     """One classical RK4 step of the plant law for one subject, input and disturbance
     held. ``delayed``: the law sees the state at t - tau given at the step's start (da),
-    midpoint (dm) and end (de); otherwise x_delayed is each stage's own state."""
+    midpoint (dm) and end (de); otherwise x_delayed is each stage's own state.
+    ``known``: ``fa`` is the law at the step's start already (the same arguments)."""
     hh = 0.5 * h
     s1 = s0 + hh
     k = da if delayed else (q, v, xa, ph)
-    a = plant_rhs(s0, q, v, xa, ph, ua, ub, w, k[0], k[1], k[2], k[3], pb)
+    a = fa if known else plant_rhs(s0, q, v, xa, ph, ua, ub, w, k[0], k[1], k[2], k[3], pb)
     q1, v1, x1, p1 = q + hh * a[0], v + hh * a[1], xa + hh * a[2], ph + hh * a[3]
     k = dm if delayed else (q1, v1, x1, p1)
     c = plant_rhs(s1, q1, v1, x1, p1, ua, ub, w, k[0], k[1], k[2], k[3], pb)
@@ -167,17 +169,25 @@ def rk4_one(t, h, n, x, ua, ub, w, p):
     z = (0.0, 0.0, 0.0, 0.0)
     y = (x[0], x[1], x[2], x[3])
     for j in range(n):
-        y = rk4_subject(t + j * h, h, y[0], y[1], y[2], y[3], ua, ub, w, p, False, z, z, z)
+        y = rk4_subject(t + j * h, h, y[0], y[1], y[2], y[3], ua, ub, w, p, False, z, z, z,
+                        False, z)
     return y
 
 
-def rk4_plain(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0):
+def _known_start(pre, jj, ua, ub):
+    """Whether the law at the step's start is ``pre``'s (the law the tick evaluated for
+    q'': the first substep, and the input it was evaluated with)."""
+    return pre[0] and jj == 0 and ua == pre[5] and ub == pre[6]
+
+
+def rk4_plain(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0, pre):
     """RK4 over the substeps for subjects [b0, b0 + n), input and disturbance held.
 
     Per substep one loop over the block's subjects runs the four stages in scalars (the
     stage states never touch memory) and writes the new state once; indices are unsigned
     and the state rows are 1-D views, so the loop's addresses are affine in the subject
     and LLVM vectorises it. No state delay: x_delayed is the stage state itself.
+    ``pre`` (single-subject build): the law at the tick's start, see :func:`_tick_block`.
     """
     X0r = X[0]
     X1r = X[1]
@@ -186,19 +196,21 @@ def rk4_plain(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0):
     U0 = UA[0]
     U1 = UA[m - 1]
     z = (0.0, 0.0, 0.0, 0.0)
+    fa = (pre[1], pre[2], pre[3], pre[4])
     for jj in range(nsub):
         s0 = t + jj * h
         for ii in range(n):
             b = np.uint64(b0 + ii)
             x = rk4_subject(s0, h, X0r[b], X1r[b], X2r[b], X3r[b], U0[b], U1[b], WK[b],
-                            param_tuple(P, b), False, z, z, z)
+                            param_tuple(P, b), False, z, z, z,
+                            _known_start(pre, jj, U0[b], U1[b]), fa)
             X0r[b] = x[0]
             X1r[b] = x[1]
             X2r[b] = x[2]
             X3r[b] = x[3]
 
 
-def rk4_delayed(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0):
+def rk4_delayed(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0, pre):
     """:func:`rk4_plain` for a plant with the state delay tau = T_hist h (ch. 6).
 
     x(s - tau) comes from the history ring on the integration grid (the initial state
@@ -206,6 +218,7 @@ def rk4_delayed(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0):
     (linear interpolation). The new states are appended to the ring.
     """
     H = hist.shape[0]
+    fa = (pre[1], pre[2], pre[3], pre[4])
     for jj in range(nsub):
         s0 = t + jj * h
         g = g0 + jj
@@ -225,7 +238,8 @@ def rk4_delayed(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0):
                 dm = (0.5 * da[0] + 0.5 * de[0], 0.5 * da[1] + 0.5 * de[1],
                       0.5 * da[2] + 0.5 * de[2], 0.5 * da[3] + 0.5 * de[3])
             x = rk4_subject(s0, h, X[0, b], X[1, b], X[2, b], X[3, b], UA[0, b],
-                            UA[m - 1, b], WK[b], param_tuple(P, b), True, da, dm, de)
+                            UA[m - 1, b], WK[b], param_tuple(P, b), True, da, dm, de,
+                            _known_start(pre, jj, UA[0, b], UA[m - 1, b]), fa)
             for c in range(4):
                 X[c, b] = x[c]
         for ii in range(n):
@@ -234,7 +248,7 @@ def rk4_delayed(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0):
                 hist[(g + 1) % H, c, b] = X[c, b]
 
 
-def rk4_block(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0):  # bound per build
+def rk4_block(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0, pre):  # per build
     raise NotImplementedError
 
 
@@ -271,7 +285,11 @@ def _tick_block(k, b0, n, t, cfg, arr, tick):
         for i in range(n):
             b = b0 + i
             WK[b] += dist_a[c, b] * np.sin(dist_w[c, b] * t + dist_p[c, b])
-    # ---- true acceleration, for controllers that need q'' (ch. 4)
+    # ---- true acceleration, for controllers that need q'' (ch. 4). A lone subject keeps
+    # the whole law evaluated here: the RK4 step's first stage has the same arguments
+    # when the applied input has not changed since (it changes at the stimulation's
+    # pulses only), and then takes it instead of evaluating the law again.
+    pre = (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     if needs_acc:
         for i in range(n):
             b = b0 + i
@@ -285,6 +303,8 @@ def _tick_block(k, b0, n, t, cfg, arr, tick):
                           dl[0], dl[1], dl[2], dl[3], pb)
             for j in range(nq):
                 DDQ[j, b] = f[nq + j]
+            if NMAX == 1:
+                pre = (True, f[0], f[1], f[2], f[3], UA[0, b], UA[m - 1, b])
     # ---- sense (tick 0 is sensed by a sense-only call before the controller's init)
     if k > 0 or sense_only:
         sense_law(b0, n, dt, X, DDQ, noise, has_noise, SP, SS, Y, nq)
@@ -346,7 +366,7 @@ def _tick_block(k, b0, n, t, cfg, arr, tick):
             _to_trace(tr_out, tr_m, r, b, UA, m)
     # ---- RK4 over the substeps, input and disturbance held (the state at t - tau from
     # the history on the integration grid for a state-delayed plant)
-    rk4_block(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0)
+    rk4_block(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0, pre)
     # ---- blown-up states, then the metrics of sample k
     for i in range(n):
         b = b0 + i
