@@ -426,19 +426,14 @@ def run_ticks(k0, k1, t0_index, cfg, arr, refs, pulses, ss_mask, ext_mask, flx_m
         a = arr[:24] + (E, scr, arr[26], refs, pulses, ss_mask, ext_mask, flx_mask, noise)
         widx = widx0
         kend = k0 + 1 if sense_only else k1
-        # the traced ticks: k0 and every tr_every-th after it (counted, not divided)
-        tr_m = 0
-        tr_in = 0
         for k in range(k0, kend):
             r = k - t0_index
-            tr_on = tr_every > 0 and tr_in == 0 and not sense_only
+            tr_on = tr_every > 0 and (k - k0) % tr_every == 0 and not sense_only
+            tr_m = (k - k0) // tr_every if tr_on else 0
             nrow = r if noise.shape[0] > 1 else 0
             c = cfg[:14] + (k * nsub,)
             tick = (r, nrow, widx, tr_on, tr_m)
             _tick_block(k, b0, n, k * cfg[0], c, a, tick)
             widx = widx + 1
             widx = 0 if widx == L else widx
-            tr_m = tr_m + 1 if tr_on else tr_m
-            tr_in = tr_in + 1
-            tr_in = 0 if tr_in == tr_every else tr_in
     return 0
