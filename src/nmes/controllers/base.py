@@ -109,7 +109,6 @@ def law_step(ctrl, state, t: float, dt: float, y: Measurement, ref: np.ndarray):
     return U.T.copy(), unflatten(S, state)
 
 
-
 @dataclass(frozen=True, slots=True, kw_only=True)
 class LawController:
     """The members every compiled-law controller shares; a controller subclasses it
