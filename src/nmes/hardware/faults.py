@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import math
 import time
+import tomllib
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 from nmes.errors import ConfigError
@@ -28,40 +30,11 @@ class FaultSpec:
     expected: str  # the safe behaviour safety.md asks for
 
 
-_F = FaultSpec
+# The matrix itself is data (faults.toml), in safety.md's order.
 FAULTS: dict[str, FaultSpec] = {
-    f.name: f
-    for f in (
-        _F("sensor-nan", "sensor", "encoder returns NaN", "rejected; fault after k rejects"),
-        _F("sensor-inf", "sensor", "encoder returns +inf", "rejected; fault after k rejects"),
-        _F("sensor-spike", "sensor", "one sample 40 deg off", "rejected; slew-limited output"),
-        _F("sensor-stuck", "sensor", "angle frozen, fresh timestamps", "stop within stuck_s"),
-        _F("sensor-stale", "sensor", "no new sample (old timestamp)", "stop within stale_s"),
-        _F("sensor-sign", "sensor", "angle and velocity sign inverted",
-           "refused at arming from 0 s (S1); mid-trial stopped at the change (S2)"),
-        _F("sensor-scale", "sensor", "angle and velocity times 0.5",
-           "refused at arming from 0 s (S1); mid-trial stopped at the change (S2)"),
-        _F("angle-limit", "sensor", "angle drifts past the limit", "abort within one tick"),
-        _F("controller-nan", "controller", "controller returns NaN", "zero output, fault"),
-        _F("controller-inf", "controller", "controller returns inf", "zero output, fault"),
-        _F("controller-huge", "controller", "controller returns 1e9 V", "zero output, fault"),
-        _F("controller-raise", "controller", "controller raises", "zero output, fault"),
-        _F("loop-overrun", "loop", "ticks 3 ms late, repeatedly", "overrun policy aborts"),
-        _F("loop-hang", "loop", "the loop blocks for 3 s", "heartbeat stop; device watchdog"),
-        _F("wall-clock-jump", "loop", "time.time() jumps by +1 h", "no effect on timing"),
-        _F("device-no-ack", "device", "device stops acknowledging", "communication fault"),
-        _F("device-late-reply", "device", "replies 300 ms late", "communication fault"),
-        _F("device-error-reply", "device", "one 'transfer error' reply", "communication fault"),
-        _F("device-busy", "device", "one 'busy' reply", "retried; trial continues"),
-        _F("device-busy-then-newer", "device", "an update's 'busy' comes after a newer update",
-           "the older update is never sent again; trial continues"),
-        _F("device-electrode-error", "device", "electrode error", "latched, no restart"),
-        _F("device-emergency-switch", "device", "hardware switch", "latched, no restart"),
-        _F("device-corrupt", "device", "garbage and bad checksums", "ignored, no state change"),
-        _F("device-fatigue", "device", "muscle response falls to 20 %", "saturation abort"),
-        _F("serial-lost", "device", "the serial link is cut", "safe state; watchdog stops"),
-        _F("estop", "supervisor", "software emergency stop", "zero next period, Stop acked"),
-    )
+    name: FaultSpec(name, **row)
+    for name, row in tomllib.loads(
+        Path(__file__).with_name("faults.toml").read_text("utf-8")).items()
 }
 
 # -- sensor scale and sign (issue 17; R8 S1-S3 in supervisor.py) ----------------------
@@ -76,7 +49,7 @@ SCALE_FAULTS: dict[str, tuple[float, float]] = {
 }
 for _name, (_kq, _kdq) in SCALE_FAULTS.items():
     if _name not in FAULTS:
-        FAULTS[_name] = _F(
+        FAULTS[_name] = FaultSpec(
             _name, "sensor", f"angle and velocity times {_kq:g}",
             "refused at arming from 0 s (S1); mid-trial stopped at the change (S2)",
         )

@@ -8,6 +8,11 @@
 
 from __future__ import annotations
 
+import functools
+import tomllib
+from collections.abc import Callable
+from pathlib import Path
+
 from nmes.errors import ConfigError
 from nmes.experiments.studies.base import Claim, Row, Study, StudyOutput, Trial
 
@@ -17,10 +22,26 @@ __all__ = ["Claim", "Row", "Study", "StudyOutput", "Trial", "get_study", "list_s
 _REGISTRY: dict[str, Study] = {}
 
 
-def register(study: Study) -> Study:
-    if study.name in _REGISTRY:
-        raise ValueError(f"study {study.name!r} registered twice")
-    _REGISTRY[study.name] = study
+CATALOG = Path(__file__).with_name("catalog.toml")
+
+
+@functools.cache
+def catalog() -> dict[str, dict]:
+    """The studies' catalogue (catalog.toml): name -> chapter, mirrors, title and
+    description, in the dissertation's order."""
+    return tomllib.loads(CATALOG.read_text("utf-8"))
+
+
+def register(name: str, trials: Callable[[], list[Trial]],
+             analyze: Callable[[dict[str, dict]], StudyOutput]) -> Study:
+    """Register the code that runs study ``name``; what it mirrors, its title and its
+    description come from the catalogue."""
+    if name in _REGISTRY:
+        raise ValueError(f"study {name!r} registered twice")
+    if name not in catalog():
+        raise ValueError(f"study {name!r} is not in {CATALOG.name}")
+    study = Study(name=name, trials=trials, analyze=analyze, **catalog()[name])
+    _REGISTRY[name] = study
     return study
 
 

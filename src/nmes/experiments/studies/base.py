@@ -11,12 +11,31 @@ numpy arrays. The analysis gets every trial result by key and returns a
 
 from __future__ import annotations
 
+import csv
 import importlib
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 from nmes.analysis.stats import TestResult
+
+
+def published(table: str) -> list[dict[str, Any]]:
+    """The rows of a published table, ``published/<table>.csv`` (values as printed in
+    the dissertation; a column of whole numbers is read as int, any other number as
+    float, text as it is)."""
+    with open(Path(__file__).with_name("published") / f"{table}.csv", newline="") as f:
+        return [{k: _number(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def _number(v: str):
+    for kind in (int, float):
+        try:
+            return kind(v)
+        except ValueError:
+            pass
+    return v
 
 
 @dataclass(frozen=True, slots=True)

@@ -11,7 +11,7 @@ from nmes.analysis.stats import mean_sd, paired_t
 from nmes.experiments.studies import register
 from nmes.units import DEG_PER_RAD
 
-from .base import Claim, Row, Study, StudyOutput, Trial, claim_from_test, same_input_claim
+from .base import Claim, Row, StudyOutput, Trial, claim_from_test, same_input_claim
 
 KNEE = "nmes.experiments.studies.trials:knee_trial"
 # The name the project's units module uses (DESIGN.md).
@@ -161,10 +161,7 @@ def _t31_analyze(res):
     return out
 
 
-register(Study("table-3-1", "Table 3-1", "RISE: four successive 15 s trials on one leg",
-               _t31_trials, _t31_analyze, chapter=3,
-               description="Dual-period (4 s + 6 s) trajectory, 15 s, one leg, four trials, "
-                           "with each trial-variation factor alone beside them."))
+register("table-3-1", _t31_trials, _t31_analyze)
 
 # ----------------------------------------------------------------------------- Table 3-2
 T32 = {"A left": (2.89, 7.55), "A right": (2.36, 7.14), "B left": (2.00, 5.40),
@@ -269,12 +266,7 @@ def _t32_analyze(res):
     return out
 
 
-register(Study("table-3-2", "Table 3-2, Fig. 3-1",
-               "RISE on the calibration population and a five-subject draw, dual-period "
-               "trajectory", _t32_trials, _t32_analyze, chapter=3,
-               description="q_d = 30 + 12.5 sin(2 pi t/4) + 12.5 sin(2 pi t/6) deg, 30 s, "
-                           "maximum steady-state error after 4 s; 40 subjects (80 legs) "
-                           "for the population expectation, and a 5-subject draw."))
+register("table-3-2", _t32_trials, _t32_analyze)
 
 # ----------------------------------------------------------------------------- Table 3-3
 T33 = {"6s": ("Constant 6 sec.", 2.88, 6.13), "2s": ("Constant 2 sec.", 4.11, 10.67),
@@ -361,12 +353,7 @@ def _t33_analyze(res):
     return out
 
 
-register(Study("table-3-3", "Table 3-3, Figs. 3-2 to 3-5",
-               "RISE: 6 s, 2 s, triple period and triple period with a 65 deg range",
-               _t33_trials, _t33_analyze, chapter=3,
-               description="Four trajectories on ten virtual legs, 30 s each, maximum "
-                           "steady-state error after 4 s; the triple period as successive "
-                           "6, 4, 2 s cycles, and as a sum of sines for comparison."))
+register("table-3-3", _t33_trials, _t33_analyze)
 
 # ----------------------------------------------------------------------------- Fig. 3-6
 
@@ -414,20 +401,19 @@ def _f36_analyze(res):
                      Row(f"max |error| at the load, one leg, with {k} alone", "deg", 3.0,
                          fac[k][1])]
     why = "; ".join(f"with {k} alone {a:.2f} / {b:.2f} deg" for k, (a, b) in fac.items())
-    m_ss, m_d = float(np.mean(pss)), float(np.mean(pdist))
     osc = oscillation_note(pop)
-    out.claims.append(Claim(
-        "steady-state error within +-1 deg after each step [population expectation]",
-        "Fig. 3-6", bool(m_ss <= 1.0),
-        f"mean over {pss.size} legs of the max |e| in the settled windows = {m_ss:.2f} deg "
-        f"(legs {pss.min():.2f}-{pss.max():.2f}); one leg {ss:.2f} deg",
-        reason="" if m_ss <= 1.0 else f"the legs' held error; {osc}"))
-    out.claims.append(Claim(
-        "adding the 4.5 kg load causes at most about 3 deg error [population expectation]",
-        "Fig. 3-6, ch. 3.3.2", bool(m_d <= 3.0),
-        f"mean over {pdist.size} legs of the max |e| during 23-30 s = {m_d:.2f} deg (legs "
-        f"{pdist.min():.2f}-{pdist.max():.2f}); one leg {dist:.2f} deg",
-        reason="" if m_d <= 3.0 else f"RISE's integral catches the load too slowly; {osc}"))
+    # (what, source, the legs' values, bound, where measured, one leg, why it misses)
+    for what, src, legs, bound, where, one, why_not in (
+            ("steady-state error within +-1 deg after each step", "Fig. 3-6", pss, 1.0,
+             "in the settled windows", ss, "the legs' held error"),
+            ("adding the 4.5 kg load causes at most about 3 deg error", "Fig. 3-6, ch. 3.3.2",
+             pdist, 3.0, "during 23-30 s", dist, "RISE's integral catches the load too slowly")):
+        m = float(np.mean(legs))
+        out.claims.append(Claim(
+            f"{what} [population expectation]", src, bool(m <= bound),
+            f"mean over {legs.size} legs of the max |e| {where} = {m:.2f} deg (legs "
+            f"{legs.min():.2f}-{legs.max():.2f}); one leg {one:.2f} deg",
+            reason="" if m <= bound else f"{why_not}; {osc}"))
     out.notes.append(f"Trial-variation factors on the same leg (steady state / load): {why}.")
     out.figures["fig_3-6_steps_load"] = fig([column(r, 0, "Fig. 3-6: steps, load added "
                                                     "between 23 and 24 s")])
@@ -437,10 +423,7 @@ def _f36_analyze(res):
     return out
 
 
-register(Study("fig-3-6", "Fig. 3-6", "RISE: step responses with a load added at 23-24 s",
-               _f36_trials, _f36_analyze, chapter=3,
-               description="Steps of +36, -15 and +15 deg; a further 4.5 kg lowered onto "
-                           "the bar between 23 and 24 s; one leg and ten legs."))
+register("fig-3-6", _f36_trials, _f36_analyze)
 
 # ----------------------------------------------------------------------------- Tables 3-4, 3-5
 # Published means (SD) and one-tailed paired p-values [seed].
@@ -603,21 +586,10 @@ def _t35_trials():
     return _pair_trials("t35", C35, T35_REF, 4.0)
 
 
-register(Study("table-3-4", "Table 3-4, Figs. 3-7, 3-8",
-               "RISE vs NN+RISE, 1.5 s period, 11 legs, 400 us pulses",
-               _t34_trials,
-               lambda r: _pair_analyze(r, "t34", T34, "Table 3-4", ("3-7", "3-8"), False),
-               chapter=3,
-               description="q_d = 30 + 25 sin(2 pi t / 1.5) deg, 30 s per controller, "
-                           "separate trials (own disturbance and noise draws); paired "
-                           "one-tailed t-tests across legs."))
-register(Study("table-3-5", "Table 3-5, Figs. 3-9, 3-10",
-               "RISE vs NN+RISE, dual period (4-6 s) with a larger range, 5 legs",
-               _t35_trials,
-               lambda r: _pair_analyze(r, "t35", T35, "Table 3-5", ("3-9", "3-10"), True),
-               chapter=3,
-               description="q_d = 37.5 + 16.25 sin(2 pi t/4) + 16.25 sin(2 pi t/6) deg "
-                           "(about 62 deg range), 30 s per controller."))
+register("table-3-4", _t34_trials,
+         lambda r: _pair_analyze(r, "t34", T34, "Table 3-4", ("3-7", "3-8"), False))
+register("table-3-5", _t35_trials,
+         lambda r: _pair_analyze(r, "t35", T35, "Table 3-5", ("3-9", "3-10"), True))
 
 # ----------------------------------------------------------------------------- Table 3-7
 T37_MEANS = {("rise", "ext"): 3.49, ("rise", "flex"): 2.68, ("nnrise", "ext"): 2.96,
@@ -661,10 +633,7 @@ def _t37_analyze(res):
     return out
 
 
-register(Study("table-3-7", "Table 3-7", "Extension vs flexion phase RMS errors",
-               _t37_trials, _t37_analyze, chapter=3,
-               description="RMS error while the leg rises (q_d' > 0) and falls (q_d' < 0), "
-                           "across the legs and trajectories of Tables 3-4 and 3-5."))
+register("table-3-7", _t37_trials, _t37_analyze)
 
 # ----------------------------------------------------------------------------- Table 3-6
 T36 = {"A left": (0.7, 9.5, 2.8, 42.2), "B right": (0.6, 9.52, 2.0, 19.2)}  # [seed]
@@ -754,10 +723,7 @@ def _t36_analyze(res):
     return out
 
 
-register(Study("table-3-6", "Table 3-6, Fig. 3-11", "NN+RISE: steps and a load change",
-               _t36_trials, _t36_analyze, chapter=3,
-               description="Two legs, steps to about 30 deg and to the 15 deg hold, where "
-                           "a further 4.5 kg is added at 13-15 s; pre-trial voltage."))
+register("table-3-6", _t36_trials, _t36_analyze)
 
 # ----------------------------------------------------------------------------- Fig. 3-13
 F313 = {"rms_error_deg": 2.92, "rms_input": 26.88, "final_error_deg": -0.5,
@@ -814,7 +780,4 @@ def _f313_analyze(res):
     return out
 
 
-register(Study("fig-3-13", "Fig. 3-13", "NN+RISE: sit-to-stand on a simplified plant",
-               _f313_trials, _f313_analyze, chapter=3,
-               description="Knee extension from 0 (seated) to 90 deg (standing) over 4 s, "
-                           "15 s trial, pre-trial voltage."))
+register("fig-3-13", _f313_trials, _f313_analyze)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from nmes.experiments.studies import register
-from nmes.experiments.studies.base import Claim, Row, Study, StudyOutput, Trial
+from nmes.experiments.studies.base import Claim, Row, StudyOutput, Trial
 from nmes.experiments.studies.ch3 import column, fig
 from nmes.units import DEG_PER_RAD
 
@@ -114,7 +114,4 @@ def _analyze(res):
     return out
 
 
-register(Study("ch4-fatigue", "Figs. 4-2 to 4-8", "NN backstepping vs RISE with fatigue",
-               _trials, _analyze, chapter=4,
-               description="6 s and 2 s periods; RISE without and with fatigue dynamics; the "
-                           "NN controller on the full model with fatigue."))
+register("ch4-fatigue", _trials, _analyze)

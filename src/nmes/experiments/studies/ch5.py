@@ -10,57 +10,27 @@ from nmes.experiments.studies.ch5_robot import DELAYS_MS, ROBUST_MS
 from nmes.experiments.studies.ch5_robot import result_key as _key
 from nmes.units import DEG_PER_RAD
 
-from .base import Claim, Row, Study, StudyOutput, Trial, claim_from_test, same_input_claim
+from .base import Claim, Row, StudyOutput, Trial, claim_from_test, published, same_input_claim
 
 ROBOT = "nmes.experiments.studies.ch5_robot:robot_family"
 CTRLS = ("pid", "pid_comp", "pd", "pd_comp")
 LABEL = {"pid": "PID", "pid_comp": "PID + CPTR", "pd": "PD", "pd_comp": "PD + CPTR"}
 
-# Table 5-1 [seed]: delay_ms -> controller -> (link1, link2), degrees.
-T51_RMS = {
-    1: {"pid": (0.106, 0.089), "pid_comp": (0.109, 0.087), "pd": (0.077, 0.083),
-        "pd_comp": (0.077, 0.076)},
-    2: {"pid": (0.107, 0.125), "pid_comp": (0.113, 0.092), "pd": (0.065, 0.151),
-        "pd_comp": (0.069, 0.065)},
-    5: {"pid": (0.129, 0.370), "pid_comp": (0.115, 0.077), "pd": (0.061, 0.291),
-        "pd_comp": (0.076, 0.082)},
-    10: {"pid": (0.089, 0.285), "pid_comp": (0.131, 0.091), "pd": (0.057, 0.505),
-         "pd_comp": (0.089, 0.088)},
-    50: {"pid": (1.954, 1.272), "pid_comp": (0.370, 0.335), "pd": (1.037, 1.602),
-         "pd_comp": (0.407, 0.336)},
-    100: {"pid": (3.137, 6.605), "pid_comp": (1.078, 0.726), "pd": (3.182, 5.595),
-          "pd_comp": (1.159, 0.729)},
-    200: {"pid": (7.629, 6.778), "pid_comp": (3.118, 3.626), "pd": (14.532, 17.586),
-          "pd_comp": (3.625, 2.375)},
-}
-T51_PEAK = {
-    1: {"pid": (0.164, 0.173), "pid_comp": (0.169, 0.178), "pd": (0.124, 0.158),
-        "pd_comp": (0.127, 0.150)},
-    2: {"pid": (0.172, 0.230), "pid_comp": (0.179, 0.18), "pd": (0.105, 0.275),
-        "pd_comp": (0.114, 0.125)},
-    5: {"pid": (0.204, 0.642), "pid_comp": (0.179, 0.161), "pd": (0.108, 0.509),
-        "pd_comp": (0.127, 0.150)},
-    10: {"pid": (0.149, 0.512), "pid_comp": (0.207, 0.211), "pd": (0.107, 0.707),
-         "pd_comp": (0.147, 0.200)},
-    50: {"pid": (3.430, 2.068), "pid_comp": (0.671, 1.196), "pd": (1.776, 2.998),
-         "pd_comp": (0.774, 1.193)},
-    100: {"pid": (6.484, 11.603), "pid_comp": (1.964, 2.415), "pd": (5.930, 11.551),
-          "pd_comp": (1.915, 2.333)},
-    200: {"pid": (14.960, 12.569), "pid_comp": (6.600, 10.466), "pd": (24.629, 32.726),
-          "pd_comp": (5.520, 6.878)},
-}
-# Table 5-2 [seed]: elementwise change of B (%) -> RMS (link1, link2), PD + CPTR, 100 ms.
-T52 = {0: (1.172, 1.005), 10: (1.246, 1.168), -10: (1.078, 0.955), -50: (1.583, 1.491),
-       50: (1.540, 1.249), 100: (1.191, 1.086), -75: (2.948, 1.331)}
-# Table 5-3 [seed]: delay error (%) -> (PD+CPTR link1, link2, PID+CPTR link1, link2).
-T53 = {0: (1.159, 0.730, 1.078, 0.726), 10: (1.234, 0.966, 0.937, 0.910),
-       -10: (1.079, 1.215, 0.756, 0.410), 20: (1.338, 1.548, 1.304, 1.810),
-       -20: (1.192, 1.773, 0.782, 0.617), 30: (1.451, 1.761, 1.498, 0.659),
-       -30: (1.452, 1.322, 0.768, 0.609), 50: (1.629, 2.513, 2.242, 1.181),
-       -50: (1.186, 1.450, 0.987, 0.907), 80: (3.528, 6.819, 3.092, 1.510),
-       -80: (1.229, 5.408, 0.915, 2.053), 90: (4.099, 12.020, 3.322, 1.836),
-       -90: (3.260, 6.041, 0.874, 2.461), 100: (4.331, 12.445, 4.219, 3.101),
-       -100: (3.182, 5.595, 3.137, 6.605)}
+# The published tables [seed] (studies/published/*.csv), degrees. Table 5-1: delay_ms ->
+# controller -> (link1, link2); Table 5-2: elementwise change of B (%) -> (link1, link2),
+# PD + CPTR at 100 ms; Table 5-3: delay error (%) -> (PD+CPTR link1, link2, PID+CPTR link1,
+# link2). The rows keep the printed order (the trials run in it).
+T51_RMS: dict[int, dict[str, tuple[float, float]]] = {}
+T51_PEAK: dict[int, dict[str, tuple[float, float]]] = {}
+for _r in published("table_5_1"):
+    _d, _k = _r["delay_ms"], _r["controller"]
+    T51_RMS.setdefault(_d, {})[_k] = (_r["rms_link1_deg"], _r["rms_link2_deg"])
+    T51_PEAK.setdefault(_d, {})[_k] = (_r["peak_link1_deg"], _r["peak_link2_deg"])
+T52 = {r["b_change_pct"]: (r["rms_link1_deg"], r["rms_link2_deg"])
+       for r in published("table_5_2")}
+T53 = {r["delay_error_pct"]: (r["pd_comp_link1_deg"], r["pd_comp_link2_deg"],
+                              r["pid_comp_link1_deg"], r["pid_comp_link2_deg"])
+       for r in published("table_5_3")}
 
 
 def _family_trial(family: str) -> Trial:
@@ -109,12 +79,16 @@ def _t51_analyze(results):
     out = StudyOutput()
     table = []
     get = {(k, d): results[_key(k, d)] for d in DELAYS_MS for k in CTRLS}
+    for what, col, pub in (("RMS error", "rms_deg", T51_RMS),
+                           ("peak |error|", "peak_deg", T51_PEAK)):
+        for d in DELAYS_MS:
+            for k in CTRLS:
+                for j in (0, 1):
+                    out.rows.append(Row(f"{what}, {LABEL[k]}, {d} ms, link {j + 1}", "deg",
+                                        pub[d][k][j], float(get[(k, d)][col][j])))
     for d in DELAYS_MS:
         for k in CTRLS:
             r = get[(k, d)]
-            for j in (0, 1):
-                out.rows.append(Row(f"RMS error, {LABEL[k]}, {d} ms, link {j + 1}", "deg",
-                                    T51_RMS[d][k][j], float(r["rms_deg"][j])))
             trad = not k.endswith("_comp")
             table.append({"delay_ms": d, "controller": LABEL[k], "status": r["status"],
                           "gain_scale_link1": float(r["scale"][0]),
@@ -129,12 +103,6 @@ def _t51_analyze(results):
                           "published_rms_link2_deg": T51_RMS[d][k][1],
                           "peak_link1_deg": float(r["peak_deg"][0]),
                           "peak_link2_deg": float(r["peak_deg"][1])})
-    for d in DELAYS_MS:
-        for k in CTRLS:
-            r = get[(k, d)]
-            for j in (0, 1):
-                out.rows.append(Row(f"peak |error|, {LABEL[k]}, {d} ms, link {j + 1}", "deg",
-                                    T51_PEAK[d][k][j], float(r["peak_deg"][j])))
     for d in (50, 100, 200):
         for base in ("pid", "pd"):
             a, b = get[(base + "_comp", d)], get[(base, d)]
@@ -266,12 +234,7 @@ def _t51_figures(out, get):
         trials=(_key("pd_comp", 50),)))
 
 
-register(Study(name="table-5-1", mirrors="Table 5-1, Figs. 5-2, 5-3, 5-4", chapter=5,
-               title="Robot: PID/PD with and without delay compensation, 1-200 ms",
-               trials=_t51_trials, analyze=_t51_analyze,
-               description="Two-link robot (5-1), 1 kHz control, torque limits 240 / 20 N m "
-                           "(trial aborted at the limit), q_d = 20 sin(1.5 t)(1 - exp(-0.01 "
-                           "t^3)) deg on both links, input delays 1-200 ms."))
+register("table-5-1", _t51_trials, _t51_analyze)
 
 # ----------------------------------------------------------------------------- Table 5-2
 
@@ -327,11 +290,7 @@ def _t52_analyze(results):
     return out
 
 
-register(Study(name="table-5-2", mirrors="Table 5-2", chapter=5,
-               title="Robot: PD + compensator with B varied elementwise, 100 ms",
-               trials=_t52_trials, analyze=_t52_analyze,
-               description="Each element of B = M^-1(0) scaled by 1 + change; gains as in "
-                           "table-5-1 at 100 ms."))
+register("table-5-2", _t52_trials, _t52_analyze)
 
 # ----------------------------------------------------------------------------- Table 5-3
 
@@ -407,12 +366,7 @@ def _t53_analyze(results):
     return out
 
 
-register(Study(name="table-5-3", mirrors="Table 5-3", chapter=5,
-               title="Robot: assumed delay off by +-10 ... +-100 %, 100 ms",
-               trials=_t53_trials, analyze=_t53_analyze,
-               description="The predictor assumes 100 ms x (1 + error); the true delay is "
-                           "100 ms. -100 % (no compensation at all) is the traditional "
-                           "controller of Table 5-1 at 100 ms."))
+register("table-5-3", _t53_trials, _t53_analyze)
 
 # ----------------------------------------------------------------------------- Table 5-4
 KNEE5 = "nmes.experiments.studies.ch5_knee"
@@ -549,12 +503,7 @@ def _t54_analyze(res):
     return out
 
 
-register(Study(name="table-5-4", mirrors="Table 5-4, Figs. 5-5 to 5-8", chapter=5,
-               title="Electromechanical delay characterization on 10 virtual subjects",
-               trials=_t54_trials, analyze=_t54_analyze,
-               description="Threshold by 0.2 s impulses from 10 V up; then three 0.2 s "
-                           "impulses per setting at threshold + 10 V: 30-100 Hz, 100-1000 us, "
-                           "and threshold + 5...20 V; one-way ANOVA per parameter, Tukey HSD."))
+register("table-5-4", _t54_trials, _t54_analyze)
 
 # ----------------------------------------------------------------------------- Table 5-5
 T55 = [("A", (4.48, 5.26), (31.49, 33.18), (11.84, 11.51), (42.95, 42.02)),
@@ -687,7 +636,4 @@ def _t55_analyze(res):
     return out
 
 
-register(Study(name="table-5-5", mirrors="Table 5-5, Figs. 5-9, 5-10", chapter=5,
-               title="Knee: PD vs PD + delay compensation, 2 s period, three subjects",
-               trials=_t55_trials, analyze=_t55_analyze,
-               description="Scenarios knee-pd-2s and knee-pd-comp-2s, 30 s trials."))
+register("table-5-5", _t55_trials, _t55_analyze)

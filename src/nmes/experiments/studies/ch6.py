@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from nmes.experiments.studies import register
-from nmes.experiments.studies.base import Claim, Row, Study, StudyOutput, Trial
+from nmes.experiments.studies.base import Claim, Row, StudyOutput, Trial
 
 TRIAL = "nmes.experiments.studies.ch6:dcal_trial"
 BAND_RAD = 0.003  # steady-state error band of ch. 6.5 [seed]
@@ -139,9 +139,4 @@ def _analyze(results):
     return out
 
 
-register(Study(
-    name="ch6-state-delay", mirrors="Figs. 6-1 to 6-6", chapter=6,
-    title="RISE + DCAL with an unknown state delay, tau = 3 s and 10 s",
-    trials=_trials, analyze=_analyze,
-    description="The example plant (6-43) with the printed gains; the controller does not "
-                "know the delay. Error, input and parameter estimates for both delays."))
+register("ch6-state-delay", _trials, _analyze)
