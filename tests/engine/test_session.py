@@ -6,9 +6,11 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 from nmes.controllers.constant import Constant
-from nmes.engine.build import Session, run
+from nmes.engine.build import Session, run, trace_array
+from nmes.errors import ConfigError
 from nmes.experiments.registry import build, get_scenario
 from nmes.signals.disturbances import spasticity
 from nmes.signals.sensors import EncoderSensor
@@ -49,6 +51,33 @@ def test_traces_of_pieces_equal_one_run():
         s.advance(stop)
     s.advance()
     np.testing.assert_array_equal(np.concatenate(got), np.concatenate(one))
+
+
+def test_trace_written_in_place_equals_the_traces_the_sink_gets():
+    """trace_out: the kernel writes the whole trace into one array, in pieces too."""
+    trial = _trial()
+    one, ticks = [], []
+    run(trial, time_block=200, trace_every=5, trace_sink=lambda k, t, r, tr: one.append(tr))
+    full = trace_array(trial, 5)
+    full[:] = np.nan
+    s = Session(trial, time_block=200, trace_every=5, trace_out=full,
+                trace_sink=lambda k, t, r, tr: ticks.append(k.copy()))
+    for stop in (5, 150, 200, 205, 495):
+        s.advance(stop)
+    s.advance()
+    np.testing.assert_array_equal(full[:, :, :trial.batch], np.concatenate(one))
+    np.testing.assert_array_equal(np.concatenate(ticks), np.arange(0, trial.T, 5))
+
+
+@pytest.mark.parametrize("bad", ["shape", "dtype", "order", "every"])
+def test_a_trace_out_of_the_wrong_form_is_refused(bad):
+    trial = _trial()
+    every = 0 if bad == "every" else 5
+    arr = trace_array(trial, 5)
+    arr = {"shape": arr[1:], "dtype": arr.astype(np.float32),
+           "order": np.asfortranarray(arr), "every": arr}[bad]
+    with pytest.raises(ConfigError, match="trace_out"):
+        Session(trial, trace_every=every, trace_out=arr)
 
 
 def test_gain_rows_set_between_ticks_are_the_commands():

@@ -318,7 +318,8 @@ class Session:
     """
 
     def __init__(self, trial: Trial, *, trace_every: int = 0, trace_sink=None,
-                 time_block: int | None = None, threads: bool = True):
+                 time_block: int | None = None, threads: bool = True,
+                 trace_out: np.ndarray | None = None):
         check_trial(trial)
         self.trial = trial
         plant, ctrl, sensor, stim = trial.plant, trial.controller, trial.sensor, trial.stimulation
@@ -382,6 +383,14 @@ class Session:
         #: the controller's gain rows ``(rows, B)``, read by every tick (writable)
         self.G = G[:, :B]
         self._n_rows = nx + nq + 2 * m
+        if trace_out is not None and (
+                not trace_every or trace_out.dtype != np.float64
+                or not trace_out.flags.c_contiguous
+                or trace_out.shape != trace_shape(trial, trace_every)):
+            raise ConfigError("trace_out", "must be a C-contiguous float64 array of shape "
+                              f"{trace_shape(trial, max(trace_every, 1))} "
+                              "(trace_array(trial, trace_every)), with trace_every > 0")
+        self._trace_out = trace_out
         self._scr_rows = max(int(ctrl.scratch_rows), 1)
         self._empty_tr = np.zeros((1, self._n_rows, Bp))
         # every array the tick reads and writes, in its argument order (S set below)
@@ -480,11 +489,17 @@ class Session:
                 self._next = (kb1, k2, _inputs_pool().submit(self._block_inputs, kb1, k2))
             k0, k1 = self.k, min(k_stop, kb1)
             n_dec = (k1 - k0 + ev - 1) // ev if ev else 0
-            tr = np.empty((n_dec, self._n_rows, self._Bp)) if n_dec else self._empty_tr
+            if not n_dec:
+                tr = self._empty_tr
+            elif self._trace_out is not None:  # written in place (k0 is a traced tick)
+                tr = self._trace_out[k0 // ev: k0 // ev + n_dec]
+            else:
+                tr = np.empty((n_dec, self._n_rows, self._Bp))
             self._call(k0, k1, kb, False, blk, tr, ev)
             if n_dec and self.trace_sink is not None:
-                sel = np.arange(k0 - kb, k1 - kb, ev)
-                self.trace_sink(kb + sel, blk[0][sel], blk[1][sel], tr[:, :, :self.trial.batch])
+                sel = slice(k0 - kb, k1 - kb, ev)  # views of this block's inputs
+                self.trace_sink(np.arange(k0, k1, ev), blk[0][sel], blk[1][sel],
+                                tr[:, :, :self.trial.batch])
             self._widx = (self._widx + (k1 - k0)) % self._L
             self.k = k1
             if progress is not None and (k1 == kb1 or k1 == k_stop):
@@ -503,18 +518,34 @@ class Session:
                            x_final=np.ascontiguousarray(self.X[:self.nx].T))
 
 
+def trace_shape(trial: Trial, trace_every: int) -> tuple[int, int, int]:
+    """The shape of a whole trial's trace: traced ticks, rows (the plant states, the
+    measured angles, the commands, the applied inputs), the kernel's columns (the
+    subjects first, then any padding: see :func:`padded_batch`)."""
+    p = trial.plant
+    rows = len(p.state_names) + p.n_q + 2 * p.n_u
+    return ((trial.T + trace_every - 1) // trace_every, rows, padded_batch(trial.batch))
+
+
+def trace_array(trial: Trial, trace_every: int) -> np.ndarray:
+    """An array for ``run(..., trace_out=...)``: the kernel writes the traced rows into
+    it directly, with no per-block array or copy."""
+    return np.empty(trace_shape(trial, trace_every))
+
+
 def run(trial: Trial, *, trace_every: int = 0, trace_sink=None, time_block: int | None = None,
-        threads: bool = True, progress=None) -> TrialResult:
+        threads: bool = True, progress=None, trace_out: np.ndarray | None = None) -> TrialResult:
     """Simulate every subject of ``trial``; metrics stream, traces go to ``trace_sink``.
 
     ``trace_every``: keep every n-th tick (0: none). ``trace_sink(k, t, refs, traces)`` is
     called per time block with the traced tick indices, times (s), reference samples
     ``(n, N_DERIV, nq)`` and ``traces`` ``(n, rows, B)``: the plant states, the measured
     angles, the commands and the applied inputs, in that order.
-    ``progress(k, T)`` is called after each time block.
+    ``progress(k, T)`` is called after each time block. ``trace_out``: an array of
+    :func:`trace_array`, filled with the whole trace (the sink then gets views of it).
     """
     return Session(trial, trace_every=trace_every, trace_sink=trace_sink, time_block=time_block,
-                   threads=threads).advance(progress=progress).result()
+                   threads=threads, trace_out=trace_out).advance(progress=progress).result()
 
 
 def metric_names(nq: int = 1) -> tuple[str, ...]:

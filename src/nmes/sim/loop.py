@@ -148,21 +148,17 @@ def simulate(
                        limit_policy=limit_policy, settle_s=settle_s)
     B, T = trial.batch, trial.T
     nq, m, nx = plant.n_q, plant.n_u, len(plant.state_names)
-    xs = np.empty((B, T, nx))
-    qm = np.empty((B, T, nq))
-    uc = np.empty((B, T, m))
-    ua = np.empty((B, T, m))
+    # The kernel writes every tick's rows into one (T, rows, columns) array; the result's
+    # arrays are (B, T, n) views of it (no per-block arrays, no copies).
+    full = engine.trace_array(trial, 1)
+    xs, qm, uc, ua = (full[:, a:b, :B].transpose(2, 0, 1) for a, b in (
+        (0, nx), (nx, nx + nq), (nx + nq, nx + nq + m), (nx + nq + m, nx + nq + 2 * m)))
     refs = np.empty((T, 5, nq))
 
     def sink(k, t, r, tr):
-        k = slice(int(k[0]), int(k[-1]) + 1)  # every tick is traced: k is a run of ticks
-        xs[:, k] = tr[:, :nx].transpose(2, 0, 1)
-        qm[:, k] = tr[:, nx: nx + nq].transpose(2, 0, 1)
-        uc[:, k] = tr[:, nx + nq: nx + nq + m].transpose(2, 0, 1)
-        ua[:, k] = tr[:, nx + nq + m:].transpose(2, 0, 1)
-        refs[k] = r
+        refs[int(k[0]): int(k[-1]) + 1] = r  # every tick is traced: k is a run of ticks
 
-    out = engine.run(trial, trace_every=1, trace_sink=sink, progress=progress)
+    out = engine.run(trial, trace_every=1, trace_sink=sink, progress=progress, trace_out=full)
     d = trial.input_delay_samples
     return Result(
         t=np.arange(T) * dt,
