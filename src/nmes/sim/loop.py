@@ -148,17 +148,20 @@ def simulate(
                        limit_policy=limit_policy, settle_s=settle_s)
     B, T = trial.batch, trial.T
     nq, m, nx = plant.n_q, plant.n_u, len(plant.state_names)
-    # The kernel writes every tick's rows into one (T, rows, columns) array; the result's
-    # arrays are (B, T, n) views of it (no per-block arrays, no copies).
+    # The kernel writes every tick's rows into one (T, rows, columns) array. A lone
+    # subject's result arrays are (1, T, n) views of it (no per-block arrays, no copies);
+    # a batch's are copied out once, so that each subject's trace is contiguous.
     full = engine.trace_array(trial, 1)
-    xs, qm, uc, ua = (full[:, a:b, :B].transpose(2, 0, 1) for a, b in (
-        (0, nx), (nx, nx + nq), (nx + nq, nx + nq + m), (nx + nq + m, nx + nq + 2 * m)))
     refs = np.empty((T, 5, nq))
 
     def sink(k, t, r, tr):
         refs[int(k[0]): int(k[-1]) + 1] = r  # every tick is traced: k is a run of ticks
 
     out = engine.run(trial, trace_every=1, trace_sink=sink, progress=progress, trace_out=full)
+    xs, qm, uc, ua = (full[:, a:b, :B].transpose(2, 0, 1) if B == 1 else
+                      np.ascontiguousarray(full[:, a:b, :B].transpose(2, 0, 1))
+                      for a, b in ((0, nx), (nx, nx + nq), (nx + nq, nx + nq + m),
+                                   (nx + nq + m, nx + nq + 2 * m)))
     d = trial.input_delay_samples
     return Result(
         t=np.arange(T) * dt,
