@@ -382,7 +382,7 @@ class Session:
         self.end, self.status = end[:B], status[:B]
         #: the controller's gain rows ``(rows, B)``, read by every tick (writable)
         self.G = G[:, :B]
-        self._n_rows = nx + nq + 2 * m
+        self._n_rows = trace_shape(trial, 1)[1]  # states, measured angles, commands, inputs
         if trace_out is not None and (
                 not trace_every or trace_out.dtype != np.float64
                 or not trace_out.flags.c_contiguous
