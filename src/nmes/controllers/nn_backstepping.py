@@ -175,7 +175,12 @@ def nn_backstepping_law(b0, n, t, dt, Y, ref, G, S, U, scr):
 
 def _subject(b, ref, G, Y, U, Sv, sv, dt):
     """:func:`nn_backstepping_law` for subject b, its state column ``Sv`` and scratch
-    column ``sv``."""
+    column ``sv``.
+
+    The offsets into the columns depend on N2, read at run time, so LLVM cannot prove
+    them non-negative and numba would test every access for a negative index; they are
+    unsigned instead, as in :func:`_project` (the law alone, one subject: 436-461 ->
+    372-379 ns per call, the same bits)."""
     N2 = int(G[G_N2, b])
     NI = N_IN + 1
     SU = S_W + N2 + 1
@@ -191,51 +196,51 @@ def _subject(b, ref, G, Y, U, Sv, sv, dt):
     dr = (ref[2] - Y[2, b]) + a * de
     xh = Sv[S_XH]
     ph = Sv[S_PH]
-    sv[RY] = 1.0  # y of (4-25) and its rate
-    sv[RY + 1] = Y[0, b]
-    sv[RY + 2] = Y[1, b]
-    sv[RY + 3] = ref[2]
-    sv[RY + 4] = e
-    sv[RY + 5] = r
-    sv[RY + 6] = xh
-    sv[RDY] = 0.0
-    sv[RDY + 1] = Y[1, b]
-    sv[RDY + 2] = Y[2, b]
-    sv[RDY + 3] = ref[3]
-    sv[RDY + 4] = de
-    sv[RDY + 5] = dr
-    sv[RDY + 6] = 0.0  # x^' enters linearly (g below)
+    sv[np.uint64(RY)] = 1.0  # y of (4-25) and its rate
+    sv[np.uint64(RY + 1)] = Y[0, b]
+    sv[np.uint64(RY + 2)] = Y[1, b]
+    sv[np.uint64(RY + 3)] = ref[2]
+    sv[np.uint64(RY + 4)] = e
+    sv[np.uint64(RY + 5)] = r
+    sv[np.uint64(RY + 6)] = xh
+    sv[np.uint64(RDY)] = 0.0
+    sv[np.uint64(RDY + 1)] = Y[1, b]
+    sv[np.uint64(RDY + 2)] = Y[2, b]
+    sv[np.uint64(RDY + 3)] = ref[3]
+    sv[np.uint64(RDY + 4)] = de
+    sv[np.uint64(RDY + 5)] = dr
+    sv[np.uint64(RDY + 6)] = 0.0  # x^' enters linearly (g below)
     S_hat = Sv[S_W]  # W^T sigma with sigma_0 = 1 (4-29)
     g1 = G[G_GAMMA1, b]
     g2 = G[G_GAMMA2, b]
-    sv[RW] = (g1 * 1.0) * r
+    sv[np.uint64(RW)] = (g1 * 1.0) * r
     # U^T y, then the sigmoids, then W^T sigma, each a loop of its own: the sigmoids'
     # exps are independent and vectorise over the hidden units (the default scenarios
     # 65.4 -> 60.3 ms per 60 s, the same bits; fused, each unit's exp waited on its sum)
     for j in range(N2):
-        sv[RS + j] = 0.0
+        sv[np.uint64(RS + j)] = 0.0
     for k in range(NI):
-        yk = sv[RY + k]
+        yk = sv[np.uint64(RY + k)]
         for j in range(N2):
-            sv[RS + j] += Sv[SU + k * N2 + j] * yk
+            sv[np.uint64(RS + j)] += Sv[np.uint64(SU + k * N2 + j)] * yk
     for j in range(N2):
-        z = sv[RS + j]
+        z = sv[np.uint64(RS + j)]
         az = z if z >= 0.0 else -z
         ez = np.exp(-az)
         s = 1.0 / (1.0 + ez) if z >= 0.0 else ez / (1.0 + ez)
-        sv[RS + j] = s
-        sv[RD + j] = s * (1.0 - s)
+        sv[np.uint64(RS + j)] = s
+        sv[np.uint64(RD + j)] = s * (1.0 - s)
     for j in range(N2):
-        s = sv[RS + j]
-        S_hat += Sv[S_W + 1 + j] * s
-        sv[RW + 1 + j] = (g1 * s) * r  # Gamma1 sigma r (4-30)
+        s = sv[np.uint64(RS + j)]
+        S_hat += Sv[np.uint64(S_W + 1 + j)] * s
+        sv[np.uint64(RW + 1 + j)] = (g1 * s) * r  # Gamma1 sigma r (4-30)
     for j in range(N2):
-        swr = (sv[RD + j] * Sv[S_W + 1 + j]) * r  # sigma'^T W r
+        swr = (sv[np.uint64(RD + j)] * Sv[np.uint64(S_W + 1 + j)]) * r  # sigma'^T W r
         for k in range(NI):
-            sv[RU + k * N2 + j] = (g2 * sv[RY + k]) * swr  # Gamma2 y (.)^T
+            sv[np.uint64(RU + k * N2 + j)] = (g2 * sv[np.uint64(RY + k)]) * swr  # Gamma2 y (.)^T
     SN = SU + NI * N2  # ||W||^2, ||U||^2 as the last step left them
-    nw = Sv[SN] if Sv[SN] >= 0.0 else _norm2(Sv, S_W, N2 + 1)
-    nu = Sv[SN + 1] if Sv[SN + 1] >= 0.0 else _norm2(Sv, SU, NI * N2)
+    nw = Sv[np.uint64(SN)] if Sv[np.uint64(SN)] >= 0.0 else _norm2(Sv, S_W, N2 + 1)
+    nu = Sv[np.uint64(SN + 1)] if Sv[np.uint64(SN + 1)] >= 0.0 else _norm2(Sv, SU, NI * N2)
     _project(Sv, S_W, N2 + 1, sv, RW, G[G_WB, b], nw)
     _project(Sv, SU, NI * N2, sv, RU, G[G_UB, b], nu)
     x_d = (S_hat + ks * r) / ph  # (4-28)
@@ -244,16 +249,16 @@ def _subject(b, ref, G, Y, U, Sv, sv, dt):
     dS = 0.0
     gx = 0.0
     for j in range(N2 + 1):
-        dS += sv[RW + j] * (1.0 if j == 0 else sv[RS + j - 1])
+        dS += sv[np.uint64(RW + j)] * (1.0 if j == 0 else sv[np.uint64(RS + j - 1)])
     for j in range(N2):
         duy = 0.0
         for k in range(NI):
-            duy += sv[RU + k * N2 + j] * sv[RY + k]
+            duy += sv[np.uint64(RU + k * N2 + j)] * sv[np.uint64(RY + k)]
         for k in range(NI):
-            duy += Sv[SU + k * N2 + j] * sv[RDY + k]
-        wd = Sv[S_W + 1 + j] * sv[RD + j]
+            duy += Sv[np.uint64(SU + k * N2 + j)] * sv[np.uint64(RDY + k)]
+        wd = Sv[np.uint64(S_W + 1 + j)] * sv[np.uint64(RD + j)]
         dS += wd * duy
-        gx += wd * Sv[SU + N_IN * N2 + j]
+        gx += wd * Sv[np.uint64(SU + N_IN * N2 + j)]
     a0 = (dS + ks * dr) / ph - dph * (S_hat + ks * r) / (ph * ph)
     den = 1.0 - gx / ph
     small = (den if den >= 0.0 else -den) < 1e-3
@@ -273,8 +278,8 @@ def _subject(b, ref, G, Y, U, Sv, sv, dt):
     c = xh / tf + (1.0 - xh) / tr  # exact (4-15) with x^ held
     phs = (G[G_PHIMIN, b] * xh / tf + (1.0 - xh) / tr) / c
     Sv[S_PH] = phs + (ph - phs) * np.exp(-c * dt)
-    Sv[SN] = _step_onto_ball(Sv, S_W, N2 + 1, sv, RW, G[G_WB, b], dt)
-    Sv[SN + 1] = _step_onto_ball(Sv, SU, NI * N2, sv, RU, G[G_UB, b], dt)
+    Sv[np.uint64(SN)] = _step_onto_ball(Sv, S_W, N2 + 1, sv, RW, G[G_WB, b], dt)
+    Sv[np.uint64(SN + 1)] = _step_onto_ball(Sv, SU, NI * N2, sv, RU, G[G_UB, b], dt)
 
 
 __inline__ = ("_norm2", "_project", "_step_onto_ball", "_subject")
