@@ -45,6 +45,7 @@ import numpy as np
 
 from nmes.controllers import nn
 from nmes.controllers.base import LawController, Measurement
+from nmes.engine.jit import lone_column
 from nmes.engine.layout import stack_rows
 
 N_IN = 6  # y has 7 entries with the leading 1
@@ -167,7 +168,7 @@ def nn_backstepping_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     78-81 against 82-89 ms; other numbers in the last bits).
     """
     if n == 1 and S.shape[1] == 1 and scr.shape[1] == 1:
-        _subject(b0, ref, G, Y, U, S.reshape(S.shape[0]), scr.reshape(scr.shape[0]), dt)
+        _subject(b0, ref, G, Y, U, lone_column(S), lone_column(scr), dt)
     else:
         for i in range(n):
             _subject(b0 + i, ref, G, Y, U, S[:, b0 + i], scr[:, i], dt)

@@ -28,6 +28,7 @@ import numpy as np
 from nmes.controllers import nn
 from nmes.controllers.base import LawController, Measurement
 from nmes.controllers.rise import Rise, RiseState, rise_law
+from nmes.engine.jit import lone_column
 from nmes.engine.layout import stack_rows
 
 __inline__ = ("rise_law", "sigmoid", "_norm4", "_unit_terms", "_unit_step")
@@ -121,8 +122,8 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     NW, IW, NU, IU, NW2, NU2 = F + 1, F + 2, F + 3, F + 4, F + 5, F + 6
     lone = n == 1 and S.shape[1] == 1 and scr.shape[1] == 1
     if lone:  # one subject: unit-stride rows, the unit loop vectorises
-        S1 = S.reshape(S.shape[0])
-        s1 = scr.reshape(scr.shape[0])
+        S1 = lone_column(S)
+        s1 = lone_column(scr)
         e2 = (ref[1] - Y[1, b0]) + G[G_ALPHA1, b0] * (ref[0] - Y[0, b0])  # (3-2)
         gamma1 = G[G_GAMMA1, b0]
         gamma2 = G[G_GAMMA2, b0]

@@ -105,6 +105,45 @@ def _llvm_sqrt(typingctx, x):
     return sig, codegen
 
 
+def lone_column(a: np.ndarray) -> np.ndarray:
+    """The one column of a C-contiguous ``(rows, 1)`` array as a unit-stride 1-D view: a
+    lone subject's rows, which a law's loops over them then vectorise. Compiled, it is the
+    view itself; ``a.reshape(rows)`` costs numba a checked call into its C helper, about
+    50 ns (measured in NN backstepping's law, which took two per tick)."""
+    if a.ndim != 2 or a.shape[1] != 1 or not a.flags.c_contiguous:
+        raise ValueError(f"lone_column: a C-contiguous (rows, 1) array, not {a.shape}")
+    return a.reshape(a.shape[0])
+
+
+@intrinsic
+def _lone_column(typingctx, a):
+    if not (isinstance(a, nt.Array) and a.ndim == 2 and a.layout == "C"):
+        return None
+    ret = a.copy(ndim=1, layout="C")
+
+    def codegen(context, builder, signature, args):
+        from numba.core import cgutils
+        from numba.core.imputils import impl_ret_borrowed
+        from numba.np.arrayobj import make_array, populate_array
+
+        src = make_array(signature.args[0])(context, builder, args[0])
+        dst = make_array(signature.return_type)(context, builder)
+        rows = cgutils.unpack_tuple(builder, src.shape)[0]
+        # a (rows, 1) C array: its rows are one item apart (the caller checks the shape)
+        populate_array(dst, data=src.data, shape=[rows], strides=[src.itemsize],
+                       itemsize=src.itemsize, meminfo=src.meminfo, parent=src.parent)
+        return impl_ret_borrowed(context, builder, signature.return_type, dst._getvalue())
+
+    return ret(a), codegen
+
+
+@nb.extending.overload(lone_column, jit_options={"forceinline": True, "_nrt": True})
+def _lone_column_overload(a):
+    if isinstance(a, nt.Array) and a.ndim == 2 and a.layout == "C":
+        return lambda a: _lone_column(a)
+    return None
+
+
 # The laws are compiled as separate functions marked always-inline at the LLVM level, so
 # the tick of a combination is one function (numba's own IR-level inlining compiles many
 # times slower, for no speed-up; left to LLVM's size heuristics, the RK4 stage and the
