@@ -104,9 +104,11 @@ class TrialResult:
 _KERNELS: dict = {}
 
 
-def kernel(plant_rhs, n_params: int, sense_law, ctrl_law, variant: str, delayed: bool):
-    """The compiled ``run_ticks`` for one combination of laws (compiled on first call)."""
-    key = (plant_rhs, n_params, sense_law, ctrl_law, variant, delayed)
+def kernel(plant_rhs, n_params: int, sense_law, ctrl_law, variant: str, delayed: bool,
+           dims: tuple[int, int, int]):
+    """The compiled ``run_ticks`` for one combination of laws (compiled on first call);
+    ``dims``: the plant's joints, inputs and states, constants of the build."""
+    key = (plant_rhs, n_params, sense_law, ctrl_law, variant, delayed, dims)
     fn = _KERNELS.get(key)
     if fn is not None:
         return fn
@@ -120,8 +122,10 @@ def kernel(plant_rhs, n_params: int, sense_law, ctrl_law, variant: str, delayed:
     g["rk4_block"] = jit.rebind(tick.rk4_delayed if delayed else tick.rk4_plain, g)
     g["prange"] = nb.prange if variant == "parallel" else range
     g["NMAX"] = 1 if variant == "one" else tick.BLOCK
+    g["NQ"], g["NU"], g["NX"] = (int(d) for d in dims)
     tag = (jit.source_tag(tick, plant_rhs, sense_law, ctrl_law)
-           + f"{n_params}_{variant}{'_delayed' if delayed else ''}")
+           + f"{n_params}_{''.join(str(int(d)) for d in dims)}_{variant}"
+           + ("_delayed" if delayed else ""))
     # Each build has its own names: compiled functions are linked by name, and cached
     # libraries loaded in a later process must not resolve one build's callee to another.
     g["_tick_block"] = jit.rebind(tick._tick_block, g, jit.plain, f"_tick_block_{tag}")
@@ -337,7 +341,7 @@ class Session:
         P = _pad(np.ascontiguousarray(plant.packed(B), dtype=float), Bp)
         self._variant = _variant(B, threads)
         self._fn = kernel(plant.engine_rhs, P.shape[0], sensor.law, ctrl.law, self._variant,
-                          plant.state_delay_s > 0)
+                          plant.state_delay_s > 0, (nq, m, nx))
         X = np.zeros((4, Bp))
         X[:nx] = _pad(np.asarray(trial.x0, dtype=float).T, Bp)
         X0 = X.copy()
@@ -447,10 +451,9 @@ class Session:
         """Ticks k0 .. k1 - 1 of the block whose inputs ``blk`` start at tick kb."""
         trial, ctrl = self.trial, self.trial.controller
         lower, upper = self._stim if self._stim is not None else (0.0, 0.0)
-        cfg = (float(trial.dt), float(trial.integration_step_s), int(trial.nsub), int(self.nq),
-               int(self.m), int(self.nx), self._stim is not None, lower, upper,
-               int(self._limit_mode), int(self._T_hist), bool(ctrl.needs_acceleration),
-               self._noise is not None, sense_only,
+        cfg = (float(trial.dt), float(trial.integration_step_s), int(trial.nsub),
+               self._stim is not None, lower, upper, int(self._limit_mode), int(self._T_hist),
+               bool(ctrl.needs_acceleration), self._noise is not None, sense_only,
                nb.get_num_threads() if self._variant == "parallel" else 1)
         _, _, rv, pulses, ssm, ext, flx, nz = blk
         args = (k0, k1, kb, cfg, (*self._state, tr), rv, pulses, ssm, ext, flx, nz,

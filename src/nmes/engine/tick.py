@@ -47,6 +47,10 @@ N_ACC = 13
 MAX_ROWS = (A_MAXE_SS, A_MAXU_SS, A_MAXABS_U)  # start at -inf
 BLOCK = 64  # subjects per block: a block's state and scratch stay in the L1/L2 caches
 NMAX = BLOCK  # most subjects a block handles (1 in the single-subject build)
+# The plant's joints, inputs and states: constants of each build (bound with the plant's
+# law), so that the loops over them unroll and a block's loops over its subjects around
+# them are innermost, where LLVM vectorises them.
+NQ = NU = NX = 1
 UNIT = 16  # blocks hold whole units of subjects: 4 AVX2 vectors, LLVM's unrolled step
 
 
@@ -260,8 +264,9 @@ def _tick_block(k, b0, n, t, cfg, arr, tick):
     ``tick`` this tick's row ``r`` of those (``nrow`` of the noise) and its scalars.
     """
     n = min(n, NMAX)  # NMAX = 1 in the single-subject build: LLVM keeps loops scalar
-    (dt, h, nsub, nq, m, nx, has_stim, lower, upper, limit_mode, T_hist, needs_acc,
-     has_noise, sense_only, g0) = cfg
+    (dt, h, nsub, has_stim, lower, upper, limit_mode, T_hist, needs_acc, has_noise,
+     sense_only, g0) = cfg
+    nq, m, nx = NQ, NU, NX
     (X, P, G, S, SS, SP, Y, UC, UH, UA, DDQ, WK, dbuf, dsamp, limit, dist_a, dist_w, dist_p,
      acc, end, alive, status, hist, X0, E, scr, tr_out, refs, pulses, ss_mask, ext_mask,
      flx_mask, noises) = arr
@@ -401,9 +406,9 @@ def run_ticks(k0, k1, t0_index, cfg, arr, refs, pulses, ss_mask, ext_mask, flx_m
     X = arr[0]
     B = X.shape[1]
     nsub = cfg[2]
-    sense_only = cfg[13]
+    sense_only = cfg[10]
     L = arr[12].shape[0]
-    # Blocks of at most BLOCK subjects, as many as a multiple of the threads (cfg[14]),
+    # Blocks of at most BLOCK subjects, as many as a multiple of the threads (cfg[11]),
     # of whole UNITs spread evenly: the prange hands each thread an equal run of blocks,
     # so the threads' shares differ by at most a unit. (Full blocks and a short last one
     # split 544 columns 320 / 224 on 2 threads; blocks of whole quads only, not units,
@@ -411,7 +416,7 @@ def run_ticks(k0, k1, t0_index, cfg, arr, refs, pulses, ss_mask, ext_mask, flx_m
     # With the padding of nmes.engine.build.padded_batch, measured on 2 cores, knee +
     # RISE, alternating: 1,024 legs 80.2-82.4 -> 73.6-74.0 ns, 2,048 81.5-82.2 ->
     # 71.0-73.2 ns, 1,000 and 2,000 unchanged within the noise.
-    nthr = cfg[14]
+    nthr = cfg[11]
     nblocks = (B + BLOCK - 1) // BLOCK
     nblocks = ((nblocks + nthr - 1) // nthr) * nthr
     nunit = (B + UNIT - 1) // UNIT
@@ -431,7 +436,7 @@ def run_ticks(k0, k1, t0_index, cfg, arr, refs, pulses, ss_mask, ext_mask, flx_m
             tr_on = tr_every > 0 and (k - k0) % tr_every == 0 and not sense_only
             tr_m = (k - k0) // tr_every if tr_on else 0
             nrow = r if noise.shape[0] > 1 else 0
-            c = cfg[:14] + (k * nsub,)
+            c = cfg[:11] + (k * nsub,)
             tick = (r, nrow, widx, tr_on, tr_m)
             _tick_block(k, b0, n, k * cfg[0], c, a, tick)
             widx = widx + 1

@@ -21,7 +21,8 @@ def kernel_key(built) -> tuple:
     plant, ctrl, sensor = built.plant, built.controller, built.sensor
     return (plant.engine_rhs.__qualname__, plant.engine_rhs.__module__,
             int(plant.packed(1).shape[0]), sensor.law.__qualname__, sensor.law.__module__,
-            ctrl.law.__qualname__, ctrl.law.__module__, plant.state_delay_s > 0)
+            ctrl.law.__qualname__, ctrl.law.__module__, plant.state_delay_s > 0,
+            plant.n_q, plant.n_u, len(plant.state_names))
 
 
 def plan(names: list[str]) -> list[tuple[str, list[str]]]:
