@@ -30,15 +30,23 @@ def rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     """
     m = U.shape[0]
     for j in range(m):
+        # each row a 1-D view and the subject index unsigned: the addresses are affine in
+        # the subject, and LLVM vectorises a batch's loop (rows of one array at a distance
+        # known at run time only are "unsafe dependent memory operations" to it)
+        q, dq = Y[j], Y[m + j]
+        ks, beta = G[G_KS * m + j], G[G_BETA * m + j]
+        alpha1, alpha2 = G[G_ALPHA1 * m + j], G[G_ALPHA2 * m + j]
+        nu_row, e2_0 = S[S_NU * m + j], S[S_E20 * m + j]
+        u_row = U[j]
+        qd, dqd = ref[j], ref[m + j]
         for i in range(n):
-            b = b0 + i
-            e1 = ref[j] - Y[j, b]  # (3-1)
-            e2 = (ref[m + j] - Y[m + j, b]) + G[G_ALPHA1 * m + j, b] * e1  # (3-2)
-            k1 = G[G_KS * m + j, b] + 1.0
-            nu = S[S_NU * m + j, b]
-            U[j, b] = k1 * (e2 - S[S_E20 * m + j, b]) + nu  # (3-17)
-            S[S_NU * m + j, b] = nu + dt * (k1 * G[G_ALPHA2 * m + j, b] * e2
-                                            + G[G_BETA * m + j, b] * sgn(e2))  # (3-18)
+            b = np.uint64(b0 + i)
+            e1 = qd - q[b]  # (3-1)
+            e2 = (dqd - dq[b]) + alpha1[b] * e1  # (3-2)
+            k1 = ks[b] + 1.0
+            nu = nu_row[b]
+            u_row[b] = k1 * (e2 - e2_0[b]) + nu  # (3-17)
+            nu_row[b] = nu + dt * (k1 * alpha2[b] * e2 + beta[b] * sgn(e2))  # (3-18)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

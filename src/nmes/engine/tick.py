@@ -283,12 +283,17 @@ def _tick_block(k, b0, n, t, cfg, arr, tick):
     noise = noises[nrow]
     L = dbuf.shape[0]
     H = hist.shape[0]
+    # In the loops over a block's subjects the subject index is unsigned (numba then adds
+    # no negative-index select to the address) and rows are 1-D views where a loop writes
+    # a row it also reads another of: the addresses are affine in the subject, and LLVM
+    # vectorises a batch's loops ("cannot identify array bounds" and "unsafe dependent
+    # memory operations" otherwise).
     # ---- disturbance torque tau_d(t_k), held over the sample
     for i in range(n):
-        WK[b0 + i] = 0.0
+        WK[np.uint64(b0 + i)] = 0.0
     for c in range(dist_a.shape[0]):
         for i in range(n):
-            b = b0 + i
+            b = np.uint64(b0 + i)
             WK[b] += dist_a[c, b] * np.sin(dist_w[c, b] * t + dist_p[c, b])
     # ---- true acceleration, for controllers that need q'' (ch. 4). A lone subject keeps
     # the whole law evaluated here: the RK4 step's first stage has the same arguments
@@ -297,7 +302,7 @@ def _tick_block(k, b0, n, t, cfg, arr, tick):
     pre = (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     if needs_acc:
         for i in range(n):
-            b = b0 + i
+            b = np.uint64(b0 + i)
             pb = param_tuple(P, b)
             dl = (_state_at(hist, H, g0, T_hist, 0, b, X0[0, b]),
                   _state_at(hist, H, g0, T_hist, 1, b, X0[1, b]),
@@ -317,9 +322,10 @@ def _tick_block(k, b0, n, t, cfg, arr, tick):
         return
     # ---- controller
     ctrl_law(b0, n, t, dt, Y, ref, G, S, UC, scr)
-    # ---- abort on a non-finite command, input limit, hold + clamp, delay line
+    # ---- abort on a non-finite command, input limit, hold + clamp, delay line (its read, a
+    # gather by each subject's delay, in a loop of its own after the row it reads is written)
     for i in range(n):
-        b = b0 + i
+        b = np.uint64(b0 + i)
         al = alive[b]
         fin = True
         over = False
@@ -337,15 +343,19 @@ def _tick_block(k, b0, n, t, cfg, arr, tick):
         status[b] = ABORT_LIMIT if stop else status[b]
         end[b] = k if stop else end[b]
         alive[b] = al
-        j = widx - dsamp[b]
-        j = j + L if j < 0 else j
-        for c in range(m):
-            u = UC[c, b]
+    for c in range(m):
+        uc = UC[c]
+        uh = UH[c]
+        dw = dbuf[widx, c]
+        lim = limit[c]
+        for i in range(n):
+            b = np.uint64(b0 + i)
+            al = alive[b]
+            u = uc[b]
             if limit_mode != LIMIT_NONE:
-                lim = limit[c]
                 u = -lim if u < -lim else (lim if u > lim else u)
             u = u if al else 0.0
-            UC[c, b] = u
+            uc[b] = u
             if has_stim:
                 hv = u if u == u else 0.0
                 hv = lower if hv < lower else hv
@@ -353,18 +363,23 @@ def _tick_block(k, b0, n, t, cfg, arr, tick):
                 hv = hv if al else 0.0
             else:
                 hv = u
-            held = hv if pulse else UH[c, b]
-            UH[c, b] = held
-            dbuf[widx, c, b] = held
-            UA[c, b] = dbuf[j, c, b]
+            held = hv if pulse else uh[b]
+            uh[b] = held
+            dw[b] = held
+        ua = UA[c]
+        for i in range(n):
+            b = np.uint64(b0 + i)
+            j = widx - dsamp[b]
+            j = j + L if j < 0 else j
+            ua[b] = dbuf[np.uint64(j), c, b]
     # ---- errors of sample k (deg) and the trace, before the state moves on
     for j in range(nq):
         qd = ref[j]
         for i in range(n):
-            E[j, i] = (qd - X[j, b0 + i]) * DEG_PER_RAD
+            E[j, i] = (qd - X[j, np.uint64(b0 + i)]) * DEG_PER_RAD
     if tr_on:
         for i in range(n):
-            b = b0 + i
+            b = np.uint64(b0 + i)
             r = _to_trace(tr_out, tr_m, 0, b, X, nx)
             r = _to_trace(tr_out, tr_m, r, b, Y, nq)
             r = _to_trace(tr_out, tr_m, r, b, UC, m)
@@ -374,22 +389,26 @@ def _tick_block(k, b0, n, t, cfg, arr, tick):
     rk4_block(b0, n, t, h, nsub, g0, T_hist, X, P, UA, m, WK, hist, X0, pre)
     # ---- blown-up states, then the metrics of sample k
     for i in range(n):
-        b = b0 + i
+        b = np.uint64(b0 + i)
         fin = True
         for c in range(nx):
             fin = fin and (X[c, b] - X[c, b] == 0.0)
         al = alive[b]
         bad = al and not fin
-        al = al and not bad
-        alive[b] = al
+        alive[b] = al and not bad
         status[b] = ABORT_STATE if bad else status[b]
         end[b] = k if bad else end[b]
-        for j in range(nq):
-            c = j if j < m else m - 1
-            accumulate(acc, j * N_ACC, b, al, E[j, i], UC[c, b], UA[c, b], ss, ext[j], flx[j])
+    for j in range(nq):
+        c = j if j < m else m - 1
+        ext_j = ext[j]
+        flx_j = flx[j]
+        for i in range(n):
+            b = np.uint64(b0 + i)
+            accumulate(acc, j * N_ACC, b, alive[b], E[j, i], UC[c, b], UA[c, b], ss, ext_j,
+                       flx_j)
     for c in range(4):
         for i in range(n):
-            b = b0 + i
+            b = np.uint64(b0 + i)
             v = X[c, b]
             X[c, b] = v if v - v == 0.0 else 0.0
 

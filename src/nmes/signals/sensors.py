@@ -25,11 +25,15 @@ TWO_PI = 2.0 * np.pi
 def ideal_law(b0, n, dt, X, DDQ, noise, has_noise, SP, SS, Y, nq):
     """Exact q, q' and the q'' the engine supplies (NaN unless a controller needs it)."""
     for j in range(nq):
+        # rows as 1-D views, the subject index unsigned: a batch's loop vectorises (as in
+        # nmes.controllers.rise.rise_law)
+        q, dq, ddq = X[j], X[nq + j], DDQ[j]
+        yq, ydq, yddq = Y[j], Y[nq + j], Y[2 * nq + j]
         for i in range(n):
-            b = b0 + i
-            Y[j, b] = X[j, b]
-            Y[nq + j, b] = X[nq + j, b]
-            Y[2 * nq + j, b] = DDQ[j, b]
+            b = np.uint64(b0 + i)
+            yq[b] = q[b]
+            ydq[b] = dq[b]
+            yddq[b] = ddq[b]
 
 
 # Encoder parameters (SP) and state rows (SS: q_prev, dq_f, ddq_f, nq rows each).
@@ -45,22 +49,27 @@ def encoder_law(b0, n, dt, X, DDQ, noise, has_noise, SP, SS, Y, nq):
     noise_rad = SP[E_NOISE]
     acc_on = SP[E_ACC_ON] != 0.0
     for j in range(nq):
+        # rows as 1-D views, the subject index unsigned: a batch's loop vectorises (as in
+        # nmes.controllers.rise.rise_law)
+        q, nz = X[j], noise[j]
+        q_prev, dq_f, ddq_f = SS[j], SS[nq + j], SS[2 * nq + j]
+        yq, ydq, yddq = Y[j], Y[nq + j], Y[2 * nq + j]
         for i in range(n):
-            b = b0 + i
-            qn = X[j, b] + noise_rad * noise[j, b] if has_noise else X[j, b]
+            b = np.uint64(b0 + i)
+            qn = q[b] + noise_rad * nz[b] if has_noise else q[b]
             qm = np.rint(qn / res) * res
-            dq_old = SS[nq + j, b]
-            dqf = dq_old + a * ((qm - SS[j, b]) / dt - dq_old)
+            dq_old = dq_f[b]
+            dqf = dq_old + a * ((qm - q_prev[b]) / dt - dq_old)
             if acc_on:
-                ddqf = SS[2 * nq + j, b] + c * ((dqf - dq_old) / dt - SS[2 * nq + j, b])
-                SS[2 * nq + j, b] = ddqf
+                ddqf = ddq_f[b] + c * ((dqf - dq_old) / dt - ddq_f[b])
+                ddq_f[b] = ddqf
             else:
                 ddqf = np.nan
-            SS[j, b] = qm
-            SS[nq + j, b] = dqf
-            Y[j, b] = qm
-            Y[nq + j, b] = dqf
-            Y[2 * nq + j, b] = ddqf
+            q_prev[b] = qm
+            dq_f[b] = dqf
+            yq[b] = qm
+            ydq[b] = dqf
+            yddq[b] = ddqf
 
 
 def _read(sensor, state, q, dq, ddq, noise, dt):
