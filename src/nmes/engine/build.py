@@ -124,7 +124,7 @@ def kernel(plant_rhs, n_params: int, sense_law, ctrl_law, variant: str, delayed:
     g["NMAX"] = 1 if variant == "one" else tick.BLOCK
     g["NQ"], g["NU"], g["NX"] = (int(d) for d in dims)
     tag = (jit.source_tag(tick, plant_rhs, sense_law, ctrl_law)
-           + f"{n_params}_{''.join(str(int(d)) for d in dims)}_{variant}"
+           + f"{n_params}_{'x'.join(str(int(d)) for d in dims)}_{variant}"
            + ("_delayed" if delayed else ""))
     # Each build has its own names: compiled functions are linked by name, and cached
     # libraries loaded in a later process must not resolve one build's callee to another.

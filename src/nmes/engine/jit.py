@@ -108,8 +108,8 @@ def _llvm_sqrt(typingctx, x):
 def lone_column(a: np.ndarray) -> np.ndarray:
     """The one column of a C-contiguous ``(rows, 1)`` array as a unit-stride 1-D view: a
     lone subject's rows, which a law's loops over them then vectorise. Compiled, it is the
-    view itself; ``a.reshape(rows)`` costs numba a checked call into its C helper, about
-    50 ns (measured in NN backstepping's law, which took two per tick)."""
+    view itself; ``a.reshape(rows)`` costs numba a checked call into its C helper (NN
+    backstepping's law, which took two per sample: 396 -> 368 ns per call, measured)."""
     if a.ndim != 2 or a.shape[1] != 1 or not a.flags.c_contiguous:
         raise ValueError(f"lone_column: a C-contiguous (rows, 1) array, not {a.shape}")
     return a.reshape(a.shape[0])
