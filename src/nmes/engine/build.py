@@ -137,6 +137,15 @@ def kernel(plant_rhs, n_params: int, sense_law, ctrl_law, variant: str, delayed:
     return fn
 
 
+def kernel_spec(plant, sensor, controller, variant: str, batch: int = 1) -> tuple:
+    """The arguments of :func:`kernel` for these components (a trial of ``batch``
+    subjects): everything that decides their compiled tick (``nmes compile`` groups
+    scenarios by it)."""
+    return (plant.engine_rhs, int(plant.packed(batch).shape[0]), sensor.law, controller.law,
+            variant, plant.state_delay_s > 0,
+            (int(plant.n_q), int(plant.n_u), len(plant.state_names)))
+
+
 _STEPPERS: dict = {}
 
 
@@ -340,8 +349,7 @@ class Session:
         self.trace_every, self.trace_sink, self.time_block = trace_every, trace_sink, time_block
         P = _pad(np.ascontiguousarray(plant.packed(B), dtype=float), Bp)
         self._variant = _variant(B, threads)
-        self._fn = kernel(plant.engine_rhs, P.shape[0], sensor.law, ctrl.law, self._variant,
-                          plant.state_delay_s > 0, (nq, m, nx))
+        self._fn = kernel(*kernel_spec(plant, sensor, ctrl, self._variant, B))
         X = np.zeros((4, Bp))
         X[:nx] = _pad(np.asarray(trial.x0, dtype=float).T, Bp)
         X0 = X.copy()

@@ -17,12 +17,13 @@ SHORT_S = 0.5  # s, the trial each kernel is compiled (and checked) with
 
 
 def kernel_key(built) -> tuple:
-    """What decides a scenario's single-run kernel (the key of the engine's cache)."""
-    plant, ctrl, sensor = built.plant, built.controller, built.sensor
-    return (plant.engine_rhs.__qualname__, plant.engine_rhs.__module__,
-            int(plant.packed(1).shape[0]), sensor.law.__qualname__, sensor.law.__module__,
-            ctrl.law.__qualname__, ctrl.law.__module__, plant.state_delay_s > 0,
-            plant.n_q, plant.n_u, len(plant.state_names))
+    """What decides a scenario's single-run kernel: the engine's own
+    :func:`~nmes.engine.build.kernel_spec`, its laws named by module and qualified name
+    (builds of one scenario may hold distinct but identical function objects)."""
+    from nmes.engine.build import kernel_spec
+
+    spec = kernel_spec(built.plant, built.sensor, built.controller, "one")
+    return tuple((f.__module__, f.__qualname__) if callable(f) else f for f in spec)
 
 
 def plan(names: list[str]) -> list[tuple[str, list[str]]]:
