@@ -148,43 +148,57 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
             iu += s1[RI + j]
         s1[F], s1[NW], s1[IW], s1[NU], s1[IU] = f, nw, iw, nu, iu
     else:  # a batch: one lane per subject, the sums kept per subject as the units go
+        # (rows as 1-D views and the subject index unsigned, as in rise_law: LLVM then
+        # vectorises the loops over the subjects)
+        sw0 = S[S_W]
+        f_r, nw_r, iw_r, nu_r, iu_r = scr[F], scr[NW], scr[IW], scr[NU], scr[IU]
         for i in range(n):
-            w0 = S[S_W, b0 + i]
-            scr[F, i] = w0
-            scr[NW, i] = w0 * w0
-            scr[IW, i] = 0.0
-            scr[NU, i] = 0.0
-            scr[IU, i] = 0.0
+            w0 = sw0[np.uint64(b0 + i)]
+            f_r[i] = w0
+            nw_r[i] = w0 * w0
+            iw_r[i] = 0.0
+            nu_r[i] = 0.0
+            iu_r[i] = 0.0
+        q, dq = Y[0], Y[1]
+        alpha1, gamma1, gamma2 = G[G_ALPHA1], G[G_GAMMA1], G[G_GAMMA2]
         for j in range(N2):
+            w_r = S[S_W + 1 + j]
+            u0_r, u1_r = S[SU + j], S[SU + N2 + j]
+            u2_r, u3_r = S[SU + 2 * N2 + j], S[SU + 3 * N2 + j]
+            rw_r, re_r = scr[RW + j], scr[RE + j]
             for i in range(n):
-                b = b0 + i
-                e2 = (ref[1] - Y[1, b]) + G[G_ALPHA1, b] * (ref[0] - Y[0, b])  # (3-2)
-                wj = S[S_W + 1 + j, b]
-                r = _unit_terms(S[SU + j, b], S[SU + N2 + j, b], S[SU + 2 * N2 + j, b],
-                                S[SU + 3 * N2 + j, b], wj, x1, x2, x3, d1, d2, d3, e2,
-                                G[G_GAMMA1, b], G[G_GAMMA2, b])
-                scr[RW + j, i] = r[1]
-                scr[RE + j, i] = r[2]
-                scr[F, i] += wj * r[0]  # f^ = W^T sigma (3-55)
-                scr[NW, i] += wj * wj
-                scr[IW, i] += wj * r[1]
-                scr[NU, i] += r[3]
-                scr[IU, i] += r[4]
+                b = np.uint64(b0 + i)
+                e2 = (ref[1] - dq[b]) + alpha1[b] * (ref[0] - q[b])  # (3-2)
+                wj = w_r[b]
+                r = _unit_terms(u0_r[b], u1_r[b], u2_r[b], u3_r[b], wj, x1, x2, x3, d1, d2,
+                                d3, e2, gamma1[b], gamma2[b])
+                rw_r[i] = r[1]
+                re_r[i] = r[2]
+                f_r[i] += wj * r[0]  # f^ = W^T sigma (3-55)
+                nw_r[i] += wj * wj
+                iw_r[i] += wj * r[1]
+                nu_r[i] += r[3]
+                iu_r[i] += r[4]
+    sw0 = S[S_W]
+    wb_r, ub_r = G[G_WB], G[G_UB]
+    f_r, nw_r, iw_r, nu_r, iu_r = scr[F], scr[NW], scr[IW], scr[NU], scr[IU]
+    nw2_r, nu2_r = scr[NW2], scr[NU2]
+    u_r = U[0]
     for i in range(n):
-        b = b0 + i
-        n2 = scr[NW, i]
-        inner = scr[IW, i]
-        cw = inner / (n2 if n2 > 0.0 else 1.0) if (n2 >= G[G_WB, b] and inner > 0.0) else 0.0
-        n2 = scr[NU, i]
-        inner = scr[IU, i]
-        cu = inner / (n2 if n2 > 0.0 else 1.0) if (n2 >= G[G_UB, b] and inner > 0.0) else 0.0
-        scr[NW, i] = cw
-        scr[NU, i] = cu
-        w0 = S[S_W, b] + dt * (0.0 - cw * S[S_W, b])
-        S[S_W, b] = w0
-        scr[NW2, i] = w0 * w0
-        scr[NU2, i] = 0.0
-        U[0, b] = scr[F, i] + U[0, b]  # V = f^ + mu (3-54)
+        b = np.uint64(b0 + i)
+        n2 = nw_r[i]
+        inner = iw_r[i]
+        cw = inner / (n2 if n2 > 0.0 else 1.0) if (n2 >= wb_r[b] and inner > 0.0) else 0.0
+        n2 = nu_r[i]
+        inner = iu_r[i]
+        cu = inner / (n2 if n2 > 0.0 else 1.0) if (n2 >= ub_r[b] and inner > 0.0) else 0.0
+        nw_r[i] = cw
+        nu_r[i] = cu
+        w0 = sw0[b] + dt * (0.0 - cw * sw0[b])
+        sw0[b] = w0
+        nw2_r[i] = w0 * w0
+        nu2_r[i] = 0.0
+        u_r[b] = f_r[i] + u_r[b]  # V = f^ + mu (3-54)
     if lone:
         cw = s1[NW]
         cu = s1[NU]
@@ -207,27 +221,31 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
         s1[NW2] = nw
         s1[NU2] = nu
     else:
+        gamma2 = G[G_GAMMA2]
         for j in range(N2):
+            w_r = S[S_W + 1 + j]
+            u0_r, u1_r = S[SU + j], S[SU + N2 + j]
+            u2_r, u3_r = S[SU + 2 * N2 + j], S[SU + 3 * N2 + j]
+            rw_r, re_r = scr[RW + j], scr[RE + j]
             for i in range(n):
-                b = b0 + i
-                r = _unit_step(S[SU + j, b], S[SU + N2 + j, b], S[SU + 2 * N2 + j, b],
-                               S[SU + 3 * N2 + j, b], S[S_W + 1 + j, b], scr[RW + j, i],
-                               scr[RE + j, i], scr[NW, i], scr[NU, i], dt, d1, d2, d3,
-                               G[G_GAMMA2, b])
-                S[S_W + 1 + j, b] = r[0]
-                S[SU + j, b] = r[1]
-                S[SU + N2 + j, b] = r[2]
-                S[SU + 2 * N2 + j, b] = r[3]
-                S[SU + 3 * N2 + j, b] = r[4]
-                scr[NW2, i] += r[0] * r[0]
-                scr[NU2, i] += _norm4(r[1], r[2], r[3], r[4])
+                b = np.uint64(b0 + i)
+                r = _unit_step(u0_r[b], u1_r[b], u2_r[b], u3_r[b], w_r[b], rw_r[i], re_r[i],
+                               nw_r[i], nu_r[i], dt, d1, d2, d3, gamma2[b])
+                w_r[b] = r[0]
+                u0_r[b] = r[1]
+                u1_r[b] = r[2]
+                u2_r[b] = r[3]
+                u3_r[b] = r[4]
+                nw2_r[i] += r[0] * r[0]
+                nu2_r[i] += _norm4(r[1], r[2], r[3], r[4])
     for i in range(n):
-        W_B = G[G_WB, b0 + i]
-        U_B = G[G_UB, b0 + i]
-        n2 = scr[NW2, i]
-        scr[NW2, i] = np.sqrt(W_B / (n2 if n2 > 0.0 else 1.0)) if n2 > W_B else 1.0
-        n2 = scr[NU2, i]
-        scr[NU2, i] = np.sqrt(U_B / (n2 if n2 > 0.0 else 1.0)) if n2 > U_B else 1.0
+        b = np.uint64(b0 + i)
+        W_B = wb_r[b]
+        U_B = ub_r[b]
+        n2 = nw2_r[i]
+        nw2_r[i] = np.sqrt(W_B / (n2 if n2 > 0.0 else 1.0)) if n2 > W_B else 1.0
+        n2 = nu2_r[i]
+        nu2_r[i] = np.sqrt(U_B / (n2 if n2 > 0.0 else 1.0)) if n2 > U_B else 1.0
     if lone:
         cw = s1[NW2]
         cu = s1[NU2]
@@ -237,11 +255,15 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
             S1[SU + j] = S1[SU + j] * cu
     else:
         for j in range(N2 + 1):
+            w_r = S[S_W + j]
             for i in range(n):
-                S[S_W + j, b0 + i] = S[S_W + j, b0 + i] * scr[NW2, i]
+                b = np.uint64(b0 + i)
+                w_r[b] = w_r[b] * nw2_r[i]
         for j in range(4 * N2):
+            u_r = S[SU + j]
             for i in range(n):
-                S[SU + j, b0 + i] = S[SU + j, b0 + i] * scr[NU2, i]
+                b = np.uint64(b0 + i)
+                u_r[b] = u_r[b] * nu2_r[i]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
