@@ -255,3 +255,43 @@ def test_nn_rise_gains_per_member_equal_each_member_alone():
                                  W_B=float(wb[i]), U_B=20.0)
         r1 = dataclasses.replace(b1, controller=c1).simulate()
         np.testing.assert_array_equal(r3.u_cmd[i], r1.u_cmd[0])
+
+
+def test_nn_backstepping_gains_per_member_equal_each_member_alone():
+    """A batch of NN backstepping settings gives each member the commands it gets alone:
+    the batch law copies each subject's state column into unit-stride scratch, runs the
+    lone subject's loops on it and copies it back, with the member's own gains."""
+    import dataclasses
+
+    from nmes.experiments.registry import build, get_scenario
+
+    sc = get_scenario("nn-backstepping-fatigue-2s", ["sim.duration_s=0.6"])
+    g1, kk, wb = np.array([3.0, 0.5, 8.0]), np.array([10.0, 4.0, 16.0]), np.array([4.0, 0.5, 9.0])
+    b3 = build(sc, batch=3)
+    r3 = dataclasses.replace(b3, controller=dataclasses.replace(
+        b3.controller, gamma1=g1, k=kk, W_B=wb)).simulate()
+    assert np.ptp(r3.u_cmd[:, :, 0], axis=0).max() > 0.1  # the settings do differ (V)
+    for i in range(3):
+        b1 = build(sc, batch=1)
+        c1 = dataclasses.replace(b1.controller, gamma1=float(g1[i]), k=float(kk[i]),
+                                 W_B=float(wb[i]))
+        r1 = dataclasses.replace(b1, controller=c1).simulate()
+        np.testing.assert_array_equal(r3.u_cmd[i], r1.u_cmd[0])
+
+
+def test_nn_backstepping_batch_law_refuses_a_one_column_scratch():
+    """The batch form needs room for a state copy after the scratch rows: a scratch of one
+    column for two subjects is refused, not written past its end."""
+    from nmes.controllers.base import reference_row
+    from nmes.engine import jit
+    from nmes.engine.layout import cached_gains, flatten
+
+    c = NNBackstepping(dt=1e-3)
+    y = Measurement(np.full((2, 1), 0.4), np.full((2, 1), 0.1), np.full((2, 1), 0.0))
+    ref = np.array([[0.5], [0.0], [0.0], [0.0], [0.0]])
+    S = flatten(c.init(2, 0.0, y, ref), 2)
+    U = np.empty((1, 2))
+    scr = np.empty((c.scratch_rows, 1))
+    with pytest.raises(ValueError, match="two columns"):
+        jit.compiled(c.law)(0, 2, 0.0, 1e-3, y.rows(), reference_row(c, ref),
+                            cached_gains(c, 2), S, U, scr)

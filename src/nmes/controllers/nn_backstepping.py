@@ -45,7 +45,7 @@ import numpy as np
 
 from nmes.controllers import nn
 from nmes.controllers.base import LawController, Measurement
-from nmes.engine.jit import lone_column
+from nmes.engine.jit import flat_view, lone_column
 from nmes.engine.layout import stack_rows
 
 N_IN = 6  # y has 7 entries with the leading 1
@@ -170,8 +170,26 @@ def nn_backstepping_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     if n == 1 and S.shape[1] == 1 and scr.shape[1] == 1:
         _subject(b0, ref, G, Y, U, lone_column(S), lone_column(scr), dt)
     else:
+        # A batch: each subject's state column is copied into a unit-stride vector (the
+        # block's scratch holds it after the subject's scratch rows: scr has at least two
+        # columns of at least as many rows as S), run as a lone subject and copied back,
+        # so the loops over the hidden units vectorise as in a single run (columns of
+        # the batch's rows are B items apart).
+        ns = S.shape[0]
+        nsc = scr.shape[0]
+        flat = flat_view(scr)
+        if flat.shape[0] < nsc + ns:
+            raise ValueError("nn_backstepping_law: a batch needs scratch of at least two "
+                             "columns")
+        sv = flat[:nsc]
+        Sv = flat[nsc:nsc + ns]
         for i in range(n):
-            _subject(b0 + i, ref, G, Y, U, S[:, b0 + i], scr[:, i], dt)
+            b = b0 + i
+            for r in range(ns):
+                Sv[r] = S[r, b]
+            _subject(b, ref, G, Y, U, Sv, sv, dt)
+            for r in range(ns):
+                S[r, b] = Sv[r]
 
 
 def _subject(b, ref, G, Y, U, Sv, sv, dt):

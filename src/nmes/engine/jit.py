@@ -115,8 +115,18 @@ def lone_column(a: np.ndarray) -> np.ndarray:
     return a.reshape(a.shape[0])
 
 
+def flat_view(a: np.ndarray) -> np.ndarray:
+    """A C-contiguous 2-D array's items as one unit-stride 1-D view (row after row): a
+    batch law copies a subject's column into it to run the lone subject's loops (see
+    :func:`nmes.controllers.nn_backstepping.nn_backstepping_law`). Compiled, like
+    :func:`lone_column`, it is the view itself, with no call."""
+    if a.ndim != 2 or not a.flags.c_contiguous:
+        raise ValueError(f"flat_view: a C-contiguous 2-D array, not {a.shape}")
+    return a.reshape(a.size)
+
+
 @intrinsic
-def _lone_column(typingctx, a):
+def _flat(typingctx, a):
     if not (isinstance(a, nt.Array) and a.ndim == 2 and a.layout == "C"):
         return None
     ret = a.copy(ndim=1, layout="C")
@@ -128,10 +138,11 @@ def _lone_column(typingctx, a):
 
         src = make_array(signature.args[0])(context, builder, args[0])
         dst = make_array(signature.return_type)(context, builder)
-        rows = cgutils.unpack_tuple(builder, src.shape)[0]
-        # a (rows, 1) C array: its rows are one item apart (the caller checks the shape)
-        populate_array(dst, data=src.data, shape=[rows], strides=[src.itemsize],
-                       itemsize=src.itemsize, meminfo=src.meminfo, parent=src.parent)
+        rows, cols = cgutils.unpack_tuple(builder, src.shape)
+        # a C array: its items are one item apart, row after row
+        populate_array(dst, data=src.data, shape=[builder.mul(rows, cols)],
+                       strides=[src.itemsize], itemsize=src.itemsize, meminfo=src.meminfo,
+                       parent=src.parent)
         return impl_ret_borrowed(context, builder, signature.return_type, dst._getvalue())
 
     return ret(a), codegen
@@ -139,8 +150,16 @@ def _lone_column(typingctx, a):
 
 @nb.extending.overload(lone_column, jit_options={"forceinline": True, "_nrt": True})
 def _lone_column_overload(a):
+    # a (rows, 1) C array (the caller checks the shape): its flat view is its column
     if isinstance(a, nt.Array) and a.ndim == 2 and a.layout == "C":
-        return lambda a: _lone_column(a)
+        return lambda a: _flat(a)
+    return None
+
+
+@nb.extending.overload(flat_view, jit_options={"forceinline": True, "_nrt": True})
+def _flat_view_overload(a):
+    if isinstance(a, nt.Array) and a.ndim == 2 and a.layout == "C":
+        return lambda a: _flat(a)
     return None
 
 

@@ -1,11 +1,12 @@
-"""jit.lone_column: a lone subject's (rows, 1) array as a unit-stride view, in Python and
-compiled (where it replaces a checked call into numba's reshape helper)."""
+"""jit.lone_column and jit.flat_view: a lone subject's (rows, 1) array, and any C-contiguous
+2-D array, as a unit-stride 1-D view, in Python and compiled (where they replace a checked
+call into numba's reshape helper)."""
 
 import numba as nb
 import numpy as np
 import pytest
 
-from nmes.engine.jit import lone_column
+from nmes.engine.jit import flat_view, lone_column
 
 
 def test_python_form_is_a_view_of_the_column():
@@ -37,3 +38,23 @@ def test_compiled_form_reads_and_writes_the_column():
     expect = float(np.sum(a[:, 0] * np.arange(1, 7)))
     assert bump(a) == expect
     np.testing.assert_array_equal(a[:, 0], np.arange(6.0) + 10.0)
+
+
+def test_flat_view_is_the_items_row_after_row():
+    a = np.arange(12.0).reshape(3, 4)
+    v = flat_view(a)
+    assert v.shape == (12,) and np.shares_memory(v, a)
+    with pytest.raises(ValueError, match="C-contiguous 2-D"):
+        flat_view(a[:, ::2])
+
+    @nb.njit
+    def tail(a, k):
+        v = flat_view(a)
+        w = v[k:]
+        for i in range(w.shape[0]):
+            w[i] = -w[i]
+        return v.shape[0]
+
+    b = np.arange(12.0).reshape(3, 4)
+    assert tail(b, 5) == 12
+    np.testing.assert_array_equal(b.reshape(-1), np.r_[np.arange(5.0), -np.arange(5.0, 12.0)])
