@@ -18,25 +18,23 @@ def _g(x):
     return np.asarray(x, dtype=float)
 
 
-__inline__ = ("joint_errors",)
-
-
-def joint_errors(Y, ref, m, j, b):
-    """e1 = q_d - q (5-4) and e1' of joint j (of m) for subject b."""
-    return ref[j] - Y[j, b], ref[m + j] - Y[m + j, b]
-
-
 def pd_law(b0, n, t, dt, Y, ref, G, S, U, scr):
-    """u = Kp e1 + Kd e1' + bias per channel (5-4); G rows: kp, kd, bias (m each);
-    S: the sample counter (one row)."""
+    """u = Kp e1 + Kd e1' + bias per channel (5-4), e1 = q_d - q; G rows: kp, kd, bias
+    (m each); S: the sample counter (one row)."""
     m = U.shape[0]
     for j in range(m):
+        # rows as 1-D views, the subject index unsigned: the loop over the subjects
+        # vectorises (as in rise_law)
+        q, dq, u = Y[j], Y[m + j], U[j]
+        kp, kd, bias = G[j], G[m + j], G[2 * m + j]
+        qd, dqd = ref[j], ref[m + j]
         for i in range(n):
-            b = b0 + i
-            e1, de1 = joint_errors(Y, ref, m, j, b)
-            U[j, b] = (G[j, b] * e1 + G[m + j, b] * de1) + G[2 * m + j, b]
+            b = np.uint64(b0 + i)
+            u[b] = (kp[b] * (qd - q[b]) + kd[b] * (dqd - dq[b])) + bias[b]
+    k = S[0]
     for i in range(n):
-        S[0, b0 + i] += 1.0
+        b = np.uint64(b0 + i)
+        k[b] += 1.0
 
 
 def pid_law(b0, n, t, dt, Y, ref, G, S, U, scr):
@@ -44,13 +42,15 @@ def pid_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     command is formed. G rows: kp, ki, kd, bias (m each); S rows: the integral (m)."""
     m = U.shape[0]
     for j in range(m):
+        q, dq, u, s = Y[j], Y[m + j], U[j], S[j]
+        kp, ki, kd, bias = G[j], G[m + j], G[2 * m + j], G[3 * m + j]
+        qd, dqd = ref[j], ref[m + j]
         for i in range(n):
-            b = b0 + i
-            e1, de1 = joint_errors(Y, ref, m, j, b)
-            integral = S[j, b] + dt * e1
-            S[j, b] = integral
-            U[j, b] = ((G[j, b] * e1 + G[m + j, b] * integral) + G[2 * m + j, b] * de1
-                       ) + G[3 * m + j, b]
+            b = np.uint64(b0 + i)
+            e1 = qd - q[b]
+            integral = s[b] + dt * e1
+            s[b] = integral
+            u[b] = ((kp[b] * e1 + ki[b] * integral) + kd[b] * (dqd - dq[b])) + bias[b]
 
 
 class PDState(NamedTuple):
