@@ -162,16 +162,15 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
         q, dq = Y[0], Y[1]
         alpha1, gamma1, gamma2 = G[G_ALPHA1], G[G_GAMMA1], G[G_GAMMA2]
         for j in range(N2):
-            w_r = S[S_W + 1 + j]
-            u0_r, u1_r = S[SU + j], S[SU + N2 + j]
-            u2_r, u3_r = S[SU + 2 * N2 + j], S[SU + 3 * N2 + j]
+            # S is only read here: its rows need no views of their own
             rw_r, re_r = scr[RW + j], scr[RE + j]
             for i in range(n):
                 b = np.uint64(b0 + i)
                 e2 = (ref[1] - dq[b]) + alpha1[b] * (ref[0] - q[b])  # (3-2)
-                wj = w_r[b]
-                r = _unit_terms(u0_r[b], u1_r[b], u2_r[b], u3_r[b], wj, x1, x2, x3, d1, d2,
-                                d3, e2, gamma1[b], gamma2[b])
+                wj = S[S_W + 1 + j, b]
+                r = _unit_terms(S[SU + j, b], S[SU + N2 + j, b], S[SU + 2 * N2 + j, b],
+                                S[SU + 3 * N2 + j, b], wj, x1, x2, x3, d1, d2, d3, e2,
+                                gamma1[b], gamma2[b])
                 rw_r[i] = r[1]
                 re_r[i] = r[2]
                 f_r[i] += wj * r[0]  # f^ = W^T sigma (3-55)
@@ -223,9 +222,8 @@ def nn_rise_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     else:
         gamma2 = G[G_GAMMA2]
         for j in range(N2):
-            w_r = S[S_W + 1 + j]
-            u0_r, u1_r = S[SU + j], S[SU + N2 + j]
-            u2_r, u3_r = S[SU + 2 * N2 + j], S[SU + 3 * N2 + j]
+            w_r, u0_r, u1_r, u2_r, u3_r = (S[S_W + 1 + j], S[SU + j], S[SU + N2 + j],
+                                           S[SU + 2 * N2 + j], S[SU + 3 * N2 + j])
             rw_r, re_r = scr[RW + j], scr[RE + j]
             for i in range(n):
                 b = np.uint64(b0 + i)
