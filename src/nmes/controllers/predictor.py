@@ -354,7 +354,15 @@ def pd_comp_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     at every tick k = t / dt that is a multiple of d, so its rounding never builds up
     over more than d updates (in the real-time loop t is the measured time: about every
     d ticks): O(1) per tick instead of O(d) (the 200 ms robot trial: d = 200 per
-    channel)."""
+    channel).
+
+    Each subject reads the ring at its own slot (a gather) and writes it at its own (a
+    scatter, which AVX2 lacks), so those run in scalar loops of their own, before and
+    after the arithmetic, whose loops over the subjects (channels outside, rows as 1-D
+    views, the subject index unsigned) vectorise. Scratch rows: the commands (m), dt
+    times the window sums (m), the oldest commands of the windows (m), the predictor
+    term of one channel (1).
+    """
     m = U.shape[0]
     gB = 2 * m
     g0 = gB + m * m
@@ -363,55 +371,86 @@ def pd_comp_law(b0, n, t, dt, Y, ref, G, S, U, scr):
     implicit = G[gd + 4, b0] != 0.0
     SHEAD = D * m
     SSUM = SHEAD + 1
+    R_EZ, R_OLD, R_PRED = m, 2 * m, 3 * m
     k = int(t / dt + 0.5)
-    for i in range(n):
-        b = b0 + i
-        d = int(G[gd, b])
-        lo = G[gd + 1, b]
-        hi = G[gd + 2, b]
-        hd = int(S[SHEAD, b])  # slot of u_{k-1}; u_{k-1-j} is in slot (hd - j) mod D
-        so = hd - (d - 1)
-        so = so + D if so < 0 else so  # slot of u_{k-d}, the oldest of the window
-        for c in range(m):
-            ez = S[SSUM + c, b]
-            if implicit and d > 0:  # its trapezoid weight is 1/2
-                u = S[so * m + c, b]
-                u = lo if u < lo else (hi if u > hi else u)
-                ez -= 0.5 * (u - G[g0 + c, b])
-            scr[m + c, i] = dt * ez
-        for c in range(m):
-            pred = 0.0
-            for kk in range(m):
-                pred += G[gB + c * m + kk, b] * scr[m + kk, i]
-            e1 = ref[c] - Y[c, b]
-            e2 = ((ref[m + c] - Y[m + c, b]) + G[m + c, b] * e1) - pred  # (5-37)
-            scr[c, i] = G[c, b] * e2  # k_b e2 (5-42)
-        if implicit and d > 0:
-            h0 = 0.5 * dt * G[0, b]
-            h1 = 0.5 * dt * G[m - 1, b]
-            x0, x1 = solve_small(1.0 + h0 * G[gB, b], h0 * G[gB + 1, b],
-                                 h1 * G[gB + m * m - 2, b], 1.0 + h1 * G[gB + m * m - 1, b],
-                                 scr[0, i], scr[m - 1, i], m)
-            scr[0, i] = x0
-            if m == 2:
-                scr[1, i] = x1
-        for c in range(m):
-            scr[c, i] = G[g0 + c, b] + scr[c, i]  # u_0 + ...
-            U[c, b] = scr[c, i]
-        if D > 0:
-            ns = hd + 1
-            ns = 0 if ns == D else ns  # u_k overwrites the oldest command, u_{k-D}
+    if D > 0:  # u_{k-d} of each channel: the ring's slot (hd - (d - 1)) mod D
+        for i in range(n):
+            b = b0 + i
+            so = int(S[SHEAD, b]) - (int(G[gd, b]) - 1)
+            so = so + D if so < 0 else so
             for c in range(m):
-                u0 = G[g0 + c, b]
-                if d > 0:  # u_k enters the window, u_{k-d} leaves it
-                    un = scr[c, i]
+                scr[R_OLD + c, i] = S[so * m + c, b]
+    dd, lo_r, hi_r = G[gd], G[gd + 1], G[gd + 2]  # the member's d and the input's limits
+    for c in range(m):
+        ssum, u0, old, ezr = S[SSUM + c], G[g0 + c], scr[R_OLD + c], scr[R_EZ + c]
+        for i in range(n):
+            b = np.uint64(b0 + i)
+            ez = ssum[b]
+            if implicit and dd[b] > 0.0:  # u_{k-d}'s trapezoid weight is 1/2
+                u = old[i]
+                u = lo_r[b] if u < lo_r[b] else (hi_r[b] if u > hi_r[b] else u)
+                ez -= 0.5 * (u - u0[b])
+            ezr[i] = dt * ez
+    pred = scr[R_PRED]
+    for c in range(m):
+        for i in range(n):
+            pred[i] = 0.0
+        for kk in range(m):
+            bck, ezk = G[gB + c * m + kk], scr[R_EZ + kk]
+            for i in range(n):
+                pred[i] += bck[np.uint64(b0 + i)] * ezk[i]
+        q, dq, kb, al, cmd = Y[c], Y[m + c], G[c], G[m + c], scr[c]
+        for i in range(n):
+            b = np.uint64(b0 + i)
+            e1 = ref[c] - q[b]
+            e2 = ((ref[m + c] - dq[b]) + al[b] * e1) - pred[i]  # (5-37)
+            cmd[i] = kb[b] * e2  # k_b e2 (5-42)
+    if implicit:
+        c0, c1, kb0, kb1 = scr[0], scr[m - 1], G[0], G[m - 1]
+        a00, a01, a10, a11 = G[gB], G[gB + 1], G[gB + m * m - 2], G[gB + m * m - 1]
+        for i in range(n):
+            b = np.uint64(b0 + i)
+            if dd[b] > 0.0:
+                h0 = 0.5 * dt * kb0[b]
+                h1 = 0.5 * dt * kb1[b]
+                x0, x1 = solve_small(1.0 + h0 * a00[b], h0 * a01[b], h1 * a10[b],
+                                     1.0 + h1 * a11[b], c0[i], c1[i], m)
+                c0[i] = x0
+                if m == 2:
+                    c1[i] = x1
+    for c in range(m):
+        cmd, u0, ur = scr[c], G[g0 + c], U[c]
+        for i in range(n):
+            b = np.uint64(b0 + i)
+            v = u0[b] + cmd[i]  # u_0 + ...
+            cmd[i] = v
+            ur[b] = v
+    if D > 0:
+        for c in range(m):  # u_k enters the window, u_{k-d} leaves it
+            ssum, u0, cmd, old = S[SSUM + c], G[g0 + c], scr[c], scr[R_OLD + c]
+            for i in range(n):
+                b = np.uint64(b0 + i)
+                if dd[b] > 0.0:
+                    lo, hi = lo_r[b], hi_r[b]
+                    un = cmd[i]
                     un = lo if un < lo else (hi if un > hi else un)
-                    uo = S[so * m + c, b]
+                    uo = old[i]
                     uo = lo if uo < lo else (hi if uo > hi else uo)
-                    S[SSUM + c, b] += (un - u0) - (uo - u0)
+                    ssum[b] += (un - u0[b]) - (uo - u0[b])
+        head = S[SHEAD]
+        for i in range(n):
+            b = np.uint64(b0 + i)
+            ns = int(head[b]) + 1
+            head[b] = float(0 if ns == D else ns)  # u_k overwrites the oldest, u_{k-D}
+        for i in range(n):
+            b = b0 + i
+            ns = int(S[SHEAD, b])
+            for c in range(m):
                 S[ns * m + c, b] = scr[c, i]
-            S[SHEAD, b] = float(ns)
+            d = int(G[gd, b])
             if d > 0 and k % d == 0:
+                lo = G[gd + 1, b]
+                hi = G[gd + 2, b]
                 for c in range(m):
                     ez = 0.0
                     for j in range(d):
@@ -484,7 +523,7 @@ class PDCompensated(_Compensated):
 
     @property
     def scratch_rows(self) -> int:
-        return 2 * self.n_out
+        return 3 * self.n_out + 1
 
     def gains(self, batch: int) -> np.ndarray:
         m = self.n_out
