@@ -110,7 +110,6 @@ def _member_alone(built, b):
 def _check(built):
     res = _run(built)
     ref = oracle.simulate(built)
-    nx = res.x.shape[2]
     assert res.status == ref.status
     np.testing.assert_array_equal(res.end_index, ref.end_index)
     _close(res.x, ref.x, "plant states")
@@ -125,8 +124,14 @@ def _check(built):
         for k, v in mine.items():
             if k != "status":
                 _close(v, theirs[k], f"metric {k}")
-    # A member alone runs the single-subject build (controllers may take other loops for
-    # a lone subject, e.g. the NN laws' unit-stride ones); it gives the same bits.
+    _equal_alone(built, res)
+    return res
+
+
+def _equal_alone(built, res):
+    """A member alone runs the single-subject build (controllers may take other loops for
+    a lone subject, e.g. the NN laws' unit-stride ones); it gives the same bits."""
+    nx = res.x.shape[2]
     for b in range(B):
         out, tr = _member_alone(built, b)
         assert out.status[0] == res.status[b]
@@ -138,7 +143,6 @@ def _check(built):
             if k != "status":
                 np.testing.assert_array_equal(v, res.extras["metrics"][b][k],
                                               f"member {b} alone: {k}")
-    return res
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -152,3 +156,17 @@ def test_robot_limits_saturate_as_the_reference(name):
     res = _check(_prepared(name, policy="saturate"))
     assert all(s == "completed" for s in res.status)
     assert np.max(np.abs(res.u_cmd[..., 1])) <= 6.0
+
+
+@pytest.mark.parametrize("name", ["knee-pd-comp-2s", "robot-pd-comp-100ms", "robot-pid-comp-100ms"])
+def test_implicit_compensators_equal_members_alone_and_the_reference(name):
+    """The compensators' trapezoid form (tests/oracle has the printed, explicit one), to
+    the last bit against each member alone: a batch's vectorised loops must fuse the
+    same multiply-adds as a lone subject's scalar ones (LLVM may fuse either product of
+    a b + c d, and its choice can follow where the operands come from)."""
+    built = _prepared(name)
+    built = dataclasses.replace(built, controller=dataclasses.replace(
+        built.controller, discretisation="implicit"))
+    res = _run(built)
+    assert all(s == "completed" for s in res.status)
+    _equal_alone(built, res)
