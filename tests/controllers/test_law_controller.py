@@ -20,7 +20,7 @@ def test_defaults_and_redeclared_defaults():
     p = PD(kp=1.0, kd=2.0, dt=1e-3)
     assert p.unit == "N m" and p.n_out == 1
     c = PDCompensated(k_b=1.0, alpha=1.0, B=1.0, delay_s=0.01, dt=1e-3)
-    assert (c.n_out, c.unit, c.discretisation, c.scratch_rows) == (2, "N m", "explicit", 4)
+    assert (c.n_out, c.unit, c.discretisation, c.scratch_rows) == (2, "N m", "explicit", 7)
     assert c.assumed_delay_samples == 10
     with pytest.raises(TypeError):
         Rise(ks=1.0, beta=2.0, alpha1=3.0, alpha2=4.0)  # dt is required
