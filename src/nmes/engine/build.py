@@ -137,13 +137,15 @@ def kernel(plant_rhs, n_params: int, sense_law, ctrl_law, variant: str, delayed:
     return fn
 
 
-def kernel_spec(plant, sensor, controller, variant: str, batch: int = 1) -> tuple:
-    """The arguments of :func:`kernel` for these components (a trial of ``batch``
-    subjects): everything that decides their compiled tick (``nmes compile`` groups
-    scenarios by it)."""
-    return (plant.engine_rhs, int(plant.packed(batch).shape[0]), sensor.law, controller.law,
-            variant, plant.state_delay_s > 0,
-            (int(plant.n_q), int(plant.n_u), len(plant.state_names)))
+def kernel_spec(plant, sensor, controller, variant: str, n_params: int | None = None) -> tuple:
+    """The arguments of :func:`kernel` for these components: everything that decides
+    their compiled tick (``nmes compile`` groups scenarios by it). ``n_params``: the rows
+    of the plant's packed parameters, if the caller has packed them (default: packs one
+    subject)."""
+    if n_params is None:
+        n_params = plant.packed(1).shape[0]
+    return (plant.engine_rhs, int(n_params), sensor.law, controller.law, variant,
+            plant.state_delay_s > 0, (int(plant.n_q), int(plant.n_u), len(plant.state_names)))
 
 
 _STEPPERS: dict = {}
@@ -349,7 +351,7 @@ class Session:
         self.trace_every, self.trace_sink, self.time_block = trace_every, trace_sink, time_block
         P = _pad(np.ascontiguousarray(plant.packed(B), dtype=float), Bp)
         self._variant = _variant(B, threads)
-        self._fn = kernel(*kernel_spec(plant, sensor, ctrl, self._variant, B))
+        self._fn = kernel(*kernel_spec(plant, sensor, ctrl, self._variant, P.shape[0]))
         X = np.zeros((4, Bp))
         X[:nx] = _pad(np.asarray(trial.x0, dtype=float).T, Bp)
         X0 = X.copy()
