@@ -411,7 +411,11 @@ class Session:
         # The single-subject build takes its parameters as a tuple of scalars, not rows:
         # values the compiler sees as loop-invariant, so what depends on them alone (a
         # reciprocal, sin a0) is computed once per call instead of in every RK4 stage.
-        Pk = tuple(float(v) for v in P[:, 0]) if _variant(B, threads) == "one" else P
+        # So are the sensor's (the encoder's filter coefficients, two exps, were computed
+        # every tick: 0.7 ms of the 30 s knee trial's 12).
+        one = _variant(B, threads) == "one"
+        Pk = tuple(float(v) for v in P[:, 0]) if one else P
+        SP = tuple(float(v) for v in SP) if one else SP
         self._state = [X, Pk, G, None, SS, SP, Y, UC, UH, UA, DDQ, np.zeros(Bp), dbuf,
                        dsamp, limit, da, dw, dp, acc, end, alive, status, hist, X0,
                        np.zeros((nq, tick.BLOCK)), np.zeros((self._scr_rows, 1))]

@@ -289,12 +289,15 @@ def _tick_block(k, b0, n, t, cfg, arr, tick):
     # vectorises a batch's loops ("cannot identify array bounds" and "unsafe dependent
     # memory operations" otherwise).
     # ---- disturbance torque tau_d(t_k), held over the sample
-    for i in range(n):
-        WK[np.uint64(b0 + i)] = 0.0
-    for c in range(dist_a.shape[0]):
+    # Without a disturbance the row keeps the zeros it starts with: rewriting them became a
+    # call of memset every tick.
+    if dist_a.shape[0] > 0:
         for i in range(n):
-            b = np.uint64(b0 + i)
-            WK[b] += dist_a[c, b] * np.sin(dist_w[c, b] * t + dist_p[c, b])
+            WK[np.uint64(b0 + i)] = 0.0
+        for c in range(dist_a.shape[0]):
+            for i in range(n):
+                b = np.uint64(b0 + i)
+                WK[b] += dist_a[c, b] * np.sin(dist_w[c, b] * t + dist_p[c, b])
     # ---- true acceleration, for controllers that need q'' (ch. 4). A lone subject keeps
     # the whole law evaluated here: the RK4 step's first stage has the same arguments
     # when the applied input has not changed since (it changes at the stimulation's
@@ -450,10 +453,15 @@ def run_ticks(k0, k1, t0_index, cfg, arr, refs, pulses, ss_mask, ext_mask, flx_m
         a = arr[:24] + (E, scr, arr[26], refs, pulses, ss_mask, ext_mask, flx_mask, noise)
         widx = widx0
         kend = k0 + 1 if sense_only else k1
+        # traced ticks counted, not found by a modulo (an integer division every tick)
+        tr_c = 0  # ticks since the last traced one
+        tr_m = -1  # the trace row of the last traced tick
         for k in range(k0, kend):
             r = k - t0_index
-            tr_on = tr_every > 0 and (k - k0) % tr_every == 0 and not sense_only
-            tr_m = (k - k0) // tr_every if tr_on else 0
+            tr_on = tr_every > 0 and tr_c == 0 and not sense_only
+            tr_m = tr_m + 1 if tr_on else tr_m
+            tr_c = tr_c + 1
+            tr_c = 0 if tr_c == tr_every else tr_c
             nrow = r if noise.shape[0] > 1 else 0
             c = cfg[:11] + (k * nsub,)
             tick = (r, nrow, widx, tr_on, tr_m)
