@@ -69,6 +69,38 @@ def test_trace_written_in_place_equals_the_traces_the_sink_gets():
     np.testing.assert_array_equal(np.concatenate(ticks), np.arange(0, trial.T, 5))
 
 
+@pytest.mark.parametrize("batch, threads", [(1, True), (3, True), (3, False)])
+def test_refs_out_holds_the_reference_samples_the_sink_gets(batch, threads):
+    """refs_out: every tick's reference samples, filled block by block (on the inputs'
+    own thread when they are prefetched, which also writes into the next block's trace
+    rows before the kernel does: the trace must still be the sink's)."""
+    trial = _trial(batch=batch)
+    refs, one = [], []
+    run(trial, time_block=200, trace_every=1, threads=threads,
+        trace_sink=lambda k, t, r, tr: (refs.append(r.copy()), one.append(tr.copy())))
+    out = np.full((trial.T, 5, 1), np.nan)
+    full = trace_array(trial, 1)
+    full[:] = np.nan
+    s = Session(trial, time_block=200, trace_every=1, threads=threads, trace_out=full,
+                refs_out=out)
+    for stop in (1, 150, 200, 205, 495):
+        s.advance(stop)
+    s.advance()
+    np.testing.assert_array_equal(out, np.concatenate(refs))
+    np.testing.assert_array_equal(full[:, :, :batch], np.concatenate(one))
+
+
+@pytest.mark.parametrize("bad", ["ticks", "joints", "derivatives", "dtype", "order"])
+def test_a_refs_out_of_the_wrong_form_is_refused(bad):
+    trial = _trial()
+    arr = np.empty((trial.T, 5, 1))
+    arr = {"ticks": arr[1:], "joints": np.empty((trial.T, 5, 2)),
+           "derivatives": np.empty((trial.T, 4, 1)), "dtype": arr.astype(np.float32),
+           "order": np.asfortranarray(np.empty((trial.T, 5, 3)))[:, :, :1]}[bad]
+    with pytest.raises(ConfigError, match="refs_out"):
+        run(trial, refs_out=arr)
+
+
 @pytest.mark.parametrize("bad", ["shape", "dtype", "order", "every"])
 def test_a_trace_out_of_the_wrong_form_is_refused(bad):
     trial = _trial()

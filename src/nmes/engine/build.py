@@ -334,7 +334,7 @@ class Session:
 
     def __init__(self, trial: Trial, *, trace_every: int = 0, trace_sink=None,
                  time_block: int | None = None, threads: bool = True,
-                 trace_out: np.ndarray | None = None):
+                 trace_out: np.ndarray | None = None, refs_out: np.ndarray | None = None):
         check_trial(trial)
         self.trial = trial
         plant, ctrl, sensor, stim = trial.plant, trial.controller, trial.sensor, trial.stimulation
@@ -405,6 +405,13 @@ class Session:
                               f"{trace_shape(trial, max(trace_every, 1))} "
                               "(trace_array(trial, trace_every)), with trace_every > 0")
         self._trace_out = trace_out
+        if refs_out is not None and (
+                refs_out.dtype != np.float64 or not refs_out.flags.c_contiguous
+                or refs_out.ndim != 3 or refs_out.shape[0] != trial.T
+                or refs_out.shape[2] != nq):
+            raise ConfigError("refs_out", "must be a C-contiguous float64 array of shape "
+                              f"({trial.T}, N_DERIV, {nq})")
+        self._refs_out = refs_out
         self._scr_rows = max(int(ctrl.scratch_rows), 1)
         self._empty_tr = np.zeros((1, self._n_rows, Bp))
         # every array the tick reads and writes, in its argument order (S set below)
@@ -447,12 +454,20 @@ class Session:
         self._grow = min(2 * n, self.time_block)
         return n
 
-    def _block_inputs(self, k0, k1):
+    def _block_inputs(self, k0, k1, ahead=False):
+        """The time-indexed inputs of ticks k0 .. k1 - 1. ``ahead``: computed on the
+        other core while the kernel runs the block before (see :meth:`_touch_trace`)."""
         trial, ctrl, nq = self.trial, self.trial.controller, self.nq
         t = np.arange(k0, k1) * trial.dt
         refs = np.asarray(trial.reference.sample_many(t), dtype=float)  # (n, 5, nq)
         if refs.shape[2] != nq:
             raise ConfigError("reference", f"has {refs.shape[2]} joints, the plant has {nq}")
+        if self._refs_out is not None:
+            if refs.shape[1] != self._refs_out.shape[1]:
+                raise ConfigError("refs_out", f"must have {refs.shape[1]} rows of derivatives")
+            self._refs_out[k0:k1] = refs
+        if ahead and self._trace_out is not None:
+            self._touch_trace(k0, k1)
         feats = ctrl.features(refs)
         rv = np.ascontiguousarray(np.concatenate([refs.reshape(len(t), -1), feats], axis=1))
         nz = (_pad(self._noise.block(k1 - k0), self._Bp) if self._noise is not None
@@ -460,6 +475,17 @@ class Session:
         return (t, refs, rv, _pulses(trial.stimulation, k0, k1, trial.dt), t >= trial.settle_s,
                 np.ascontiguousarray(refs[:, 1, :] > 0), np.ascontiguousarray(refs[:, 1, :] < 0),
                 nz)
+
+    def _touch_trace(self, k0, k1):
+        """Write one double in each 4 KiB page of the trace rows of ticks k0 .. k1 - 1, so
+        that the kernel finds them mapped: the first write to a fresh page faults, and
+        the 30 s knee trial's kernel took 10.60 ms with a fresh trace against 10.31 ms
+        with one written before (minimum of 20, alternating)."""
+        ev = self.trace_every
+        rows = self._trace_out[-(-k0 // ev): -(-k1 // ev)].reshape(-1)
+        rows[::4096 // rows.itemsize] = 0.0
+        if rows.size:
+            rows[-1] = 0.0
 
     def _call(self, k0, k1, kb, sense_only, blk, tr, trace_every):
         """Ticks k0 .. k1 - 1 of the block whose inputs ``blk`` start at tick kb."""
@@ -503,7 +529,8 @@ class Session:
                 # the following block's inputs, computed on the other core while the
                 # kernel (which holds no GIL) runs this one
                 k2 = min(kb1 + self._block_len(), T)
-                self._next = (kb1, k2, _inputs_pool().submit(self._block_inputs, kb1, k2))
+                self._next = (kb1, k2, _inputs_pool().submit(self._block_inputs, kb1, k2,
+                                                             True))
             k0, k1 = self.k, min(k_stop, kb1)
             n_dec = (k1 - k0 + ev - 1) // ev if ev else 0
             if not n_dec:
@@ -551,7 +578,8 @@ def trace_array(trial: Trial, trace_every: int) -> np.ndarray:
 
 
 def run(trial: Trial, *, trace_every: int = 0, trace_sink=None, time_block: int | None = None,
-        threads: bool = True, progress=None, trace_out: np.ndarray | None = None) -> TrialResult:
+        threads: bool = True, progress=None, trace_out: np.ndarray | None = None,
+        refs_out: np.ndarray | None = None) -> TrialResult:
     """Simulate every subject of ``trial``; metrics stream, traces go to ``trace_sink``.
 
     ``trace_every``: keep every n-th tick (0: none). ``trace_sink(k, t, refs, traces)`` is
@@ -560,9 +588,12 @@ def run(trial: Trial, *, trace_every: int = 0, trace_sink=None, time_block: int 
     angles, the commands and the applied inputs, in that order.
     ``progress(k, T)`` is called after each time block. ``trace_out``: an array of
     :func:`trace_array`, filled with the whole trace (the sink then gets views of it).
+    ``refs_out``: a ``(T, N_DERIV, nq)`` array, filled with every tick's reference samples
+    (on the other core, with the inputs of each block after the first).
     """
     return Session(trial, trace_every=trace_every, trace_sink=trace_sink, time_block=time_block,
-                   threads=threads, trace_out=trace_out).advance(progress=progress).result()
+                   threads=threads, trace_out=trace_out,
+                   refs_out=refs_out).advance(progress=progress).result()
 
 
 def metric_names(nq: int = 1) -> tuple[str, ...]:

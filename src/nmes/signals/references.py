@@ -31,7 +31,8 @@ def _window_derivs(t: np.ndarray, c: float) -> np.ndarray:
         out[0] = 1.0
         return out
     tt = np.maximum(t, 0.0)
-    dp = [-3 * c * tt**2, -6 * c * tt, -6 * c * np.ones_like(tt), np.zeros_like(tt)]
+    # the derivatives 1..4 of p, the constant ones as scalars (the same products)
+    dp = [-3 * c * tt**2, -6 * c * tt, -6 * c, 0.0]
     g = [np.exp(-c * tt**3)]
     for n in range(N_DERIV - 1):
         g.append(sum(comb(n, j) * dp[j] * g[n - j] for j in range(n + 1)))
@@ -47,11 +48,18 @@ def _per_joint(y: np.ndarray, n: int) -> np.ndarray:
     return np.ascontiguousarray(np.broadcast_to(y.T[:, :, None], (y.shape[1], N_DERIV, n)))
 
 
+_BINOM = np.array([[comb(k, j) for j in range(N_DERIV)] for k in range(N_DERIV)], dtype=float)
+
+
 def _leibniz(w: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Derivatives 0..4 of w*f from those of w and f, each (5, T)."""
+    """Derivatives 0..4 of w*f from those of w and f, each (5, T):
+    (w f)^(k) = sum_j C(k, j) w^(j) f^(k-j), summed in the order of j.
+
+    The j-th terms of every order k >= j are added at once (five numpy operations of
+    three, not fifteen): the same products, added to each order in the same order."""
     out = np.zeros_like(f)
-    for k in range(N_DERIV):
-        out[k] = sum(comb(k, j) * w[j] * f[k - j] for j in range(k + 1))
+    for j in range(N_DERIV):
+        out[j:] += (_BINOM[j:, j, None] * w[j]) * f[:N_DERIV - j]
     return out
 
 

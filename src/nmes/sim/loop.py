@@ -153,11 +153,7 @@ def simulate(
     # a batch's are copied out once, so that each subject's trace is contiguous.
     full = engine.trace_array(trial, 1)
     refs = np.empty((T, 5, nq))
-
-    def sink(k, t, r, tr):
-        refs[int(k[0]): int(k[-1]) + 1] = r  # every tick is traced: k is a run of ticks
-
-    out = engine.run(trial, trace_every=1, trace_sink=sink, progress=progress, trace_out=full)
+    out = engine.run(trial, trace_every=1, progress=progress, trace_out=full, refs_out=refs)
     xs, qm, uc, ua = (full[:, a:b, :B].transpose(2, 0, 1) if B == 1 else
                       np.ascontiguousarray(full[:, a:b, :B].transpose(2, 0, 1))
                       for a, b in ((0, nx), (nx, nx + nq), (nx + nq, nx + nq + m),
