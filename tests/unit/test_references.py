@@ -122,3 +122,29 @@ def test_many_samples_equal_each_sample_alone_across_the_window_edge():
     shuffled = np.random.default_rng(0).permutation(t.size)
     np.testing.assert_array_equal(ref.sample_many(t[shuffled]), alone[shuffled])
     assert ref.sample_many(t).shape == (t.size, 5, 2)
+
+
+def test_product_rule_sums_each_order_as_written():
+    """_leibniz adds the j-th terms of every order at once; each order must still be
+    sum_j C(k, j) w^(j) f^(k-j) summed over j in order, to the bit (zeros and signed
+    zeros included), and the window's derivatives those of 1 - exp(-c t^3)."""
+    from math import comb
+
+    from nmes.signals.references import _leibniz, _window_derivs
+
+    rng = np.random.default_rng(4)
+    t = np.concatenate([np.arange(0.0, 20.0, 1e-3), rng.uniform(-1.0, 40.0, 2000)])
+    for c in (0.0, 1.0 / 8.0, 3.0):
+        w = _window_derivs(t, c)
+        f = rng.normal(size=(5, t.size)) * 10.0 ** rng.integers(-6, 6, size=(5, 1))
+        f[:, :5] = 0.0
+        f[:, 5:8] = -0.0
+        want = np.stack([sum(comb(k, j) * w[j] * f[k - j] for j in range(k + 1))
+                         for k in range(5)])
+        assert _leibniz(w, f).tobytes() == want.tobytes()
+    tt = np.linspace(0.0, 2.0, 201)
+    w = _window_derivs(tt, 0.5)
+    g = np.exp(-0.5 * tt**3)
+    np.testing.assert_allclose(w[0], 1.0 - g, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(w[1], 1.5 * tt**2 * g, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(w[2], (3.0 * tt - 2.25 * tt**4) * g, rtol=1e-12, atol=1e-14)
