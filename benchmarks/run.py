@@ -2,9 +2,9 @@
 
     probe_ns_before, _after       the machine's speed at the start and the end: ns per leg
                                   and tick of a 64-leg batch of the same trial on one core
-                                  (this machine: ~104-108 in normal periods, 145-185 in
-                                  slow ones), so that runs in different periods can be told
-                                  apart
+                                  (the 2-core EPYC of docs/scale.md: 115-136 in normal
+                                  periods, 150-250 in slow ones), so that runs in different
+                                  periods can be told apart
     single_trial_rtf              simulated s per wall s, one 30 s knee + RISE trial
                                   (70 ms delay, 1 kHz, 30 Hz pulses, encoder) through
                                   ``simulate()`` (every tick kept, as ``nmes run`` does)
