@@ -419,7 +419,7 @@ class Session:
         # values the compiler sees as loop-invariant, so what depends on them alone (a
         # reciprocal, sin a0) is computed once per call instead of in every RK4 stage.
         # So are the sensor's (the encoder's filter coefficients, two exps, were computed
-        # every tick: 0.7 ms of the 30 s knee trial's 12).
+        # every tick: about 0.7 ms of the 30 s knee trial's 12 ms kernel, docs/scale.md).
         one = _variant(B, threads) == "one"
         Pk = tuple(float(v) for v in P[:, 0]) if one else P
         SP = tuple(float(v) for v in SP) if one else SP
