@@ -95,24 +95,23 @@ def test_cycle_sequence_refuses_bad_blend():
     (SumOfSines, dict(offset=0.5, amplitudes=(0.2, 0.1), omegas=(1.5, 1.0), start=0.3)),
     (CycleSequence, dict(offset=0.5, amplitude=0.2, periods=(2.0, 4.0, 6.0), start=0.3)),
 ])
-def test_window_evaluated_only_while_open_is_bit_identical(cls_kw):
-    """sample_many skips the window where exp(-c t^3) is 0; the product rule over every
-    sample gives the same bits (the samples straddle the cut at c t^3 = 750)."""
-    from nmes.signals.references import _leibniz, _window_derivs
-
+def test_window_once_closed_gives_the_unwindowed_samples_to_the_bit(cls_kw):
+    """Past c t^3 = 745.2 exp(-c t^3) is 0: w = 1, its derivatives are 0, and the
+    product rule returns the reference without its window, to the bit."""
     cls, kw = cls_kw
-    ref = cls(window_c=1.0 / 8.0, **kw)
     t = np.arange(0, 30000) * 1e-3
-    assert (t**3 / 8.0 >= 750.0).any() and (t**3 / 8.0 < 750.0).any()
-    full = _leibniz(_window_derivs(t, ref.window_c), ref._f(t))
-    full[0] += ref.start
-    assert ref.sample_many(t)[:, :, 0].tobytes() == full.T.tobytes()
+    late = t**3 / 8.0 > 745.2
+    assert late.any() and not late.all()
+    windowed = cls(window_c=1.0 / 8.0, **kw).sample_many(t)
+    plain = cls(window_c=0.0, **kw).sample_many(t)
+    assert windowed[late].tobytes() == plain[late].tobytes()
+    assert not np.array_equal(windowed[~late], plain[~late])
 
 
 def test_many_samples_equal_each_sample_alone_across_the_window_edge():
-    """sample_many evaluates the smooth-start window only where it is open, as a slice
-    for sorted times and a mask otherwise; either way every sample is the one sample()
-    gives alone, to the bit, on both sides of the edge (c t^3 = 750: t = 18.17 s)."""
+    """Each sample of sample_many is the one sample() gives alone, to the bit, whether
+    the compiled loop takes it in a vector or alone, in any order, on both sides of the
+    window's edge (c t^3 = 745: t = 18.13 s)."""
     ref = SumOfSines(offset=30 * DEG, amplitudes=(12.5 * DEG, 12.5 * DEG),
                      omegas=periods_to_omegas((4, 6)), start=4 * DEG, window_c=1 / 8, n=2)
     t = np.concatenate([np.linspace(-0.5, 18.0, 300), np.linspace(18.1, 18.3, 401),
@@ -124,27 +123,58 @@ def test_many_samples_equal_each_sample_alone_across_the_window_edge():
     assert ref.sample_many(t).shape == (t.size, 5, 2)
 
 
-def test_product_rule_sums_each_order_as_written():
-    """_leibniz adds the j-th terms of every order at once; each order must still be
-    sum_j C(k, j) w^(j) f^(k-j) summed over j in order, to the bit (zeros and signed
-    zeros included), and the window's derivatives those of 1 - exp(-c t^3)."""
+def _oracle_window(t, c, f):
+    """The window's derivatives by the recurrence g^(n+1) = sum_j C(n, j) p^(j+1) g^(n-j)
+    and the product rule summed as written, in numpy (independent of window_law)."""
     from math import comb
 
-    from nmes.signals.references import _leibniz, _window_derivs
+    tt = np.maximum(t, 0.0)
+    dp = [-3 * c * tt**2, -6 * c * tt, -6 * c + 0 * tt, 0 * tt]
+    g = [np.exp(-c * tt**3)]
+    for n in range(4):
+        g.append(sum(comb(n, j) * dp[j] * g[n - j] for j in range(n + 1)))
+    w = [1.0 - g[0]] + [-gk for gk in g[1:]]
+    return np.stack([sum(comb(k, j) * w[j] * f[k - j] for j in range(k + 1))
+                     for k in range(5)])
+
+
+def test_window_law_is_the_product_rule_with_the_derivatives_of_the_window():
+    """The compiled window (as sample_many runs it) against the recurrence and the
+    product rule written out in numpy, and the window's own derivatives against their
+    closed forms (f = 1: the product is w itself)."""
+    from nmes.engine import jit
+    from nmes.signals.references import window_into, window_law
 
     rng = np.random.default_rng(4)
     t = np.concatenate([np.arange(0.0, 20.0, 1e-3), rng.uniform(-1.0, 40.0, 2000)])
-    for c in (0.0, 1.0 / 8.0, 3.0):
-        w = _window_derivs(t, c)
-        f = rng.normal(size=(5, t.size)) * 10.0 ** rng.integers(-6, 6, size=(5, 1))
-        f[:, :5] = 0.0
-        f[:, 5:8] = -0.0
-        want = np.stack([sum(comb(k, j) * w[j] * f[k - j] for j in range(k + 1))
-                         for k in range(5)])
-        assert _leibniz(w, f).tobytes() == want.tobytes()
+    for c in (1.0 / 8.0, 3.0):
+        f = rng.normal(size=(5, t.size))
+        y = f.copy()
+        jit.compiled(window_into)(t, c, y)
+        want = _oracle_window(t, c, f)
+        scale = np.abs(f).max(axis=0) * np.maximum(1.0, (c * np.maximum(t, 0) ** 2) ** 4)
+        assert np.all(np.abs(y - want) <= 1e-13 * (scale + 1.0))
     tt = np.linspace(0.0, 2.0, 201)
-    w = _window_derivs(tt, 0.5)
+    one, zero = np.ones_like(tt), np.zeros_like(tt)
+    w = np.stack(window_law(tt, 0.5, one, zero, zero, zero, zero))
     g = np.exp(-0.5 * tt**3)
     np.testing.assert_allclose(w[0], 1.0 - g, rtol=0, atol=1e-15)
     np.testing.assert_allclose(w[1], 1.5 * tt**2 * g, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(w[2], (3.0 * tt - 2.25 * tt**4) * g, rtol=1e-12, atol=1e-14)
+
+
+def test_sums_of_sines_against_their_closed_form_derivatives():
+    """The compiled sum of sines (the engine's sine and cosine) against numpy's."""
+    ref = SumOfSines(offset=0.4, amplitudes=(0.2, 0.1, 0.05), omegas=(1.5, 1.0, 7.0),
+                     phases=(0.3, -1.0, 2.0), start=0.1)
+    t = np.linspace(-1.0, 200.0, 20001)
+    got = ref.sample_many(t)[:, :, 0]
+    want, tol = np.zeros((t.size, 5)), np.zeros((t.size, 5))
+    want[:, 0] = 0.4
+    for a, om, ph in zip(ref.amplitudes, ref.omegas, ref.phases):
+        s, c = np.sin(om * t + ph), np.cos(om * t + ph)
+        for k, v in enumerate((s, c, -s, -c, s)):
+            want[:, k] += a * om**k * v
+            # the argument om t + ph may round once (a fused multiply-add) or twice
+            tol[:, k] += a * om**k * 4.5e-16 * (np.abs(om * t + ph) + 1.0)
+    assert np.all(np.abs(got - want) <= tol)

@@ -130,7 +130,8 @@ def sin(x):
 
 def cos(x):
     """cos x (Cephes cos.c reduction by pi/4), about 1 ulp for |x| < 1e8."""
-    ji, ps, pc = _octant(x if x >= 0.0 else -x)
+    # |x| as sin forms it, so that a sine and cosine of one argument share the reduction
+    ji, ps, pc = _octant(x * (-1.0 if x < 0.0 else 1.0))
     ji = ji & 7
     sign = -1.0 if ji > 3 else 1.0
     ji = ji - 4 if ji > 3 else ji

@@ -13,33 +13,80 @@ q_d'(0) = q_d''(0) = 0, so the controller starts from zero error.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from math import comb
 
 import numpy as np
+
+from nmes.engine import jit
 
 N_DERIV = 5
 
 
-def _window_derivs(t: np.ndarray, c: float) -> np.ndarray:
-    """Derivatives 0..4 of w(t) = 1 - exp(-c t^3), shape (5, T).
+def window_law(t, c, f0, f1, f2, f3, f4):
+    """Derivatives 0..4 of w f from those of f, with w(t) = 1 - exp(-c t^3).
 
-    With g = exp(p), p = -c t^3, g^(n+1) = sum_j C(n, j) p^(j+1) g^(n-j).
-    c = 0 means no window (w = 1).
+    The window's derivatives follow from g = exp(p), p = -c t^3:
+    g^(n+1) = sum_j C(n, j) p^(j+1) g^(n-j), and w = 1 - g, w^(k) = -g^(k) (k >= 1);
+    the product by the rule of Leibniz, (w f)^(k) = sum_j C(k, j) w^(j) f^(k-j).
+    Where exp(-c t^3) is 0 (c t^3 > 745.2) w = 1, its derivatives are 0 and f comes
+    back to the last bit. Before t = 0 the window is closed (q_d = q0).
     """
-    out = np.zeros((N_DERIV, t.size))
-    if c == 0.0:
-        out[0] = 1.0
-        return out
     tt = np.maximum(t, 0.0)
-    # the derivatives 1..4 of p, the constant ones as scalars (the same products)
-    dp = [-3 * c * tt**2, -6 * c * tt, -6 * c, 0.0]
-    g = [np.exp(-c * tt**3)]
-    for n in range(N_DERIV - 1):
-        g.append(sum(comb(n, j) * dp[j] * g[n - j] for j in range(n + 1)))
-    out[0] = 1.0 - g[0]
-    for k in range(1, N_DERIV):
-        out[k] = -g[k]
-    return out
+    p1 = -3.0 * c * tt * tt  # the derivatives 1..3 of p (the 4th is 0)
+    p2 = -6.0 * c * tt
+    p3 = -6.0 * c
+    g0 = np.exp(-c * (tt * tt * tt))
+    g1 = p1 * g0
+    g2 = p1 * g1 + p2 * g0
+    g3 = p1 * g2 + 2.0 * p2 * g1 + p3 * g0
+    g4 = p1 * g3 + 3.0 * p2 * g2 + 3.0 * p3 * g1
+    w0 = 1.0 - g0
+    return (w0 * f0,
+            w0 * f1 - g1 * f0,
+            w0 * f2 - 2.0 * g1 * f1 - g2 * f0,
+            w0 * f3 - 3.0 * g1 * f2 - 3.0 * g2 * f1 - g3 * f0,
+            w0 * f4 - 4.0 * g1 * f3 - 6.0 * g2 * f2 - 4.0 * g3 * f1 - g4 * f0)
+
+
+def window_into(t, c, y):
+    """:func:`window_law` applied in place to the derivatives ``y`` (5, T) at times t."""
+    for i in range(t.shape[0]):
+        r = window_law(t[i], c, y[0, i], y[1, i], y[2, i], y[3, i], y[4, i])
+        y[0, i] = r[0]
+        y[1, i] = r[1]
+        y[2, i] = r[2]
+        y[3, i] = r[3]
+        y[4, i] = r[4]
+    return 0
+
+
+def sines_into(t, base, coef, omegas, phases, y):
+    """Derivatives 0..4 of base + sum_j A_j sin(omega_j t + phase_j) into ``y`` (5, T);
+    ``coef`` (J, 5) holds A_j omega_j^k. The samples are the inner loop, so it
+    vectorises (a sample's sine and cosine share their range reduction)."""
+    n = t.shape[0]
+    for i in range(n):
+        y[0, i] = base
+        y[1, i] = 0.0
+        y[2, i] = 0.0
+        y[3, i] = 0.0
+        y[4, i] = 0.0
+    for j in range(omegas.shape[0]):
+        om = omegas[j]
+        ph = phases[j]
+        a0, a1, a2, a3, a4 = coef[j, 0], coef[j, 1], coef[j, 2], coef[j, 3], coef[j, 4]
+        for i in range(n):
+            arg = om * t[i] + ph
+            s = np.sin(arg)
+            co = np.cos(arg)
+            y[0, i] += a0 * s
+            y[1, i] += a1 * co
+            y[2, i] -= a2 * s
+            y[3, i] -= a3 * co
+            y[4, i] += a4 * s
+    return 0
+
+
+__inline__ = ("window_law",)
 
 
 def _per_joint(y: np.ndarray, n: int) -> np.ndarray:
@@ -48,45 +95,23 @@ def _per_joint(y: np.ndarray, n: int) -> np.ndarray:
     return np.ascontiguousarray(np.broadcast_to(y.T[:, :, None], (y.shape[1], N_DERIV, n)))
 
 
-_BINOM = np.array([[comb(k, j) for j in range(N_DERIV)] for k in range(N_DERIV)], dtype=float)
-
-
-def _leibniz(w: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Derivatives 0..4 of w*f from those of w and f, each (5, T):
-    (w f)^(k) = sum_j C(k, j) w^(j) f^(k-j), summed in the order of j.
-
-    The j-th terms of every order k >= j are added at once (five numpy operations of
-    three, not fifteen): the same products, added to each order in the same order."""
-    out = np.zeros_like(f)
-    for j in range(N_DERIV):
-        out[j:] += (_BINOM[j:, j, None] * w[j]) * f[:N_DERIV - j]
-    return out
-
-
 class _SmoothStart:
-    """q_d = q0 + w(t) (f(t) - q0) with the window w of :func:`_window_derivs`; a
-    reference gives ``_f(t)`` (f - q0 and its derivatives, (5, T)), ``start`` (q0),
-    ``window_c`` and ``n``."""
+    """q_d = q0 + w(t) (f(t) - q0) with the window w of :func:`window_law`; a reference
+    gives ``_f(t)`` (f - q0 and its derivatives, (5, T)), ``start`` (q0), ``window_c``
+    and ``n``.
+
+    The window and the sums of sines are compiled (:func:`nmes.engine.jit.compiled`,
+    with the engine's sine, cosine and exponential), so every caller (the engine's
+    inputs, a plot, the real-time loop) gets the same samples, fast.
+    """
 
     __slots__ = ()
 
     def sample_many(self, ts) -> np.ndarray:
-        t = np.atleast_1d(np.asarray(ts, dtype=float))
+        t = np.ascontiguousarray(np.atleast_1d(np.asarray(ts, dtype=float)))
         y = self._f(t)
-        c = self.window_c
-        # Where exp(-c t^3) underflows to 0 (c t^3 >= 750), w = 1 and its derivatives
-        # are 0 exactly, and the product rule returns f to the last bit: the window is
-        # evaluated where it is still open only (the 30 s knee trial: t < 18.2 s). Past
-        # c t^3 = 745 exp is already below the smallest double, so the bound is taken
-        # as a time (no cube per sample), and sorted times (every trial's) as a slice.
-        live = t < (750.0 / c) ** (1.0 / 3.0) if c > 0.0 else np.ones(t.size, bool)
-        n_live = int(np.count_nonzero(live))
-        if n_live == t.size:
-            y = _leibniz(_window_derivs(t, c), y)
-        elif n_live and live[n_live - 1] and not live[n_live:].any():
-            y[:, :n_live] = _leibniz(_window_derivs(t[:n_live], c), y[:, :n_live])
-        elif n_live:
-            y[:, live] = _leibniz(_window_derivs(t[live], c), y[:, live])
+        if self.window_c != 0.0:
+            jit.compiled(window_into)(t, float(self.window_c), y)
         y[0] += self.start
         return _per_joint(y, self.n)
 
@@ -118,19 +143,14 @@ class SumOfSines(_SmoothStart):
             raise ValueError("reference: phases must match the periods in length")
 
     def _f(self, t: np.ndarray) -> np.ndarray:
-        f = np.zeros((N_DERIV, t.size))
-        f[0] = self.offset - self.start
-        phases = self.phases or (0.0,) * len(self.omegas)
-        for a, om, ph in zip(self.amplitudes, self.omegas, phases, strict=True):
-            arg = om * t + ph
-            s, c = np.sin(arg), np.cos(arg)
-            f[0] += a * s
-            f[1] += a * om * c
-            f[2] -= a * om**2 * s
-            f[3] -= a * om**3 * c
-            f[4] += a * om**4 * s
+        om = np.array(self.omegas, dtype=float)
+        ph = np.array(self.phases or (0.0,) * len(self.omegas), dtype=float)
+        coef = np.array([[a * w**k for k in range(N_DERIV)]
+                         for a, w in zip(self.amplitudes, self.omegas, strict=True)],
+                        dtype=float).reshape(len(self.omegas), N_DERIV)
+        f = np.empty((N_DERIV, t.size))
+        jit.compiled(sines_into)(t, float(self.offset - self.start), coef, om, ph, f)
         return f
-
 
 
 # Degree-9 smoothstep: S(0)=0, S(1)=1, derivatives 1..4 vanish at both ends.
