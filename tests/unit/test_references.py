@@ -178,3 +178,18 @@ def test_sums_of_sines_against_their_closed_form_derivatives():
             # the argument om t + ph may round once (a fused multiply-add) or twice
             tol[:, k] += a * om**k * 4.5e-16 * (np.abs(om * t + ph) + 1.0)
     assert np.all(np.abs(got - want) <= tol)
+
+
+@pytest.mark.parametrize("bad, match", [
+    (np.ones((2, 3)), r"a number or a 1-D array \(got shape \(2, 3\)\)"),
+    ([0.0, np.nan], r"finite and within \+-1e\+06 s \(got nan\)"),
+    ([0.0, -np.inf], r"finite and within \+-1e\+06 s \(got -inf\)"),
+    ([2e6], r"finite and within \+-1e\+06 s \(got 2e\+06\)"),
+])
+def test_sample_times_out_of_range_are_refused(bad, match):
+    for ref in (SumOfSines(offset=0.5, amplitudes=(0.2,), omegas=(1.5,), window_c=0.1),
+                CycleSequence(offset=0.5, amplitude=0.2, periods=(2.0, 4.0))):
+        with pytest.raises(ValueError, match=match):
+            ref.sample_many(bad)
+    assert SumOfSines(offset=0.5, amplitudes=(0.2,), omegas=(1.5,)).sample_many(
+        []).shape == (0, 5, 1)

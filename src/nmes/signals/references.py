@@ -19,6 +19,9 @@ import numpy as np
 from nmes.engine import jit
 
 N_DERIV = 5
+# The longest time a reference is sampled at (s, 11.6 days): within it the engine's sine
+# is accurate to about an ulp for any rate below 100 rad/s (its argument below 1e8).
+T_MAX_S = 1e6
 
 
 def window_law(t, c, f0, f1, f2, f3, f4):
@@ -109,6 +112,12 @@ class _SmoothStart:
 
     def sample_many(self, ts) -> np.ndarray:
         t = np.ascontiguousarray(np.atleast_1d(np.asarray(ts, dtype=float)))
+        if t.ndim != 1:
+            raise ValueError(f"reference: times must be a number or a 1-D array (got shape "
+                             f"{t.shape})")
+        if t.size and not np.abs(t).max() <= T_MAX_S:  # NaN fails the test as well
+            raise ValueError(f"reference: times must be finite and within +-{T_MAX_S:g} s "
+                             f"(got {t[~(np.abs(t) <= T_MAX_S)][0]:g})")
         y = self._f(t)
         if self.window_c != 0.0:
             jit.compiled(window_into)(t, float(self.window_c), y)
