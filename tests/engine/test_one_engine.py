@@ -116,7 +116,7 @@ def _check(built):
     _close(res.q_meas, ref.q_meas, "measured angle")
     _close(res.u_cmd, ref.u_cmd, "commands")
     _close(res.u_applied, ref.u_applied, "applied inputs")
-    from nmes.analysis.metrics import result_metrics
+    from oracle.metrics import result_metrics
 
     for mine, theirs in zip(res.extras["metrics"], result_metrics(ref, settle_s=0.3)):
         # the streaming metrics (the oscillation measure is computed from the traces)

@@ -9,15 +9,20 @@
 - an oscillation measure (not in the dissertation): the dominant frequency and amplitude
   of the error after settling, above :data:`OSC_MIN_HZ`, and a flag when that amplitude
   reaches :data:`OSC_FLAG_DEG` (a delay-driven limit cycle rather than tracking lag).
+
+The sums and maxima are the engine's own law (:func:`nmes.engine.tick.accumulate` over
+the samples, then :func:`nmes.engine.build.finalize`): a trial's metrics from its traces
+are the numbers its streaming metrics gave, to the bit. The per-equation reference they
+are tested against lives in the test suite (tests/oracle/metrics.py).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from nmes.engine import jit, tick
+from nmes.engine.build import finalize
 from nmes.units import DEG_PER_RAD
-
-# The name the project's units module uses (DESIGN.md); this package has none yet.
 
 # The trajectories of ch. 3 have periods of 1.5-6 s (0.17-0.67 Hz): tracking lag lives
 # there and at its first harmonics; the 70 ms delay's limit cycles run at 2-4 Hz. The
@@ -63,10 +68,11 @@ def oscillation(t, e_deg, *, settle_s: float = 4.0, min_hz: float = OSC_MIN_HZ,
             "oscillating": bool(amp >= flag_deg)}
 
 
-def _rms(a) -> float:
-    a = np.asarray(a, dtype=float)
-    with np.errstate(over="ignore"):  # a command near the float range: inf, as it is
-        return float(np.sqrt(np.mean(a * a))) if a.size else float("nan")
+def _samples(name: str, a, n: int | None = None) -> np.ndarray:
+    a = np.ascontiguousarray(np.asarray(a, dtype=float).reshape(-1))
+    if n is not None and a.size != n:
+        raise ValueError(f"compute_metrics: {name} has {a.size} samples, t has {n}")
+    return a
 
 
 def compute_metrics(
@@ -79,28 +85,44 @@ def compute_metrics(
     dq_des: np.ndarray | None = None,
     u_applied: np.ndarray | None = None,
 ) -> dict:
-    """Metrics of one subject: t (T,), q_des, q (T,) rad, u (T,) command.
+    """Metrics of one subject: t (T,) s, q_des, q (T,) rad, u (T,) command.
 
-    Multi-joint trials call this per joint. Returns a flat dict of floats.
+    Multi-joint trials call this per joint. Returns a flat dict of floats; the
+    extension / flexion RMS errors need ``dq_des`` (rad/s), the RMS applied input needs
+    ``u_applied``. A NaN sample makes every metric it enters NaN (a simulation's
+    accumulated samples are finite: a subject's trial ends at its first non-finite
+    command or state).
     """
-    e = (np.asarray(q_des) - np.asarray(q)) * DEG_PER_RAD
-    ss = np.asarray(t) >= settle_s
-    out = {
-        "rms_error_deg": _rms(e),
-        "max_steady_state_error_deg": float(np.max(np.abs(e[ss]))) if ss.any() else float("nan"),
-        "rms_steady_state_error_deg": _rms(e[ss]),
-        "rms_input": _rms(u),
-        "max_steady_state_input": float(np.max(u[ss])) if ss.any() else float("nan"),
-        "max_abs_input": float(np.max(np.abs(u))) if np.size(u) else float("nan"),
-        "settle_s": float(settle_s),
-    }
+    t = _samples("t", t)
+    n = t.size
+    qd, qq, uu = _samples("q_des", q_des, n), _samples("q", q, n), _samples("u", u, n)
+    e = (qd - qq) * DEG_PER_RAD  # the engine's error of sample k, deg
+    ua = uu if u_applied is None else _samples("u_applied", u_applied, n)
+    ss = t >= settle_s
+    if dq_des is None:
+        ext = flx = np.zeros(n, dtype=np.bool_)
+    else:
+        d = _samples("dq_des", dq_des, n)
+        ext, flx = d > 0, d < 0
+    acc = np.zeros((tick.N_ACC, 1))
+    acc[list(tick.MAX_ROWS)] = -np.inf
+    alive = np.ones(n, dtype=np.bool_)
+    jit.compiled(tick.accumulate_trace)(acc, alive, e, uu, ua, ss, ext, flx)
+    m = {k: float(v[0]) for k, v in finalize(acc, settle_s).items()}
+    # the accumulator's maxima pass over a NaN (it never meets one in a simulation)
+    for key, a in (("max_steady_state_error_deg", e[ss]), ("max_steady_state_input", uu[ss]),
+                   ("max_abs_input", uu)):
+        if np.isnan(a).any():
+            m[key] = float("nan")
+    out = {k: m[k] for k in ("rms_error_deg", "max_steady_state_error_deg",
+                             "rms_steady_state_error_deg", "rms_input",
+                             "max_steady_state_input", "max_abs_input", "settle_s")}
     out.update(oscillation(t, e, settle_s=settle_s))
     if u_applied is not None:
-        out["rms_applied_input"] = _rms(u_applied)
+        out["rms_applied_input"] = m["rms_applied_input"]
     if dq_des is not None:
-        ext, flx = np.asarray(dq_des) > 0, np.asarray(dq_des) < 0
-        out["rms_error_extension_deg"] = _rms(e[ext & ss])
-        out["rms_error_flexion_deg"] = _rms(e[flx & ss])
+        out["rms_error_extension_deg"] = m["rms_error_extension_deg"]
+        out["rms_error_flexion_deg"] = m["rms_error_flexion_deg"]
     return out
 
 

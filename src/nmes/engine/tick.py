@@ -25,7 +25,8 @@ The component laws are globals of this source, bound when a combination is compi
     ctrl_law(b0, n, t, dt, Y, ref, G, S, U, scr)
 
 Metric definitions (the dissertation's, ch. 3 Tables 3-2...3-7) are :func:`accumulate`
-and :func:`finalize`; traces stored by :func:`nmes.analysis.metrics` use the same two.
+and :func:`nmes.engine.build.finalize`; a trial's traces are measured by the same two
+(:func:`accumulate_trace`, called by :func:`nmes.analysis.metrics.compute_metrics`).
 """
 
 from __future__ import annotations
@@ -120,10 +121,13 @@ def accumulate(acc, r0, b, al, e, u, ua, ss, ext, flx):
             acc[r0 + A_E2_FLX, b] += e2
 
 
-def accumulate_trace(acc, e, u, ua, ss, ext, flx, n):
-    """:func:`accumulate` over the first ``n`` samples of one subject's traces (row 0)."""
-    for k in range(n):
-        accumulate(acc, 0, 0, True, e[k], u[k], ua[k], ss[k], ext[k], flx[k])
+def accumulate_trace(acc, alive, e, u, ua, ss, ext, flx):
+    """:func:`accumulate` over one subject's traces (into row 0 of ``acc``): the metrics
+    of a trial from its samples (:func:`nmes.analysis.metrics.compute_metrics`).
+    ``alive`` flags the samples that count, as the tick's does (a flag read per sample,
+    not a constant: the compiled sums then round as the tick's do)."""
+    for k in range(e.shape[0]):
+        accumulate(acc, 0, 0, alive[k], e[k], u[k], ua[k], ss[k], ext[k], flx[k])
     return 0
 
 

@@ -499,6 +499,8 @@ class Built:
     seed: int
 
     def simulate(self, progress=None):
+        """The scenario's trial; ``extras["metrics"]`` take its steady state from
+        ``settle_s`` (a cohort of the scenario does the same)."""
         from nmes.sim.loop import simulate
 
         kw = {k: getattr(self, k) for k in _SIMULATE_KEYWORDS}
@@ -508,7 +510,7 @@ class Built:
 # The fields of Built that simulate() takes by keyword, under the same names.
 _SIMULATE_KEYWORDS = ("dt", "duration_s", "integration_step_s", "input_delay_s",
                       "stimulation", "sensor", "disturbance", "x0", "batch", "seed",
-                      "input_limit", "limit_policy")
+                      "input_limit", "limit_policy", "settle_s")
 
 
 def build(scenario: Scenario, *, batch: int = 1, seed: int = 0, plant=None) -> Built:
