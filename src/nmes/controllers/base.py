@@ -134,8 +134,12 @@ class LawController:
         """The named fields as ``(len(names) * width, batch)`` rows (``width`` defaults
         to ``n_out``), each checked and named ``controller.<field>`` in an error."""
         w = self.n_out if width is None else width
-        return stack_rows(*(rows(getattr(self, k), batch, w, f"controller.{k}")
-                            for k in names))
+        vals = [getattr(self, k) for k in names]
+        if all(type(v) in (float, int) for v in vals):  # plain numbers: no per-field numpy
+            out = np.empty((len(vals) * w, batch))
+            out[:] = np.repeat(np.array(vals, dtype=float), w)[:, None]
+            return out
+        return stack_rows(*(rows(v, batch, w, f"controller.{k}") for k, v in zip(names, vals)))
 
     def gains(self, batch: int) -> np.ndarray:
         return self.field_rows(self.gain_fields, batch)

@@ -458,7 +458,8 @@ class Session:
         """The time-indexed inputs of ticks k0 .. k1 - 1. ``ahead``: computed on the
         other core while the kernel runs the block before (see :meth:`_touch_trace`)."""
         trial, ctrl, nq = self.trial, self.trial.controller, self.nq
-        t = np.arange(k0, k1) * trial.dt
+        t = np.arange(k0, k1, dtype=float)  # k dt, in one array (k as a float is exact)
+        t *= trial.dt
         refs = np.asarray(trial.reference.sample_many(t), dtype=float)  # (n, 5, nq)
         if refs.shape[2] != nq:
             raise ConfigError("reference", f"has {refs.shape[2]} joints, the plant has {nq}")
@@ -605,29 +606,32 @@ def metric_names(nq: int = 1) -> tuple[str, ...]:
 
 def finalize(acc: np.ndarray, settle_s: float, nq: int = 1) -> dict:
     """Metric rows ``(B,)`` from the streaming accumulators (joint suffixes if nq > 1)."""
-    out = {}
     A = tick
+    # the sums of squares and their counts of the six RMS metrics, the three maxima and
+    # whether they saw a sample, each as one array operation over all of them
+    sums = (A.A_E2, A.A_E2_SS, A.A_U2, A.A_UA2, A.A_E2_EXT, A.A_E2_FLX)
+    counts = (A.A_N, A.A_N_SS, A.A_N, A.A_N, A.A_N_EXT, A.A_N_FLX)
+    maxima = (A.A_MAXE_SS, A.A_MAXU_SS, A.A_MAXABS_U)
+    out = {}
     with np.errstate(invalid="ignore", divide="ignore"):
         for j in range(nq):
             a = acc[j * A.N_ACC: (j + 1) * A.N_ACC]
-
-            def rms(s, n, a=a):
-                return np.where(a[n] > 0, np.sqrt(a[s] / np.where(a[n] > 0, a[n], 1)), np.nan)
-
-            has_ss = a[A.A_N_SS] > 0
-            has = a[A.A_N] > 0
+            n = a[list(counts)]
+            rms = np.where(n > 0, np.sqrt(a[list(sums)] / np.where(n > 0, n, 1)), np.nan)
+            seen = a[[A.A_N_SS, A.A_N_SS, A.A_N]] > 0
+            mx = np.where(seen, a[list(maxima)], np.nan)
             sfx = "" if nq == 1 else f"_j{j + 1}"
             out.update({
-                f"rms_error_deg{sfx}": rms(A.A_E2, A.A_N),
-                f"max_steady_state_error_deg{sfx}": np.where(has_ss, a[A.A_MAXE_SS], np.nan),
-                f"rms_steady_state_error_deg{sfx}": rms(A.A_E2_SS, A.A_N_SS),
-                f"rms_input{sfx}": rms(A.A_U2, A.A_N),
-                f"max_steady_state_input{sfx}": np.where(has_ss, a[A.A_MAXU_SS], np.nan),
-                f"max_abs_input{sfx}": np.where(has, a[A.A_MAXABS_U], np.nan),
+                f"rms_error_deg{sfx}": rms[0],
+                f"max_steady_state_error_deg{sfx}": mx[0],
+                f"rms_steady_state_error_deg{sfx}": rms[1],
+                f"rms_input{sfx}": rms[2],
+                f"max_steady_state_input{sfx}": mx[1],
+                f"max_abs_input{sfx}": mx[2],
                 f"settle_s{sfx}": np.full(a.shape[1], float(settle_s)),
-                f"rms_applied_input{sfx}": rms(A.A_UA2, A.A_N),
-                f"rms_error_extension_deg{sfx}": rms(A.A_E2_EXT, A.A_N_EXT),
-                f"rms_error_flexion_deg{sfx}": rms(A.A_E2_FLX, A.A_N_FLX),
+                f"rms_applied_input{sfx}": rms[3],
+                f"rms_error_extension_deg{sfx}": rms[4],
+                f"rms_error_flexion_deg{sfx}": rms[5],
             })
     return out
 

@@ -12,7 +12,7 @@ q_d'(0) = q_d''(0) = 0, so the controller starts from zero error.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -94,7 +94,10 @@ __inline__ = ("window_law",)
 
 def _per_joint(y: np.ndarray, n: int) -> np.ndarray:
     """``(T, 5, n)`` from the derivatives ``(5, T)`` shared by the n joints (one copy;
-    np.repeat over the last axis took four times as long)."""
+    np.repeat over the last axis took four times as long, and for one joint a plain
+    transposed copy takes 0.6 x the time of a broadcast one)."""
+    if n == 1:
+        return np.ascontiguousarray(y.T)[:, :, None]
     return np.ascontiguousarray(np.broadcast_to(y.T[:, :, None], (y.shape[1], N_DERIV, n)))
 
 
@@ -144,19 +147,26 @@ class SumOfSines(_SmoothStart):
     start: float = 0.0  # rad, q0
     window_c: float = 0.0  # 1/s^3
     n: int = 1
+    # (omega, phase, A omega^k) as read-only arrays, made once (they were made for every
+    # time block)
+    _arrays: tuple = field(default=(), init=False, repr=False, compare=False)
 
     def __post_init__(self):
         if len(self.amplitudes) != len(self.omegas):
             raise ValueError("reference: amplitudes and periods must have the same length")
         if self.phases and len(self.phases) != len(self.omegas):
             raise ValueError("reference: phases must match the periods in length")
-
-    def _f(self, t: np.ndarray) -> np.ndarray:
         om = np.array(self.omegas, dtype=float)
         ph = np.array(self.phases or (0.0,) * len(self.omegas), dtype=float)
         coef = np.array([[a * w**k for k in range(N_DERIV)]
                          for a, w in zip(self.amplitudes, self.omegas, strict=True)],
                         dtype=float).reshape(len(self.omegas), N_DERIV)
+        for a in (om, ph, coef):
+            a.flags.writeable = False
+        object.__setattr__(self, "_arrays", (om, ph, coef))
+
+    def _f(self, t: np.ndarray) -> np.ndarray:
+        om, ph, coef = self._arrays
         f = np.empty((N_DERIV, t.size))
         jit.compiled(sines_into)(t, float(self.offset - self.start), coef, om, ph, f)
         return f
