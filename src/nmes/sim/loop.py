@@ -15,6 +15,7 @@ over the sample too.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -151,16 +152,28 @@ def simulate(
     # The kernel writes every tick's rows into one (T, rows, columns) array. A lone
     # subject's result arrays are (1, T, n) views of it (no per-block arrays, no copies);
     # a batch's are copied out once, so that each subject's trace is contiguous.
-    full = engine.trace_array(trial, 1)
-    refs = np.empty((T, 5, nq))
+    shape = engine.trace_shape(trial, 1)
+    if B == 1:
+        # The trace, the reference samples and the times in one allocation, of which the
+        # result holds views: freed, it stays with the allocator for the next trial. As
+        # three, glibc gave the pages back to the system after every other trial (freeing
+        # the previous result took 0.28 ms, and the new one's pages faulted in again).
+        n_tr, n_ref = math.prod(shape), T * 5 * nq
+        buf = np.empty(n_tr + n_ref + T)
+        full = buf[:n_tr].reshape(shape)
+        refs = buf[n_tr: n_tr + n_ref].reshape(T, 5, nq)
+        t = buf[n_tr + n_ref:]
+    else:  # copied out per subject below: the trace is freed on return
+        full, refs, t = np.empty(shape), np.empty((T, 5, nq)), np.empty(T)
     out = engine.run(trial, trace_every=1, progress=progress, trace_out=full, refs_out=refs)
     xs, qm, uc, ua = (full[:, a:b, :B].transpose(2, 0, 1) if B == 1 else
                       np.ascontiguousarray(full[:, a:b, :B].transpose(2, 0, 1))
                       for a, b in ((0, nx), (nx, nx + nq), (nx + nq, nx + nq + m),
                                    (nx + nq + m, nx + nq + 2 * m)))
     d = trial.input_delay_samples
+    np.multiply(np.arange(T, dtype=float), dt, out=t)  # the engine's k dt (k is exact)
     return Result(
-        t=np.arange(T) * dt,
+        t=t,
         q=xs[:, :, :nq],
         dq=xs[:, :, nq: 2 * nq],
         q_meas=qm,
