@@ -3,6 +3,8 @@ no process left behind."""
 
 import errno
 import os
+import subprocess
+import sys
 import time
 
 import pytest
@@ -21,6 +23,33 @@ def test_the_drawing_process_draws_the_figure_of_the_one_source(tmp_path):
     trial_figure(res, tmp_path / "b.png", settle_s=4.0, title="t")
     a, b = (tmp_path / "a.png").read_bytes(), (tmp_path / "b.png").read_bytes()
     assert len(a) > 10_000 and a == b  # the same pixels as drawing it in this process
+
+
+def test_given_metrics_draw_the_figure_the_computed_ones_do(tmp_path):
+    # nmes run hands the drawing process its metrics row, so that it needs no numba
+    from nmes.analysis.metrics import compute_metrics
+
+    res = fake_result(2, 2)
+    row = {}
+    for j in range(2):
+        m = compute_metrics(res.t, res.q_des[:, 0, j], res.q[0, :, j], res.u_cmd[0, :, j],
+                            settle_s=4.0)
+        row.update({f"{k}_j{j + 1}": v for k, v in m.items()})
+    trial_figure(res, tmp_path / "a.png", settle_s=4.0, title="t", metrics=row)
+    trial_figure(res, tmp_path / "b.png", settle_s=4.0, title="t")
+    assert (tmp_path / "a.png").read_bytes() == (tmp_path / "b.png").read_bytes()
+
+
+def test_the_drawing_process_does_not_import_numba():
+    # numba's import (about 0.4 s, and a compiled law's load) is the command's, not the
+    # drawing process's: it imports matplotlib meanwhile (nmes run's wall time)
+    code = ("import sys\n"
+            "from nmes.report import figure_worker, figures\n"
+            "figures._plt(); figure_worker._warm_up(figures)\n"
+            "print('numba' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "False"
 
 
 def test_a_failed_drawing_is_one_line_naming_the_cause(tmp_path):

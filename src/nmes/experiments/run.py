@@ -70,13 +70,13 @@ def _run(built, tmp: Path, progress: bool, overrides: tuple[str, ...] = (),
     finally:
         if bar is not None:
             bar.close()
-    fig_kw = {"settle_s": built.settle_s,
+    m = result_metrics(res, settle_s=built.settle_s)[0]
+    fig_kw = {"settle_s": built.settle_s, "metrics": m,
               "title": run_title(sc.name, sc.mirrors, seed=built.seed, overrides=overrides)}
     if figure_process is not None:
-        # sent first: the figure needs only the trace, and is drawn there while the
-        # metrics, the manifest and the table are made here
+        # sent first: the figure needs only the trace and the metrics it prints, and is
+        # drawn there while the manifest and the table are made here
         figure_process.submit(res, tmp / "figure.png", **fig_kw)
-    m = result_metrics(res, settle_s=built.settle_s)[0]
     metrics = {
         "scenario": sc.name,
         "mirrors": sc.mirrors,

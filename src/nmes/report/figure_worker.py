@@ -102,7 +102,8 @@ def _warm_up(figures) -> None:
     res = SimpleNamespace(t=t, q=q.reshape(1, -1, 1), q_des=np.zeros((t.size, 5, 1)),
                           u_cmd=np.zeros((1, t.size, 1)), u_applied=np.zeros((1, t.size, 1)),
                           end_index=np.array([t.size]), input_unit="V")
-    figures.trial_figure(res, io.BytesIO(), title="warm-up\nwarm-up", settle_s=0.5)
+    figures.trial_figure(res, io.BytesIO(), title="warm-up\nwarm-up", settle_s=0.5,
+                         metrics={"rms_error_deg": 0.0, "max_steady_state_error_deg": 0.0})
 
 
 def main() -> int:

@@ -79,17 +79,18 @@ def run_title(name: str, mirrors: str = "", *, seed: int | None = None,
 
 
 def trial_figure(res, path, *, subject: int = 0, title: str = "", joint: int | None = None,
-                 settle_s: float | None = None):
+                 settle_s: float | None = None, metrics: dict | None = None):
     """Desired vs measured angle, error and input, per joint (Figs. 3-1...3-10, 5-9).
 
     Every joint of ``res`` gets an angle and an error panel (``joint`` picks one), with
     its RMS and maximum steady-state error above the error panel (the numbers of
     metrics.json: analysis.metrics.compute_metrics); every input channel gets a panel
     with the applied input (after limits, pulse hold and the physical delay) drawn over
-    the computed one. ``settle_s`` shades the steady-state window.
+    the computed one. ``settle_s`` shades the steady-state window. ``metrics``: the
+    subject's row of :func:`nmes.analysis.metrics.result_metrics` with this ``settle_s``,
+    if the caller has it (else the figure computes the numbers it prints: the same law,
+    which needs numba's import; ``nmes run``'s drawing process has only matplotlib's).
     """
-    from nmes.analysis.metrics import compute_metrics
-
     plt = _plt()
     t = res.t
     end = int(res.end_index[subject])
@@ -129,9 +130,15 @@ def trial_figure(res, path, *, subject: int = 0, title: str = "", joint: int | N
         e.set_ylabel(f"{name} error (deg)" if n_j > 1 else "error (deg)")
         outside_legend(e, title="positive: below q_d", title_fontsize=7)
         if end > 10:
-            u = res.u_cmd[subject, :end, min(j, n_u - 1)]
-            m = compute_metrics(t_end, qd, q, u, settle_s=settle_s if settle_s is not None
-                                else 4.0)
+            sfx = "" if n_j == 1 else f"_j{j + 1}"
+            if metrics is not None:
+                m = {k: metrics[k + sfx] for k in ("rms_error_deg", "max_steady_state_error_deg")}
+            else:
+                from nmes.analysis.metrics import compute_metrics
+
+                u = res.u_cmd[subject, :end, min(j, n_u - 1)]
+                m = compute_metrics(t_end, qd, q, u, settle_s=settle_s if settle_s is not None
+                                    else 4.0)
             txt = f"{name}: RMS error {m['rms_error_deg']:.2f} deg"
             if steady:
                 txt += (f", max steady-state error {m['max_steady_state_error_deg']:.2f} deg "
