@@ -152,6 +152,9 @@ def test_100ms_keeps_the_best_setting_that_completes_every_robustness_trial(monk
             self.end_index = np.full(len(self.status), 10)
             self.err_deg = np.ones((len(self.status), 10, 2))
             self.t = np.arange(10) * 1e-3
+            # the streaming metrics of those errors (the study reads its RMS there)
+            self.extras = {"metrics": [{"rms_error_deg_j1": 1.0, "rms_error_deg_j2": 1.0}
+                                       for _ in self.status]}
 
     g = np.array([[1.0, 1.0, 1.0, 1.0], [2.0, 2.0, 1.0, 1.0], [4.0, 4.0, 1.0, 1.0]])
     seen = []
@@ -215,3 +218,15 @@ def test_pid_gain_search_records_each_setting_and_its_traditional_counterpart():
     assert one["robust"] and one["trad_status"] == "completed"
     with pytest.raises(ValueError, match="n: a positive number"):
         rb.pid_gain_search(0)
+
+
+def test_the_study_rms_is_the_engines_metric_of_the_error_traces():
+    from nmes.experiments.registry import build, get_scenario
+
+    sc = get_scenario("robot-pd-comp-100ms", ["sim.duration_s=2.0"])
+    res = rb._run(sc, build, build(sc).controller, [0.05, 0.1])
+    for i in range(2):
+        e = res.err_deg[i, :int(res.end_index[i])]
+        np.testing.assert_allclose(rb._rms(res, i), np.sqrt(np.mean(e * e, axis=0)),
+                                   rtol=1e-13, atol=0.0)
+        assert rb._summary(res, i)["rms_deg"].tolist() == rb._rms(res, i).tolist()

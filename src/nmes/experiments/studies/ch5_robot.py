@@ -115,9 +115,10 @@ def result_key(kind: str, d_ms: int, assumed_pct: int = 0, b_pct: int = 0) -> st
 
 
 def _rms(res, i) -> np.ndarray:
-    """RMS error (deg) per link over the samples before the end (or the abort)."""
-    end = int(res.end_index[i])
-    return np.sqrt(np.mean((res.err_deg[i, :end]) ** 2, axis=0))
+    """RMS error (deg) per link over the samples before the end (or the abort): the
+    engine's streaming metric (``rms_error_deg_j1``, ``_j2``), not a second formula."""
+    m = res.extras["metrics"][i]
+    return np.array([m[f"rms_error_deg_j{j + 1}"] for j in range(2)])
 
 
 def _summary(res, i, *, kp_scale=1.0, kd_scale=1.0, scale=None) -> dict:
@@ -133,7 +134,7 @@ def _summary(res, i, *, kp_scale=1.0, kd_scale=1.0, scale=None) -> dict:
         "kp_scale": float(kp_scale),
         "kd_scale": float(kd_scale),
         "scale": scale,
-        "rms_deg": np.full(2, np.inf) if aborted else np.sqrt(np.mean(e[:end] ** 2, axis=0)),
+        "rms_deg": np.full(2, np.inf) if aborted else _rms(res, i),
         "peak_deg": np.full(2, np.inf) if aborted else np.max(np.abs(e[:end]), axis=0),
         "end_s": float(res.t[min(end, res.t.size - 1)]),
     }
