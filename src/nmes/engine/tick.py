@@ -306,7 +306,10 @@ def _tick_block(k, b0, n, t, cfg, arr, tick):
     # the whole law evaluated here: the RK4 step's first stage has the same arguments
     # when the applied input has not changed since (it changes at the stimulation's
     # pulses only), and then takes it instead of evaluating the law again.
-    pre = (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    # (k < 0 is False: a literal False, or a global, is typed Literal[bool](False) first,
+    # and the RK4 block was compiled twice, once for each type of pre, about 0.5 s of
+    # every kernel's first compile)
+    pre = (k < 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     if needs_acc:
         for i in range(n):
             b = np.uint64(b0 + i)
