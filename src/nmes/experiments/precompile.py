@@ -65,28 +65,48 @@ def compile_one(name: str) -> tuple[str, float]:
     return name, time.perf_counter() - t0
 
 
+def warm_up() -> None:
+    """A worker's imports and numba's compiler set-up, before any kernel is planned."""
+    from numba.core.registry import cpu_target
+
+    import nmes.experiments.registry  # noqa: F401  (what compile_one imports)
+
+    cpu_target.typing_context.refresh()  # numba's typing and lowering registries
+    cpu_target.target_context.refresh()
+
+
 def compile_scenarios(names: list[str], *, jobs: int = 1, report=print) -> tuple[float, int]:
     """Compile the kernels of ``names``; ``report(line)`` per kernel. Returns the wall
     time (s) and the number of processes that compiled."""
     t0 = time.perf_counter()
-    todo = plan(names)
-    shared = {first: members for first, members in todo}
-    firsts = [first for first, _ in todo]
-
-    def line(name, sec):
-        others = [m for m in shared[name] if m != name]
-        also = f" (also {', '.join(others)})" if others else ""
-        report(f"  {name}: {sec:.1f} s{also}")
-
-    procs = 1 if jobs <= 1 or len(firsts) <= 1 else min(jobs, len(firsts))
+    procs = 1 if jobs <= 1 or len(names) <= 1 else min(jobs, len(names))
     if procs == 1:
-        for name in firsts:
-            line(*compile_one(name))
-    else:
-        from nmes.io.processes import spawn_pool
+        todo = plan(names)
+        for name in _firsts(todo):
+            _line(todo, report, *compile_one(name))
+        return time.perf_counter() - t0, 1
 
-        # Ctrl-C, SIGTERM or a failure: the pool's workers are killed at once
-        with spawn_pool(procs) as ex:
-            for name, sec in ex.map(compile_one, firsts, chunksize=1):
-                line(name, sec)
-    return time.perf_counter() - t0, procs
+    from nmes.io.processes import spawn_pool
+
+    # Ctrl-C, SIGTERM or a failure: the pool's workers are killed at once
+    with spawn_pool(procs) as ex:
+        # the workers start (import numba, set its compiler up) while this process plans:
+        # each costs about a second before its first kernel
+        warm = [ex.submit(warm_up) for _ in range(procs)]
+        todo = plan(names)
+        for f in warm:
+            f.result()
+        firsts = _firsts(todo)
+        for name, sec in ex.map(compile_one, firsts, chunksize=1):
+            _line(todo, report, name, sec)
+    return time.perf_counter() - t0, min(procs, len(firsts))
+
+
+def _firsts(todo: list[tuple[str, list[str]]]) -> list[str]:
+    return [first for first, _ in todo]
+
+
+def _line(todo, report, name: str, sec: float) -> None:
+    others = [m for first, members in todo if first == name for m in members if m != name]
+    also = f" (also {', '.join(others)})" if others else ""
+    report(f"  {name}: {sec:.1f} s{also}")
