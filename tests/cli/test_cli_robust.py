@@ -223,9 +223,11 @@ def _after(delay, ready):
     # Each signal must land mid-run on any machine: the work is chosen to last far longer
     # than the wait after the observable event (a fixed wait on short work lost the race
     # twice on a warm machine: the 30 s trial finished within 1.2 s of its folder's claim,
-    # table-3-2 + table-3-3 within 4 s of the start). A 120 s trial: the kernel load, the
-    # 120,000-sample figure and Parquet take well over 1.5 s after the claim.
-    ("run", ["run", "rise-dual-period", "--set", "sim.duration_s=120", "--quiet", "--out", "o"],
+    # table-3-2 + table-3-3 within 4 s of the start; later a 120 s trial, once the engine
+    # ran it faster, within 0.5 s). A 1,200 s trial: its simulation, the 1.2-million-sample
+    # figure and Parquet take about 2.9 s after the claim on the idle 2-core machine.
+    ("run", ["run", "rise-dual-period", "--set", "sim.duration_s=1200", "--quiet", "--out",
+             "o"],
      signal.SIGTERM, _after(0.3, _partial_exists), 143),
     ("cohort local", ["cohort", "rise-dual-period", "--subjects", "20000", "--chunk", "50",
                       "--quiet", "--out", "o"], signal.SIGTERM, _after(3.0, _partial_exists),
