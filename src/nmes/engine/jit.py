@@ -32,6 +32,7 @@ except ValueError as _exc:  # numba refuses its environment at import (NUMBA_NUM
 from numba import types as nt
 from numba.core import config as _nb_config
 from numba.core.caching import FunctionCache
+from numba.core.registry import CPUDispatcher
 from numba.extending import intrinsic
 
 from nmes.engine import vmath
@@ -170,13 +171,37 @@ def _flat_view_overload(a):
 # about 1.6x slower).
 # They are called from compiled code only, so they get no CPython or C entry wrapper
 # (measured: a fresh process compiles its first three kernels in 22 s against 25 s).
-inline = nb.njit(error_model="numpy", nogil=True, fastmath={"contract"}, forceinline=True,
-                 no_cpython_wrapper=True, no_cfunc_wrapper=True)
+# They are compiled once per argument type (:class:`_TypeDispatcher`).
+
+
+class _TypeDispatcher(CPUDispatcher):
+    """numba's dispatcher, compiled once per tuple of argument *types*.
+
+    numba types a constant argument (an index such as ``S_W = 2``, a literal ``0``, a
+    build's global ``NX``) as a literal of its value and compiles the callee for it, then
+    again for the plain type at the next call site: in the first compile of the NN
+    backstepping kernel three helpers twice, 0.9 s of 9 s. The laws inline into their
+    caller, where LLVM propagates the constants anyway.
+    """
+
+    def get_call_template(self, args, kws):
+        return super().get_call_template(tuple(nt.unliteral(a) for a in args),
+                                         {k: nt.unliteral(v) for k, v in kws.items()})
+
+
+def _by_type(**options):
+    """``numba.njit(**options)`` with :class:`_TypeDispatcher`."""
+    opts = dict(options, nopython=True, boundscheck=None)  # what njit sets
+    return lambda fn: _TypeDispatcher(py_func=fn, locals={}, targetoptions=opts)
+
+
+inline = _by_type(error_model="numpy", nogil=True, fastmath={"contract"}, forceinline=True,
+                  no_cpython_wrapper=True, no_cfunc_wrapper=True)
 # FMA contraction is the one liberty taken: results differ from an uncontracted
 # evaluation in the last bits (well inside the tested 1e-9); a batch and its subjects
 # alone stay identical because every subject runs through the same vector code.
-plain = nb.njit(error_model="numpy", nogil=True, _nrt=False, fastmath={"contract"},
-                forceinline=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+plain = _by_type(error_model="numpy", nogil=True, _nrt=False, fastmath={"contract"},
+                 forceinline=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 
 
 class _SaveTolerantCache(FunctionCache):
