@@ -257,6 +257,15 @@ def _signals() -> OnceSignals:
                        else KeyboardInterrupt())
 
 
+def _stopped(signum: int) -> int:
+    """Say that a stop signal ended the command; its exit status."""
+    if signum == signal.SIGTERM:
+        sys.stderr.write("nmes: terminated (SIGTERM); no partial result was left\n")
+        return EXIT_SIGTERM
+    sys.stderr.write("nmes: interrupted; no partial result was left\n")
+    return EXIT_SIGINT
+
+
 def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
@@ -370,7 +379,7 @@ def _main(argv):
     code = EXIT_INTERNAL
     args = None
     prog = ("nmes", *(sys.argv[1:] if argv is None else argv))
-    with _signals(), _OneLineWarnings(), invocation(prog):
+    with _signals() as stop, _OneLineWarnings(), invocation(prog):
         try:
             try:
                 parser = make_parser()
@@ -381,30 +390,34 @@ def _main(argv):
             except SystemExit:  # argparse: --help, --version, usage errors (one line, 2)
                 raise
             except Terminated:
-                sys.stderr.write("nmes: terminated (SIGTERM); no partial result was left\n")
-                code = EXIT_SIGTERM
+                code = _stopped(signal.SIGTERM)
             except KeyboardInterrupt:
-                sys.stderr.write("nmes: interrupted; no partial result was left\n")
-                code = EXIT_SIGINT
-            except NmesError as exc:
-                sys.stderr.write(f"nmes: error: {_one_line(exc)}\n")
-                code = EXIT_BAD_INPUT
+                code = _stopped(signal.SIGINT)
             except (BrokenPipeError, _StdoutLost):
                 raise
-            except MemoryError:
-                sys.stderr.write("nmes: error: out of memory (the estimate was too low; "
-                                 "lower sim.duration_s, --subjects or --chunk)\n")
-                code = EXIT_BAD_INPUT
-            except OSError as exc:  # a full disk, a read-only or vanished folder
-                sys.stderr.write(f"nmes: error: {_os_error(exc)}\n")
-                code = EXIT_BAD_INPUT
             except Exception as exc:
-                if os.environ.get("NMES_TRACEBACK"):
+                if stop.fired is not None:
+                    # the stop, turned into another exception by the library it interrupted
+                    # (pydantic's schema build wraps it in a SchemaError: SIGTERM while
+                    # the scenario models were built was an "internal error", exit 1)
+                    code = _stopped(stop.fired)
+                elif isinstance(exc, NmesError):
+                    sys.stderr.write(f"nmes: error: {_one_line(exc)}\n")
+                    code = EXIT_BAD_INPUT
+                elif isinstance(exc, MemoryError):
+                    sys.stderr.write("nmes: error: out of memory (the estimate was too low; "
+                                     "lower sim.duration_s, --subjects or --chunk)\n")
+                    code = EXIT_BAD_INPUT
+                elif isinstance(exc, OSError):  # a full disk, a read-only or vanished folder
+                    sys.stderr.write(f"nmes: error: {_os_error(exc)}\n")
+                    code = EXIT_BAD_INPUT
+                elif os.environ.get("NMES_TRACEBACK"):
                     raise
-                sys.stderr.write(f"nmes: internal error: {type(exc).__name__}: "
-                                 f"{_one_line(exc)[:300]} (please report it; NMES_TRACEBACK=1 "
-                                 "shows where)\n")
-                code = EXIT_INTERNAL
+                else:
+                    sys.stderr.write(f"nmes: internal error: {type(exc).__name__}: "
+                                     f"{_one_line(exc)[:300]} (please report it; "
+                                     "NMES_TRACEBACK=1 shows where)\n")
+                    code = EXIT_INTERNAL
             sys.stdout.flush()
         except BrokenPipeError:
             # the reader went away (nmes list | head -1): not an error of ours

@@ -274,6 +274,28 @@ def test_a_signal_stops_everything_and_leaves_nothing(name, argv, sig, ready, co
     assert not (tmp_path / "o").exists() and not leftovers(tmp_path)
 
 
+@pytest.mark.parametrize("sig, code, says", [(signal.SIGTERM, 143, "terminated (SIGTERM)"),
+                                              (signal.SIGINT, 130, "interrupted")])
+def test_a_stop_that_a_library_turns_into_its_own_error_is_still_the_stop(sig, code, says,
+                                                                         tmp_path,
+                                                                         monkeypatch):
+    # pydantic's schema build wraps what its callbacks raise in a SchemaError: SIGTERM
+    # while the scenario models were built was "internal error: SchemaError", exit 1
+    import nmes.experiments.registry as registry
+
+    def stopped_inside_a_library(*a, **k):
+        try:
+            os.kill(os.getpid(), sig)
+            time.sleep(1.0)  # the handler raises here
+        except BaseException as exc:
+            raise RuntimeError("a library's own error") from exc
+
+    monkeypatch.setattr(registry, "get_scenario", stopped_inside_a_library)
+    o = run_inprocess(["run", "rise-dual-period", *SHORT, "--out", "o"], tmp_path)
+    assert o.code == code and o.error_lines == [f"nmes: {says}; no partial result was left"]
+    assert not (tmp_path / "o").exists() and not leftovers(tmp_path)
+
+
 @pytest.mark.parametrize("command, target", [
     # (the figure is drawing in its own process then: it is killed, nothing is left)
     (["run", "rise-dual-period", *SHORT], "nmes.experiments.run.write_parquet"),
