@@ -85,3 +85,24 @@ def test_without_a_job_it_leaves_quietly_at_end_of_input():
     fp = FigureProcess()
     _, err = fp.proc.communicate(timeout=60)  # closes its input
     assert fp.proc.returncode == 0 and err == b""
+
+
+def test_its_command_gone_it_ends_at_once_even_while_it_starts(tmp_path):
+    # a stop while the command was starting it (before it could be killed) left it running
+    # until its warm-up was over: it reads its input from its start, and ends on its end.
+    # Here pyplot's import would take 600 s (a stand-in matplotlib that sleeps).
+    fake = tmp_path / "matplotlib"
+    fake.mkdir()
+    (fake / "__init__.py").write_text("import time\ntime.sleep(600)\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(tmp_path), os.environ.get("PYTHONPATH", "")])}
+    p = subprocess.Popen([sys.executable, "-m", "nmes.report.figure_worker"],
+                         stdin=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    try:
+        time.sleep(1.0)  # it is in the import
+        assert p.poll() is None
+        p.stdin.close()  # what the command's end does to its input
+        p.wait(timeout=120)
+    finally:
+        p.kill()
+    assert p.returncode == 0 and p.stderr.read() == b""

@@ -9,17 +9,19 @@ the command writes the Parquet file (docs/scale.md: median 1.77 s against 1.94 s
 start to exit, 8 alternating runs each).
 
 The drawing process reads one pickled job from its standard input and exits; it dies
-with Ctrl-C (SIGINT back at its default, so no traceback), ends on end-of-file when the
-command goes away before sending, and is killed by :meth:`FigureProcess.close`, which
-the command runs in a ``finally``.
+with Ctrl-C (SIGINT back at its default, so no traceback), ends at once on end-of-file
+when the command goes away before sending (it reads from its start, in a thread), and is
+killed by :meth:`FigureProcess.close`, which the command runs in a ``finally``.
 """
 
 from __future__ import annotations
 
+import os
 import pickle
 import signal
 import subprocess
 import sys
+import threading
 from types import SimpleNamespace
 
 RESULT_FIELDS = ("t", "q", "q_des", "u_cmd", "u_applied", "end_index", "input_unit")
@@ -106,8 +108,22 @@ def _warm_up(figures) -> None:
                          metrics={"rms_error_deg": 0.0, "max_steady_state_error_deg": 0.0})
 
 
+def _read_job(box: list) -> None:
+    """Read the one job from standard input into ``box``. End of file before it (the
+    command went away, however it ended) ends this process at once, whatever it is doing:
+    a stop while the command started it (before it could be killed) left it running
+    until its warm-up was over."""
+    try:
+        box.append(pickle.load(sys.stdin.buffer))
+    except (EOFError, pickle.UnpicklingError):
+        os._exit(0)
+
+
 def main() -> int:
     signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C reaches the whole group
+    box: list = []
+    reader = threading.Thread(target=_read_job, args=(box,), daemon=True)
+    reader.start()
     from nmes.errors import NmesError
     from nmes.report import figures
 
@@ -118,10 +134,8 @@ def main() -> int:
         return EXIT_NMES_ERROR
     _warm_up(figures)
 
-    try:
-        job = pickle.load(sys.stdin.buffer)
-    except EOFError:  # the command ended before sending a figure
-        return 0
+    reader.join()
+    job = box[0]
     try:
         figures.trial_figure(SimpleNamespace(**job["res"]), job["path"], **job["kw"])
     except OSError as exc:  # a full disk: the command reports it as its own
