@@ -144,5 +144,21 @@ def main() -> int:
     return 0
 
 
+def _exit(code: int) -> None:
+    """Leave without the interpreter's shutdown: the reader thread may still be blocked
+    on standard input (matplotlib refused to start), and the shutdown then aborts on the
+    input's lock ("Fatal Python error: could not acquire lock ... at interpreter
+    shutdown")."""
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        status = main()
+    except BaseException:  # noqa: BLE001 - said as Python would, then the same exit
+        import traceback
+
+        traceback.print_exc()
+        status = 1
+    _exit(status)
