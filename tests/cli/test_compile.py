@@ -31,12 +31,26 @@ def test_compile_fills_an_empty_cache_and_loads_from_it(tmp_path):
     assert o.code == 0, o.err
     assert "kernels of 2 scenarios compiled or loaded" in o.out
     assert "  knee-pd-2s: " in o.out and "  robot-pd-50ms: " in o.out
-    built = sorted(p.name for p in cache.rglob("*.nbi"))
+    built = _cache_files(cache)
     assert any("run_ticks" in n for n in built), built
-    # a second call finds every kernel in the cache: no new index file
+    # a second call finds every kernel in the cache: no new index or build
     o = run_process(argv + ["--quiet"], tmp_path, env={"NUMBA_CACHE_DIR": str(cache)})
     assert o.code == 0 and o.out.count("\n") == 1, o.out
-    assert sorted(p.name for p in cache.rglob("*.nbi")) == built
+    assert _cache_files(cache) == built
+    # and so does a run in a process of its own, which compiles nothing either: the
+    # workers' builds are for the same CPU features (the vector width) as every process's
+    # (a worker that set numba's compiler up before the engine chose them compiled for
+    # others, which no later process loaded)
+    o = run_process(["run", "knee-pd-2s", "--set", "sim.duration_s=0.3", "--quiet", "--out",
+                     "r"], tmp_path, env={"NUMBA_CACHE_DIR": str(cache)})
+    assert o.code == 0, o.err
+    assert _cache_files(cache) == built
+
+
+def _cache_files(cache: Path) -> dict[str, int]:
+    """numba's index and build files under ``cache``, with their sizes (an index grows
+    by an entry for each new build)."""
+    return {str(p.relative_to(cache)): p.stat().st_size for p in sorted(cache.rglob("*.nb[ic]"))}
 
 
 def test_compile_writes_the_packages_bytecode(tmp_path, monkeypatch):

@@ -57,11 +57,14 @@ def write_bytecode() -> None:
 
 
 def compile_one(name: str) -> tuple[str, float]:
-    """Run scenario ``name`` for :data:`SHORT_S`: compiles (or loads) its kernel."""
+    """Run scenario ``name`` for :data:`SHORT_S` and take its metrics from the traces as
+    ``nmes run`` does: compiles (or loads) its kernel and the metrics' accumulator."""
+    from nmes.analysis.metrics import result_metrics
     from nmes.experiments.registry import build, get_scenario
 
     t0 = time.perf_counter()
-    build(get_scenario(name, [f"sim.duration_s={SHORT_S}"])).simulate()
+    built = build(get_scenario(name, [f"sim.duration_s={SHORT_S}"]))
+    result_metrics(built.simulate(), settle_s=built.settle_s)
     return name, time.perf_counter() - t0
 
 
@@ -69,6 +72,10 @@ def warm_up() -> None:
     """A worker's imports and numba's compiler set-up, before any kernel is planned."""
     from numba.core.registry import cpu_target
 
+    # the engine's jit before numba's compiler is set up: it sets numba's CPU features
+    # (the vector width), which must come first, or this worker's builds would be for
+    # other features than every other process's and never load from the cache
+    import nmes.engine.jit  # noqa: F401
     import nmes.experiments.registry  # noqa: F401  (what compile_one imports)
 
     cpu_target.typing_context.refresh()  # numba's typing and lowering registries
