@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing
+import multiprocessing.context
 import os
+import signal
 import sys
 
 
@@ -30,9 +32,24 @@ def ignore_sigint() -> None:
     """A pool worker's initializer: Ctrl-C reaches the whole process group, and the main
     process stops the workers, so they must not each print a KeyboardInterrupt
     traceback."""
-    import signal
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+class _SpawnProcess(multiprocessing.context.SpawnProcess):
+    """A spawned worker that starts with SIGINT blocked (a child inherits the signal
+    mask): a Ctrl-C to the process group while it was still starting, before its
+    initializer (:func:`ignore_sigint`) ran, printed its KeyboardInterrupt traceback."""
+
+    def start(self):
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            super().start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+class _SpawnContext(multiprocessing.context.SpawnContext):
+    Process = _SpawnProcess
 
 
 def stop_pool(ex) -> None:
@@ -55,8 +72,8 @@ def spawn_pool(workers: int):
     from concurrent.futures import ProcessPoolExecutor
 
     quiet_resource_tracker()
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(
-        "spawn"), initializer=ignore_sigint)
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=_SpawnContext(),
+                             initializer=ignore_sigint)
     try:
         yield ex
     except BaseException:
