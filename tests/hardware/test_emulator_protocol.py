@@ -228,3 +228,28 @@ def test_a_device_record_that_cannot_be_written_does_not_stop_the_device(tmp_pat
             assert p.data == bytes((0, int(sm.StimulationMode.START)))
         finally:
             link.close()
+
+
+def test_the_shared_sample_outlasts_a_writer_stopped_half_way(tmp_path):
+    # A loaded machine can stop the emulator's writer between the two halves of a
+    # sample; the read gave up after 1,000 spins and returned NaN, which the supervisor
+    # took for a broken sensor ("non-finite sample at rest", a flaky CI failure)
+    import struct
+
+    from nmes.hardware.emulator import _SharedSample
+
+    path = tmp_path / "sample"
+    path.write_bytes(bytes(_SharedSample.SIZE))
+    writer, reader = _SharedSample(str(path)), _SharedSample(str(path))
+    try:
+        writer.write(1.5, 0.25, -0.5)
+        assert reader.read() == (1.5, 0.25, -0.5)
+        seq = struct.unpack_from("d", writer._m, 0)[0]
+        struct.pack_into("d", writer._m, 0, seq + 1.0)  # a write begun, never finished
+        struct.pack_into("ddd", writer._m, 8, 9.0, 9.0, 9.0)
+        assert reader.read() == (1.5, 0.25, -0.5)  # the last whole sample, with its time
+        struct.pack_into("d", writer._m, 0, seq + 2.0)  # finished
+        assert reader.read() == (9.0, 9.0, 9.0)
+    finally:
+        writer.close()
+        reader.close()

@@ -577,10 +577,12 @@ class _SharedSample:
     """
 
     SIZE = 32
+    WAIT_S = 0.002  # s, at most, for a writer stopped half-way through a sample
 
     def __init__(self, path: str) -> None:
         self._f = open(path, "r+b")  # noqa: SIM115 - lives as long as the mapping
         self._m = mmap.mmap(self._f.fileno(), self.SIZE)
+        self._last = (math.nan, math.nan, math.nan)
 
     def write(self, t: float, q: float, dq: float) -> None:
         seq = struct.unpack_from("d", self._m, 0)[0]
@@ -589,13 +591,26 @@ class _SharedSample:
         struct.pack_into("d", self._m, 0, seq + 2.0)
 
     def read(self) -> tuple[float, float, float]:
-        for _ in range(1000):
+        """The latest whole sample. A writer that the scheduler stopped half-way through
+        one (a loaded machine) gets up to :data:`WAIT_S` to finish; then the last whole
+        sample read is returned, with its own time, so that the supervisor sees its age.
+        (The read gave up after 1,000 spins and returned NaN, which the supervisor took
+        for a broken sensor: a flaky "non-finite sample at rest" fault in CI.)"""
+        deadline = None
+        while True:
             s0 = struct.unpack_from("d", self._m, 0)[0]
             if int(s0) % 2 == 0:
                 t, q, dq = struct.unpack_from("ddd", self._m, 8)
                 if struct.unpack_from("d", self._m, 0)[0] == s0:
-                    return t, q, dq
-        return math.nan, math.nan, math.nan
+                    self._last = (t, q, dq)
+                    return self._last
+                continue
+            now = time.monotonic()
+            if deadline is None:
+                deadline = now + self.WAIT_S
+            elif now > deadline:
+                return self._last
+            time.sleep(1e-5)  # give the writer the core
 
     def close(self) -> None:
         try:
